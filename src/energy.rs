@@ -1,0 +1,561 @@
+//! Energy, gradient and Hessian of a loaded network (SPEC.md §2).
+//!
+//! State is the displacement `u` (2 per node, full length `2N`) from the
+//! reference lattice. Every bond, triplet and dipole keeps its reference
+//! vector, so `r_ij = e0 + u_j - u_i` needs no periodic wrap.
+//!
+//! Cancellation-free forms keep the energy accurate to ~1e-16 relative even
+//! when strains are 1e-8: `r - r0 = (2 e0·d + |d|^2) / (r + r0)` for a bond
+//! with `d = u_j - u_i`, and the same for the dipole length change. The
+//! minimised objective uses `E_d' = s f (|l| - l0)` (zero at rest); the
+//! reported `E_d = s f |l|` differs from it by a constant.
+
+use crate::lattice::{Lattice, Network};
+
+/// A dipole on two nodes, with its reference separation `m -> n`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Dipole {
+    pub m: usize,
+    pub n: usize,
+    /// Reference separation vector `r_n - r_m` (minimum image).
+    pub l0: [f64; 2],
+    /// `|l0|`.
+    pub len0: f64,
+    /// `s f`: +f contractile, -f extensile, at full load.
+    pub sf: f64,
+}
+
+impl Dipole {
+    pub fn new(lat: &Lattice, m: usize, n: usize, force: f64, sign: f64) -> Dipole {
+        let l0 = lat.min_image(m, n);
+        Dipole {
+            m,
+            n,
+            l0,
+            len0: (l0[0] * l0[0] + l0[1] * l0[1]).sqrt(),
+            sf: sign * force,
+        }
+    }
+}
+
+/// Energy terms at one state.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Energies {
+    pub stretch: f64,
+    pub bend: f64,
+    /// `sum s f (|l| - l0)` at the current load: the objective's dipole term.
+    pub dipole_rest: f64,
+    /// `sum s f l0` at the current load, so `E_d = dipole_rest + dipole_ref`.
+    pub dipole_ref: f64,
+}
+
+impl Energies {
+    pub fn elastic(&self) -> f64 {
+        self.stretch + self.bend
+    }
+    /// `E_d = sum s f |l|` (SPEC.md's convention).
+    pub fn dipole(&self) -> f64 {
+        self.dipole_rest + self.dipole_ref
+    }
+    /// The minimised objective `E_s + E_b + E_d'`.
+    pub fn objective(&self) -> f64 {
+        self.stretch + self.bend + self.dipole_rest
+    }
+    /// `E_total = E_s + E_b + E_d`.
+    pub fn total(&self) -> f64 {
+        self.elastic() + self.dipole()
+    }
+}
+
+/// A bond element: nodes `i -> j`, reference unit vector `e0`.
+#[derive(Debug, Clone, Copy)]
+pub struct BondEl {
+    pub i: usize,
+    pub j: usize,
+    pub e0: [f64; 2],
+}
+
+/// A bending element `(j, i, k)` with reference direction `e0 = r_j - r_i`.
+#[derive(Debug, Clone, Copy)]
+pub struct TripletEl {
+    pub j: usize,
+    pub i: usize,
+    pub k: usize,
+    pub e0: [f64; 2],
+}
+
+/// What the energy needs: the elements of the loaded part of a network.
+#[derive(Debug, Clone)]
+pub struct Model {
+    pub nodes: usize,
+    pub mu: f64,
+    /// `kappa / r0` with `r0 = 1`: the bending prefactor.
+    pub kappa: f64,
+    pub bonds: Vec<BondEl>,
+    pub triplets: Vec<TripletEl>,
+    pub dipoles: Vec<Dipole>,
+}
+
+impl Model {
+    /// The model of `net` restricted to elements whose nodes satisfy `keep`
+    /// (the solver drops parts that carry no load: their energy is exactly 0).
+    pub fn new(
+        net: &Network,
+        mu: f64,
+        kappa: f64,
+        dipoles: Vec<Dipole>,
+        keep: impl Fn(usize) -> bool,
+    ) -> Model {
+        let bonds = net
+            .bonds
+            .iter()
+            .filter(|b| keep(b.i) && keep(b.j))
+            .map(|b| BondEl {
+                i: b.i,
+                j: b.j,
+                e0: Lattice::direction(b.dir),
+            })
+            .collect();
+        let triplets = if kappa > 0.0 {
+            net.triplets
+                .iter()
+                .filter(|t| keep(t.i))
+                .map(|t| TripletEl {
+                    j: t.j,
+                    i: t.i,
+                    k: t.k,
+                    e0: Lattice::direction(t.dir),
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        Model {
+            nodes: net.lattice.nodes(),
+            mu,
+            kappa,
+            bonds,
+            triplets,
+            dipoles,
+        }
+    }
+
+    /// Number of elements (bonds, then triplets, then dipoles), the order
+    /// in which [`Model::for_each_hessian`] visits them.
+    pub fn elements(&self) -> usize {
+        self.bonds.len() + self.triplets.len() + self.dipoles.len()
+    }
+
+    /// Node lists of every element in visiting order.
+    pub fn element_nodes(&self) -> impl Iterator<Item = ElementNodes> + '_ {
+        let b = self.bonds.iter().map(|b| ElementNodes::Two([b.i, b.j]));
+        let t = self.triplets.iter().map(|t| ElementNodes::Three([t.j, t.i, t.k]));
+        let d = self.dipoles.iter().map(|d| ElementNodes::Two([d.m, d.n]));
+        b.chain(t).chain(d)
+    }
+
+    /// Energies at displacement `u` and load factor `t` (dipole forces `t f`).
+    pub fn energies(&self, u: &[f64], t: f64) -> Energies {
+        let mut e = Energies::default();
+        let mut s = 0.0;
+        for b in &self.bonds {
+            let (_, dr) = stretch_of(b.e0, disp(u, b.i, b.j));
+            s += dr * dr;
+        }
+        e.stretch = 0.5 * self.mu * s;
+        let mut bsum = 0.0;
+        for tr in &self.triplets {
+            let a = add(tr.e0, disp(u, tr.i, tr.j));
+            let c = add(neg(tr.e0), disp(u, tr.i, tr.k));
+            bsum += one_plus_cos(a, c);
+        }
+        e.bend = self.kappa * bsum;
+        for d in &self.dipoles {
+            let (_, dl) = stretch_of_len(d.l0, d.len0, disp(u, d.m, d.n));
+            e.dipole_rest += t * d.sf * dl;
+            e.dipole_ref += t * d.sf * d.len0;
+        }
+        e
+    }
+
+    /// Gradient of the objective into `g` (overwritten, length 2N).
+    pub fn gradient(&self, u: &[f64], t: f64, g: &mut [f64]) {
+        g.iter_mut().for_each(|x| *x = 0.0);
+        for b in &self.bonds {
+            let v = add(b.e0, disp(u, b.i, b.j));
+            let (r, dr) = stretch_of(b.e0, disp(u, b.i, b.j));
+            let c = self.mu * dr / r;
+            scatter2(g, b.i, b.j, [c * v[0], c * v[1]]);
+        }
+        for tr in &self.triplets {
+            let a = add(tr.e0, disp(u, tr.i, tr.j));
+            let c = add(neg(tr.e0), disp(u, tr.i, tr.k));
+            let (ga, gc) = bend_grad(a, c);
+            let (ga, gc) = (scale(ga, self.kappa), scale(gc, self.kappa));
+            acc(g, tr.j, ga);
+            acc(g, tr.k, gc);
+            acc(g, tr.i, neg(add(ga, gc)));
+        }
+        for d in &self.dipoles {
+            let l = add(d.l0, disp(u, d.m, d.n));
+            let len = norm(l);
+            let c = t * d.sf / len;
+            scatter2(g, d.m, d.n, [c * l[0], c * l[1]]);
+        }
+    }
+
+    /// Derivative of the gradient with respect to the load factor `t`
+    /// (the load vector whose solve gives the tangent `du/dt`).
+    pub fn gradient_dt(&self, u: &[f64], g: &mut [f64]) {
+        g.iter_mut().for_each(|x| *x = 0.0);
+        for d in &self.dipoles {
+            let l = add(d.l0, disp(u, d.m, d.n));
+            let c = d.sf / norm(l);
+            scatter2(g, d.m, d.n, [c * l[0], c * l[1]]);
+        }
+    }
+
+    /// Calls `f(element, local_hessian)` for every element in visiting order.
+    /// Local Hessians are row-major over the element's node dofs
+    /// (`2 x nodes` square: 4x4 for bonds and dipoles, 6x6 for triplets).
+    pub fn for_each_hessian(&self, u: &[f64], t: f64, mut f: impl FnMut(usize, &[f64])) {
+        let mut e = 0;
+        let mut h4 = [0.0; 16];
+        for b in &self.bonds {
+            let v = add(b.e0, disp(u, b.i, b.j));
+            let (r, dr) = stretch_of(b.e0, disp(u, b.i, b.j));
+            pair_block(&mut h4, central_block(v, r, self.mu, self.mu * dr / r));
+            f(e, &h4);
+            e += 1;
+        }
+        let mut h6 = [0.0; 36];
+        for tr in &self.triplets {
+            let a = add(tr.e0, disp(u, tr.i, tr.j));
+            let c = add(neg(tr.e0), disp(u, tr.i, tr.k));
+            triplet_hessian(&mut h6, a, c, self.kappa);
+            f(e, &h6);
+            e += 1;
+        }
+        for d in &self.dipoles {
+            let l = add(d.l0, disp(u, d.m, d.n));
+            let len = norm(l);
+            // E = s f t |l|: a zero-rest-length "spring" of tension s f t.
+            pair_block(&mut h4, central_block(l, len, 0.0, t * d.sf / len));
+            f(e, &h4);
+            e += 1;
+        }
+    }
+
+    /// Current dipole lengths `|l|`.
+    pub fn dipole_lengths(&self, u: &[f64]) -> Vec<f64> {
+        self.dipoles
+            .iter()
+            .map(|d| norm(add(d.l0, disp(u, d.m, d.n))))
+            .collect()
+    }
+}
+
+/// Nodes of one element.
+#[derive(Debug, Clone, Copy)]
+pub enum ElementNodes {
+    Two([usize; 2]),
+    Three([usize; 3]),
+}
+
+impl ElementNodes {
+    pub fn as_slice(&self) -> &[usize] {
+        match self {
+            ElementNodes::Two(n) => n,
+            ElementNodes::Three(n) => n,
+        }
+    }
+}
+
+#[inline]
+fn disp(u: &[f64], i: usize, j: usize) -> [f64; 2] {
+    [u[2 * j] - u[2 * i], u[2 * j + 1] - u[2 * i + 1]]
+}
+#[inline]
+fn add(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
+    [a[0] + b[0], a[1] + b[1]]
+}
+#[inline]
+fn neg(a: [f64; 2]) -> [f64; 2] {
+    [-a[0], -a[1]]
+}
+#[inline]
+fn scale(a: [f64; 2], s: f64) -> [f64; 2] {
+    [a[0] * s, a[1] * s]
+}
+#[inline]
+fn dot(a: [f64; 2], b: [f64; 2]) -> f64 {
+    a[0] * b[0] + a[1] * b[1]
+}
+#[inline]
+fn norm(a: [f64; 2]) -> f64 {
+    dot(a, a).sqrt()
+}
+#[inline]
+fn acc(g: &mut [f64], n: usize, v: [f64; 2]) {
+    g[2 * n] += v[0];
+    g[2 * n + 1] += v[1];
+}
+/// Adds `-v` at `i` and `+v` at `j`.
+#[inline]
+fn scatter2(g: &mut [f64], i: usize, j: usize, v: [f64; 2]) {
+    acc(g, i, neg(v));
+    acc(g, j, v);
+}
+
+/// `(r, r - 1)` for a unit-rest-length bond `e0 + d`, without cancellation.
+#[inline]
+pub fn stretch_of(e0: [f64; 2], d: [f64; 2]) -> (f64, f64) {
+    stretch_of_len(e0, 1.0, d)
+}
+
+/// `(r, r - len0)` for `l0 + d` with `|l0| = len0`, without cancellation.
+#[inline]
+fn stretch_of_len(l0: [f64; 2], len0: f64, d: [f64; 2]) -> (f64, f64) {
+    let r = norm(add(l0, d));
+    let num = 2.0 * dot(l0, d) + dot(d, d);
+    (r, num / (r + len0))
+}
+
+/// `1 + a_hat . c_hat`, computed as `|a_hat + c_hat|^2 / 2` so that it is
+/// accurate (not a difference of O(1) numbers) near straightness.
+#[inline]
+fn one_plus_cos(a: [f64; 2], c: [f64; 2]) -> f64 {
+    let (la, lc) = (norm(a), norm(c));
+    let s = [a[0] / la + c[0] / lc, a[1] / la + c[1] / lc];
+    0.5 * dot(s, s)
+}
+
+/// Gradient of `a_hat . c_hat` with respect to `a` and `c`.
+#[inline]
+fn bend_grad(a: [f64; 2], c: [f64; 2]) -> ([f64; 2], [f64; 2]) {
+    let (la, lc) = (norm(a), norm(c));
+    let (ah, ch) = (scale(a, 1.0 / la), scale(c, 1.0 / lc));
+    let f = dot(ah, ch);
+    (
+        scale([ch[0] - f * ah[0], ch[1] - f * ah[1]], 1.0 / la),
+        scale([ah[0] - f * ch[0], ah[1] - f * ch[1]], 1.0 / lc),
+    )
+}
+
+/// 2x2 Hessian of a central potential `phi(|v|)` with `phi'' = k` and
+/// `phi'/|v| = tension_over_r`: `k vv^T/r^2 + (phi'/r)(I - vv^T/r^2)`.
+#[inline]
+fn central_block(v: [f64; 2], r: f64, k: f64, tension_over_r: f64) -> [[f64; 2]; 2] {
+    let (x, y) = (v[0] / r, v[1] / r);
+    let t = tension_over_r;
+    [
+        [k * x * x + t * (1.0 - x * x), (k - t) * x * y],
+        [(k - t) * x * y, k * y * y + t * (1.0 - y * y)],
+    ]
+}
+
+/// Two-node local Hessian `[[H, -H], [-H, H]]` for a pair potential.
+#[inline]
+fn pair_block(out: &mut [f64; 16], h: [[f64; 2]; 2]) {
+    for p in 0..4 {
+        for q in 0..4 {
+            let s = if (p < 2) == (q < 2) { 1.0 } else { -1.0 };
+            out[4 * p + q] = s * h[p % 2][q % 2];
+        }
+    }
+}
+
+/// Local 6x6 Hessian (nodes j, i, k) of `kappa (1 + a_hat . c_hat)`.
+fn triplet_hessian(out: &mut [f64; 36], a: [f64; 2], c: [f64; 2], kappa: f64) {
+    let (la, lc) = (norm(a), norm(c));
+    let (ah, ch) = (scale(a, 1.0 / la), scale(c, 1.0 / lc));
+    let f = dot(ah, ch);
+    let w = [ch[0] - f * ah[0], ch[1] - f * ah[1]];
+    let v = [ah[0] - f * ch[0], ah[1] - f * ch[1]];
+    let mut haa = [[0.0; 2]; 2];
+    let mut hcc = [[0.0; 2]; 2];
+    let mut hac = [[0.0; 2]; 2];
+    for p in 0..2 {
+        for q in 0..2 {
+            let id = if p == q { 1.0 } else { 0.0 };
+            haa[p][q] = -kappa / (la * la)
+                * (ah[p] * w[q] + w[p] * ah[q] + f * (id - ah[p] * ah[q]));
+            hcc[p][q] = -kappa / (lc * lc)
+                * (ch[p] * v[q] + v[p] * ch[q] + f * (id - ch[p] * ch[q]));
+            // d(g_a)_p / d c_q
+            hac[p][q] = kappa / (la * lc) * ((id - ch[p] * ch[q]) - ah[p] * v[q]);
+        }
+    }
+    // Local node order (j, i, k); a = u_j - u_i, c = u_k - u_i.
+    // Coefficients of (a, c) in each node's displacement.
+    const B: [[f64; 2]; 3] = [[1.0, 0.0], [-1.0, -1.0], [0.0, 1.0]];
+    for x in 0..3 {
+        for y in 0..3 {
+            for p in 0..2 {
+                for q in 0..2 {
+                    let val = B[x][0] * B[y][0] * haa[p][q]
+                        + B[x][0] * B[y][1] * hac[p][q]
+                        + B[x][1] * B[y][0] * hac[q][p]
+                        + B[x][1] * B[y][1] * hcc[p][q];
+                    out[6 * (2 * x + p) + 2 * y + q] = val;
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::spec::{Dilution, NetworkSpec};
+    use rand_chacha::ChaCha8Rng;
+    use rand_core::{RngCore, SeedableRng};
+
+    fn rand_unit(rng: &mut ChaCha8Rng) -> f64 {
+        (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+    }
+
+    /// A diluted 8x8 network with dipoles across the periodic boundary, and
+    /// a random displacement of size `amp`.
+    fn setup(amp: f64, kappa: f64) -> (Model, Vec<f64>) {
+        let spec = NetworkSpec {
+            size: 8,
+            p: 0.8,
+            seed: 11,
+            kappa_tilde: kappa,
+            mu: 1.3,
+            dilution: Dilution::Independent,
+            protect_radius: 0.0,
+            prune_dangling: false,
+            removed_bonds: None,
+        };
+        let lat = Lattice::new(8);
+        // Dipole 1 wraps in x (7 -> 1 on row 3), dipole 2 wraps in y and is
+        // not along a lattice line; dipole 3 is extensile.
+        let d = vec![
+            Dipole::new(&lat, lat.index(7, 3), lat.index(1, 3), 0.4, 1.0),
+            Dipole::new(&lat, lat.index(2, 7), lat.index(3, 1), 0.3, 1.0),
+            Dipole::new(&lat, lat.index(4, 4), lat.index(5, 5), 0.2, -1.0),
+        ];
+        let (net, _) = Network::build(&spec, &[]);
+        assert!(net.triplets.iter().any(|t| {
+            let (ti, tj) = lat.coords(t.i);
+            ti == 0 || tj == 0 || ti == 7 || tj == 7
+        }));
+        let model = Model::new(&net, 1.3, kappa, d, |_| true);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let u = (0..2 * 64).map(|_| amp * rand_unit(&mut rng)).collect();
+        (model, u)
+    }
+
+    #[test]
+    fn gradient_matches_finite_differences() {
+        for kappa in [0.0, 0.01, 0.7] {
+            let (m, u) = setup(0.2, kappa);
+            let t = 0.8;
+            let mut g = vec![0.0; u.len()];
+            m.gradient(&u, t, &mut g);
+            let h = 1e-6;
+            let mut worst: f64 = 0.0;
+            let gmax = g.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+            for k in 0..u.len() {
+                let mut up = u.clone();
+                let mut dn = u.clone();
+                up[k] += h;
+                dn[k] -= h;
+                let fd = (m.energies(&up, t).objective() - m.energies(&dn, t).objective())
+                    / (2.0 * h);
+                worst = worst.max((fd - g[k]).abs() / gmax);
+            }
+            assert!(worst < 1e-6, "kappa {kappa}: relative gradient error {worst}");
+        }
+    }
+
+    fn hess_vec(m: &Model, u: &[f64], t: f64, x: &[f64]) -> Vec<f64> {
+        let mut y = vec![0.0; u.len()];
+        let els: Vec<ElementNodes> = m.element_nodes().collect();
+        m.for_each_hessian(u, t, |e, h| {
+            let nodes = els[e].as_slice();
+            let nd = 2 * nodes.len();
+            for p in 0..nd {
+                for q in 0..nd {
+                    let (gp, gq) = (2 * nodes[p / 2] + p % 2, 2 * nodes[q / 2] + q % 2);
+                    y[gp] += h[nd * p + q] * x[gq];
+                }
+            }
+        });
+        y
+    }
+
+    #[test]
+    fn hessian_vector_products_match_finite_differences() {
+        for kappa in [0.0, 0.01, 0.7] {
+            let (m, u) = setup(0.2, kappa);
+            let t = 0.6;
+            let mut rng = ChaCha8Rng::seed_from_u64(9);
+            for _ in 0..3 {
+                let x: Vec<f64> = (0..u.len()).map(|_| rand_unit(&mut rng)).collect();
+                let hv = hess_vec(&m, &u, t, &x);
+                let h = 1e-6;
+                let up: Vec<f64> = u.iter().zip(&x).map(|(a, b)| a + h * b).collect();
+                let dn: Vec<f64> = u.iter().zip(&x).map(|(a, b)| a - h * b).collect();
+                let (mut gp, mut gm) = (vec![0.0; u.len()], vec![0.0; u.len()]);
+                m.gradient(&up, t, &mut gp);
+                m.gradient(&dn, t, &mut gm);
+                let scale = hv.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+                let err = (0..u.len())
+                    .map(|k| ((gp[k] - gm[k]) / (2.0 * h) - hv[k]).abs())
+                    .fold(0.0f64, f64::max)
+                    / scale;
+                assert!(err < 1e-6, "kappa {kappa}: relative Hv error {err}");
+            }
+        }
+    }
+
+    #[test]
+    fn local_hessians_are_symmetric() {
+        let (m, u) = setup(0.3, 0.5);
+        m.for_each_hessian(&u, 1.0, |_, h| {
+            let nd = (h.len() as f64).sqrt() as usize;
+            for p in 0..nd {
+                for q in 0..nd {
+                    assert!((h[nd * p + q] - h[nd * q + p]).abs() < 1e-12);
+                }
+            }
+        });
+    }
+
+    #[test]
+    fn bending_energy_is_kappa_theta_squared_over_two() {
+        // One triplet bent by a small angle theta: E = 2 kappa sin^2(theta/2).
+        let lat = Lattice::new(4);
+        let net = Network::from_present(lat, vec![true; 48]);
+        let mut m = Model::new(&net, 1.0, 0.3, vec![], |_| true);
+        m.bonds.clear();
+        m.triplets.truncate(1);
+        let tr = m.triplets[0];
+        let theta: f64 = 1e-4;
+        let mut u = vec![0.0; 32];
+        // Rotate r_k - r_i by theta about i.
+        let c0 = neg(tr.e0);
+        let c1 = [
+            c0[0] * theta.cos() - c0[1] * theta.sin(),
+            c0[0] * theta.sin() + c0[1] * theta.cos(),
+        ];
+        u[2 * tr.k] = c1[0] - c0[0];
+        u[2 * tr.k + 1] = c1[1] - c0[1];
+        let e = m.energies(&u, 0.0).bend;
+        let exact = 2.0 * 0.3 * (theta / 2.0).sin().powi(2);
+        assert!((e - exact).abs() / exact < 1e-9, "{e} vs {exact}");
+        assert!((e - 0.3 * theta * theta / 2.0).abs() / e < 1e-6);
+    }
+
+    #[test]
+    fn stretch_form_is_accurate_for_tiny_strains() {
+        let e0 = [0.5, SQRT3_2_T];
+        let eps = 1e-9;
+        let (_, dr) = stretch_of(e0, scale(e0, eps));
+        assert!((dr - eps).abs() < 1e-22);
+    }
+    const SQRT3_2_T: f64 = crate::lattice::SQRT3_2;
+}

@@ -1,0 +1,500 @@
+//! The scene spec: what a client asks fibernet to solve (CONTRACT.md).
+//!
+//! Parsing is strict (unknown fields are rejected) and every violation is
+//! reported as a [`SpecError`] naming the offending field by its JSON path
+//! (`network.p`, `dipoles[1].nodes`), so the CLI and the HTTP service give the
+//! same message for the same mistake.
+
+use serde::{Deserialize, Serialize};
+
+/// Largest accepted lattice side. L = 512 is 262 144 nodes, about 0.5 M
+/// unknowns; a Newton solve of that size needs a few GB, which is the most a
+/// shared lab server should give one job.
+pub const MAX_SIZE: usize = 512;
+/// Most dipoles one scene may carry.
+pub const MAX_DIPOLES: usize = 64;
+/// Most load steps one scene may ask for.
+pub const MAX_STEPS: usize = 1000;
+/// Most iterations per load step any solver may be asked for.
+pub const MAX_ITERATIONS: usize = 10_000_000;
+
+/// A whole scene: network, dipoles, loading protocol, solver, analyses.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SceneSpec {
+    pub network: NetworkSpec,
+    pub dipoles: Vec<DipoleSpec>,
+    #[serde(default)]
+    pub loading: LoadingSpec,
+    #[serde(default)]
+    pub solver: SolverSpec,
+    #[serde(default)]
+    pub analysis: AnalysisSpec,
+    /// With exactly two dipoles: also solve each alone and report the
+    /// interaction (three solves). (default: false)
+    #[serde(default)]
+    pub interaction: bool,
+}
+
+/// How bonds are removed at random.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Dilution {
+    /// One independent Bernoulli(p) draw per bond, in bond-index order.
+    #[default]
+    Independent,
+    /// Remove exactly `round((1-p) 3 L^2)` unprotected bonds, chosen uniformly
+    /// (as the paper's original C code does).
+    ExactCount,
+}
+
+/// The network (SPEC.md §1).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct NetworkSpec {
+    /// Lattice side `L` (nodes per row and number of rows); even, 4..=512.
+    pub size: usize,
+    /// Bond occupation probability, 0..=1. (default: 1.0)
+    #[serde(default = "one")]
+    pub p: f64,
+    /// Seed of the dilution RNG (ChaCha8, rand_chacha 0.3). (default: 1)
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+    /// Bending-to-stretching ratio `kappa / (mu r0^2)`. (default: 1e-6, the
+    /// paper's value for 10 µm actin fibres)
+    #[serde(default = "default_kappa_tilde")]
+    pub kappa_tilde: f64,
+    /// Stretching modulus `mu` (energy / length^2). (default: 1.0)
+    #[serde(default = "one")]
+    pub mu: f64,
+    /// Random dilution mode. (default: independent)
+    #[serde(default)]
+    pub dilution: Dilution,
+    /// Bonds with both ends within this distance (units of r0) of a dipole's
+    /// segment are never removed. The default 1.0 keeps a fully triangulated,
+    /// hence rigid, strip around every dipole, so a dipole is never left on a
+    /// floppy island. 0 protects nothing. (default: 1.0)
+    #[serde(default = "one")]
+    pub protect_radius: f64,
+    /// Iteratively remove bonds whose end has no other bond (dipole nodes are
+    /// never pruned). (default: true)
+    #[serde(default = "yes")]
+    pub prune_dangling: bool,
+    /// Explicit network: the full lattice minus exactly these bonds (node
+    /// index pairs). When given, `p`, `seed`, `dilution`, protection and
+    /// pruning are not applied.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub removed_bonds: Option<Vec<[usize; 2]>>,
+}
+
+/// Contractile dipoles pull their nodes together, extensile ones apart.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum DipoleKind {
+    #[default]
+    Contractile,
+    Extensile,
+}
+
+impl DipoleKind {
+    /// `s` of SPEC.md §2: +1 contractile, -1 extensile.
+    pub fn sign(self) -> f64 {
+        match self {
+            DipoleKind::Contractile => 1.0,
+            DipoleKind::Extensile => -1.0,
+        }
+    }
+}
+
+/// Orientation of a placed dipole.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+#[serde(untagged)]
+pub enum Orientation {
+    /// `"x"` (along a row) or `"y"` (across rows, not a lattice direction).
+    Axis(Axis),
+    /// Angle in degrees from the x axis, snapped to the nearest node pair.
+    Degrees(f64),
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum Axis {
+    X,
+    Y,
+}
+
+/// One force dipole: either its two node indices, or a placement (centre,
+/// orientation, span) that fibernet turns into node indices.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DipoleSpec {
+    /// The two node indices `j*L + i`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub nodes: Option<[usize; 2]>,
+    /// Placement form: the node nearest the dipole's midpoint.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub center: Option<usize>,
+    /// Placement form: orientation. (default: "x")
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub orientation: Option<Orientation>,
+    /// Placement form: node spacing in units of r0. (default: 4)
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub span: Option<f64>,
+    /// Force magnitude `f` on each node at full load (units mu r0). (default: 0.4)
+    #[serde(default = "default_force")]
+    pub force: f64,
+    /// (default: contractile)
+    #[serde(default)]
+    pub kind: DipoleKind,
+}
+
+/// Incremental loading (SPEC.md §3).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct LoadingSpec {
+    /// Number of equal force increments up to full load; each step starts
+    /// from the previous equilibrium. (default: 10, the paper's)
+    #[serde(default = "default_steps")]
+    pub steps: usize,
+}
+
+impl Default for LoadingSpec {
+    fn default() -> Self {
+        LoadingSpec {
+            steps: default_steps(),
+        }
+    }
+}
+
+/// Equilibrium solver.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// Sparse-Cholesky Newton with line search (default).
+    #[default]
+    Newton,
+    /// Polak–Ribière nonlinear conjugate gradient (the paper's method).
+    Cg,
+    /// FIRE 2.0 damped dynamics.
+    Fire,
+    /// Linear response about the reference state: one factorisation, one
+    /// back-substitution per load.
+    Linear,
+}
+
+impl Method {
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Newton => "newton",
+            Method::Cg => "cg",
+            Method::Fire => "fire",
+            Method::Linear => "linear",
+        }
+    }
+}
+
+/// Which energy zero the CG energy-change rule divides by.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum EnergyZero {
+    /// `E_d = f |l|`, the paper's convention (its 2e-6 rule was tuned on it).
+    #[default]
+    Absolute,
+    /// `E_d = f (|l| - l0)`: zero in the reference state.
+    Rest,
+}
+
+/// Solver settings. Absent fields take per-method defaults, resolved by
+/// [`SolverSpec::resolved`] and recorded in every result.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields)]
+pub struct SolverSpec {
+    /// (default: newton)
+    #[serde(default)]
+    pub method: Method,
+    /// Stop when `max_i |dE/dr_i| <= force_tol` (units mu r0). (default:
+    /// 1e-10 for newton and fire; for cg, absent means the paper's energy
+    /// rule)
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub force_tol: Option<f64>,
+    /// cg only: stop when the relative energy change of one iteration is
+    /// below this (Numerical Recipes' frprmn rule). (default: 2e-6, the
+    /// paper's, when `force_tol` is absent)
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub energy_tol: Option<f64>,
+    /// cg only: energy zero for the energy-change rule. (default: absolute)
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub energy_zero: Option<EnergyZero>,
+    /// Iteration cap per load step. (default: newton 200, cg 200 000,
+    /// fire 1 000 000)
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_iterations: Option<usize>,
+    /// newton only: predict each load step along the tangent du/df from the
+    /// previous equilibrium. (default: true)
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub predictor: Option<bool>,
+}
+
+/// Solver settings with every default filled in.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct ResolvedSolver {
+    pub method: Method,
+    pub force_tol: Option<f64>,
+    pub energy_tol: Option<f64>,
+    pub energy_zero: EnergyZero,
+    pub max_iterations: usize,
+    pub predictor: bool,
+}
+
+impl SolverSpec {
+    pub fn resolved(&self) -> ResolvedSolver {
+        let m = self.method;
+        let force_tol = match (m, self.force_tol) {
+            (_, Some(t)) => Some(t),
+            (Method::Cg, None) => None,
+            (_, None) => Some(1e-10),
+        };
+        let energy_tol = match (m, self.energy_tol, force_tol) {
+            (Method::Cg, Some(t), _) => Some(t),
+            (Method::Cg, None, None) => Some(2e-6),
+            _ => None,
+        };
+        let max_iterations = self.max_iterations.unwrap_or(match m {
+            Method::Newton | Method::Linear => 200,
+            Method::Cg => 200_000,
+            Method::Fire => 1_000_000,
+        });
+        ResolvedSolver {
+            method: m,
+            force_tol,
+            energy_tol,
+            energy_zero: self.energy_zero.unwrap_or_default(),
+            max_iterations,
+            predictor: self.predictor.unwrap_or(true),
+        }
+    }
+}
+
+/// Which observables to compute (only those asked for are computed).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct AnalysisSpec {
+    /// Strain threshold `eps_th` for clusters. (default: 0.003)
+    #[serde(default = "default_eps_th")]
+    pub strain_threshold: f64,
+}
+
+impl Default for AnalysisSpec {
+    fn default() -> Self {
+        AnalysisSpec {
+            strain_threshold: default_eps_th(),
+        }
+    }
+}
+
+fn one() -> f64 {
+    1.0
+}
+fn yes() -> bool {
+    true
+}
+fn default_seed() -> u64 {
+    1
+}
+fn default_kappa_tilde() -> f64 {
+    1e-6
+}
+fn default_force() -> f64 {
+    0.4
+}
+fn default_steps() -> usize {
+    10
+}
+fn default_eps_th() -> f64 {
+    0.003
+}
+
+/// A bad spec: which field, and what is wrong with it.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{field}: {message}")]
+pub struct SpecError {
+    /// JSON path of the offending field, e.g. `network.p` or `dipoles[0].nodes`.
+    pub field: String,
+    pub message: String,
+    /// True when the input was not JSON at all (HTTP 400 rather than 422).
+    pub malformed: bool,
+}
+
+impl SpecError {
+    pub fn new(field: impl Into<String>, message: impl Into<String>) -> Self {
+        SpecError {
+            field: field.into(),
+            message: message.into(),
+            malformed: false,
+        }
+    }
+}
+
+/// Parses and validates a spec from JSON text.
+pub fn parse(text: &str) -> Result<SceneSpec, SpecError> {
+    // Syntax first, so that "not JSON" and "JSON of the wrong shape" differ.
+    let value: serde_json::Value = serde_json::from_str(text).map_err(|e| SpecError {
+        field: String::new(),
+        message: format!("malformed JSON: {e}"),
+        malformed: true,
+    })?;
+    from_value(value)
+}
+
+/// Parses and validates a spec from a JSON value.
+pub fn from_value(value: serde_json::Value) -> Result<SceneSpec, SpecError> {
+    let spec: SceneSpec = serde_path_to_error::deserialize(value).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.into_inner().to_string();
+        // serde reports an unknown field at its parent's path; name the field itself.
+        let field = match unknown_field_name(&inner) {
+            Some(name) if path == "." => name,
+            Some(name) => format!("{path}.{name}"),
+            None if path == "." => String::new(),
+            None => path,
+        };
+        SpecError::new(field, inner)
+    })?;
+    spec.validate()?;
+    Ok(spec)
+}
+
+fn unknown_field_name(msg: &str) -> Option<String> {
+    let rest = msg.strip_prefix("unknown field `")?;
+    Some(rest.split('`').next()?.to_string())
+}
+
+fn finite_in(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), SpecError> {
+    if !v.is_finite() || v < lo || v > hi {
+        return Err(SpecError::new(
+            field,
+            format!("must be a finite number in [{lo}, {hi}], got {v}"),
+        ));
+    }
+    Ok(())
+}
+
+impl SceneSpec {
+    /// Checks every field the type system cannot.
+    pub fn validate(&self) -> Result<(), SpecError> {
+        let n = &self.network;
+        if n.size < 4 || n.size % 2 != 0 || n.size > MAX_SIZE {
+            return Err(SpecError::new(
+                "network.size",
+                format!("must be even and in [4, {MAX_SIZE}], got {}", n.size),
+            ));
+        }
+        finite_in("network.p", n.p, 0.0, 1.0)?;
+        finite_in("network.kappa_tilde", n.kappa_tilde, 0.0, 1e6)?;
+        finite_in("network.mu", n.mu, 0.0, 1e12)?;
+        if n.mu <= 0.0 {
+            return Err(SpecError::new("network.mu", "must be positive"));
+        }
+        finite_in("network.protect_radius", n.protect_radius, 0.0, n.size as f64)?;
+        let nodes = n.size * n.size;
+        if let Some(removed) = &n.removed_bonds {
+            for (k, [a, b]) in removed.iter().enumerate() {
+                let field = format!("network.removed_bonds[{k}]");
+                if *a >= nodes || *b >= nodes {
+                    return Err(SpecError::new(
+                        field,
+                        format!("node index out of range (network has {nodes} nodes)"),
+                    ));
+                }
+                if crate::lattice::Lattice::new(n.size)
+                    .bond_between(*a, *b)
+                    .is_none()
+                {
+                    return Err(SpecError::new(
+                        field,
+                        format!("nodes {a} and {b} are not lattice neighbours"),
+                    ));
+                }
+            }
+        }
+        if self.dipoles.is_empty() {
+            return Err(SpecError::new("dipoles", "at least one dipole is required"));
+        }
+        if self.dipoles.len() > MAX_DIPOLES {
+            return Err(SpecError::new(
+                "dipoles",
+                format!("at most {MAX_DIPOLES} dipoles, got {}", self.dipoles.len()),
+            ));
+        }
+        for (k, d) in self.dipoles.iter().enumerate() {
+            finite_in(&format!("dipoles[{k}].force"), d.force, 0.0, 1e6)?;
+            crate::placement::resolve(n.size, d).map_err(|(f, m)| {
+                SpecError::new(format!("dipoles[{k}].{f}"), m)
+            })?;
+        }
+        if self.loading.steps == 0 || self.loading.steps > MAX_STEPS {
+            return Err(SpecError::new(
+                "loading.steps",
+                format!("must be in [1, {MAX_STEPS}], got {}", self.loading.steps),
+            ));
+        }
+        let s = &self.solver;
+        if let Some(t) = s.force_tol {
+            if !(t.is_finite() && t > 0.0) {
+                return Err(SpecError::new("solver.force_tol", "must be a positive number"));
+            }
+        }
+        if let Some(t) = s.energy_tol {
+            if !(t.is_finite() && t > 0.0) {
+                return Err(SpecError::new("solver.energy_tol", "must be a positive number"));
+            }
+            if s.method != Method::Cg {
+                return Err(SpecError::new(
+                    "solver.energy_tol",
+                    "only the cg method has an energy-change rule",
+                ));
+            }
+        }
+        if let Some(m) = s.max_iterations {
+            if m == 0 || m > MAX_ITERATIONS {
+                return Err(SpecError::new(
+                    "solver.max_iterations",
+                    format!("must be in [1, {MAX_ITERATIONS}], got {m}"),
+                ));
+            }
+        }
+        finite_in(
+            "analysis.strain_threshold",
+            self.analysis.strain_threshold,
+            0.0,
+            10.0,
+        )?;
+        if self.analysis.strain_threshold <= 0.0 {
+            return Err(SpecError::new("analysis.strain_threshold", "must be positive"));
+        }
+        if self.interaction && self.dipoles.len() != 2 {
+            return Err(SpecError::new(
+                "interaction",
+                format!(
+                    "the interaction analysis needs exactly two dipoles, got {}",
+                    self.dipoles.len()
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The canonical form: every default written out, keys in a fixed order.
+    /// Two specs that mean the same scene have the same canonical text.
+    pub fn canonical_json(&self) -> String {
+        serde_json::to_string(self).expect("spec serialises")
+    }
+
+    /// SHA-256 of the canonical JSON, hex. Identifies a solve together with
+    /// the code version.
+    pub fn hash(&self) -> String {
+        use sha2::Digest;
+        let digest = sha2::Sha256::digest(self.canonical_json().as_bytes());
+        digest.iter().map(|b| format!("{b:02x}")).collect()
+    }
+}
