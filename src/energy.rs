@@ -149,7 +149,10 @@ impl Model {
     /// Node lists of every element in visiting order.
     pub fn element_nodes(&self) -> impl Iterator<Item = ElementNodes> + '_ {
         let b = self.bonds.iter().map(|b| ElementNodes::Two([b.i, b.j]));
-        let t = self.triplets.iter().map(|t| ElementNodes::Three([t.j, t.i, t.k]));
+        let t = self
+            .triplets
+            .iter()
+            .map(|t| ElementNodes::Three([t.j, t.i, t.k]));
         let d = self.dipoles.iter().map(|d| ElementNodes::Two([d.m, d.n]));
         b.chain(t).chain(d)
     }
@@ -378,10 +381,10 @@ fn triplet_hessian(out: &mut [f64; 36], a: [f64; 2], c: [f64; 2], kappa: f64) {
     for p in 0..2 {
         for q in 0..2 {
             let id = if p == q { 1.0 } else { 0.0 };
-            haa[p][q] = -kappa / (la * la)
-                * (ah[p] * w[q] + w[p] * ah[q] + f * (id - ah[p] * ah[q]));
-            hcc[p][q] = -kappa / (lc * lc)
-                * (ch[p] * v[q] + v[p] * ch[q] + f * (id - ch[p] * ch[q]));
+            haa[p][q] =
+                -kappa / (la * la) * (ah[p] * w[q] + w[p] * ah[q] + f * (id - ah[p] * ah[q]));
+            hcc[p][q] =
+                -kappa / (lc * lc) * (ch[p] * v[q] + v[p] * ch[q] + f * (id - ch[p] * ch[q]));
             // d(g_a)_p / d c_q
             hac[p][q] = kappa / (la * lc) * ((id - ch[p] * ch[q]) - ah[p] * v[q]);
         }
@@ -463,11 +466,14 @@ mod tests {
                 let mut dn = u.clone();
                 up[k] += h;
                 dn[k] -= h;
-                let fd = (m.energies(&up, t).objective() - m.energies(&dn, t).objective())
-                    / (2.0 * h);
+                let fd =
+                    (m.energies(&up, t).objective() - m.energies(&dn, t).objective()) / (2.0 * h);
                 worst = worst.max((fd - g[k]).abs() / gmax);
             }
-            assert!(worst < 1e-6, "kappa {kappa}: relative gradient error {worst}");
+            assert!(
+                worst < 1e-6,
+                "kappa {kappa}: relative gradient error {worst}"
+            );
         }
     }
 

@@ -11,3 +11,8 @@ pub mod spec;
 
 /// The code version recorded with every result.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");
+pub mod cli;
+pub mod observer;
+pub mod scene;
+pub mod solver;
+pub mod sparse;

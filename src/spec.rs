@@ -395,7 +395,12 @@ impl SceneSpec {
         if n.mu <= 0.0 {
             return Err(SpecError::new("network.mu", "must be positive"));
         }
-        finite_in("network.protect_radius", n.protect_radius, 0.0, n.size as f64)?;
+        finite_in(
+            "network.protect_radius",
+            n.protect_radius,
+            0.0,
+            n.size as f64,
+        )?;
         let nodes = n.size * n.size;
         if let Some(removed) = &n.removed_bonds {
             for (k, [a, b]) in removed.iter().enumerate() {
@@ -428,9 +433,8 @@ impl SceneSpec {
         }
         for (k, d) in self.dipoles.iter().enumerate() {
             finite_in(&format!("dipoles[{k}].force"), d.force, 0.0, 1e6)?;
-            crate::placement::resolve(n.size, d).map_err(|(f, m)| {
-                SpecError::new(format!("dipoles[{k}].{f}"), m)
-            })?;
+            crate::placement::resolve(n.size, d)
+                .map_err(|(f, m)| SpecError::new(format!("dipoles[{k}].{f}"), m))?;
         }
         if self.loading.steps == 0 || self.loading.steps > MAX_STEPS {
             return Err(SpecError::new(
@@ -441,12 +445,18 @@ impl SceneSpec {
         let s = &self.solver;
         if let Some(t) = s.force_tol {
             if !(t.is_finite() && t > 0.0) {
-                return Err(SpecError::new("solver.force_tol", "must be a positive number"));
+                return Err(SpecError::new(
+                    "solver.force_tol",
+                    "must be a positive number",
+                ));
             }
         }
         if let Some(t) = s.energy_tol {
             if !(t.is_finite() && t > 0.0) {
-                return Err(SpecError::new("solver.energy_tol", "must be a positive number"));
+                return Err(SpecError::new(
+                    "solver.energy_tol",
+                    "must be a positive number",
+                ));
             }
             if s.method != Method::Cg {
                 return Err(SpecError::new(
@@ -470,7 +480,10 @@ impl SceneSpec {
             10.0,
         )?;
         if self.analysis.strain_threshold <= 0.0 {
-            return Err(SpecError::new("analysis.strain_threshold", "must be positive"));
+            return Err(SpecError::new(
+                "analysis.strain_threshold",
+                "must be positive",
+            ));
         }
         if self.interaction && self.dipoles.len() != 2 {
             return Err(SpecError::new(

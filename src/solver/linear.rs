@@ -1,0 +1,160 @@
+//! Linear response about the reference state: `K u = F` with `K` the elastic
+//! Hessian at rest and `F` the dipole forces along the reference separations.
+//! One factorisation serves every load (u scales with the load factor).
+//!
+//! Energies are those of the quadratic model (`E_el = u.K u / 2`, dipole term
+//! linearised), so `E_el = F.K^+F / 2` exactly; the reported residual force is
+//! the *nonlinear* one at the linear state: how far the fast path is from
+//! true equilibrium.
+
+use std::time::Instant;
+
+use super::{ms, Problem, StepEnd, StepOut, StepSolver, Timings, Tracker};
+use crate::energy::{ElementNodes, Energies};
+use crate::sparse::{Cholesky, Pattern};
+
+pub struct Linear<'a> {
+    p: &'a Problem<'a>,
+    /// Displacement at full load (t = 1), once solved.
+    u1: Option<Vec<f64>>,
+    error: Option<String>,
+    pattern: Pattern,
+}
+
+impl<'a> Linear<'a> {
+    pub fn new(p: &'a Problem<'a>, timings: &mut Timings) -> Self {
+        let t0 = Instant::now();
+        let pattern = Pattern::new(p.model, &p.dof, p.n_free);
+        timings.symbolic_ms += ms(t0);
+        Linear {
+            p,
+            u1: None,
+            error: None,
+            pattern,
+        }
+    }
+
+    fn solve_unit(&mut self, timings: &mut Timings) -> usize {
+        let p = self.p;
+        let zero = vec![0.0; 2 * p.model.nodes];
+        let mut values = vec![0.0; self.pattern.nnz()];
+        let t0 = Instant::now();
+        self.pattern.assemble(p.model, &zero, 0.0, &mut values);
+        timings.assembly_ms += ms(t0);
+        let t0 = Instant::now();
+        let mut chol = match Cholesky::new(&self.pattern) {
+            Ok(c) => c,
+            Err(e) => {
+                self.error = Some(e);
+                return 0;
+            }
+        };
+        timings.symbolic_ms += ms(t0);
+        let t0 = Instant::now();
+        let exact = chol.factor(&self.pattern, &values, None).is_some();
+        if !exact {
+            // Floppy at rest: K has a null space beyond translation. Use the
+            // regularised factor (a pseudo-inverse on the loaded subspace).
+            let scale = self.pattern.max_diag(&values).max(1e-300);
+            chol.factor(&self.pattern, &values, Some(1e-12 * scale));
+        }
+        timings.factor_ms += ms(t0);
+        let mut g = vec![0.0; 2 * p.model.nodes];
+        p.model.gradient_dt(&zero, &mut g);
+        let mut r = vec![0.0; p.n_free];
+        p.gather(&g, &mut r);
+        r.iter_mut().for_each(|x| *x = -*x);
+        let t0 = Instant::now();
+        chol.solve(&mut r);
+        timings.solve_ms += ms(t0);
+        let mut u1 = zero;
+        p.scatter_add(&r, 1.0, &mut u1);
+        if !exact {
+            self.error = Some(
+                "the reference Hessian is singular (floppy network): linear response is not defined"
+                    .into(),
+            );
+        }
+        self.u1 = Some(u1);
+        1
+    }
+
+    /// Energies of the quadratic model at `u` and load factor `t`.
+    pub fn quadratic_energies(&self, u: &[f64], t: f64) -> Energies {
+        let m = self.p.model;
+        let zero = vec![0.0; u.len()];
+        let els: Vec<ElementNodes> = m.element_nodes().collect();
+        let nb = m.bonds.len();
+        let nt = m.triplets.len();
+        let mut e = Energies::default();
+        m.for_each_hessian(&zero, 0.0, |k, h| {
+            if k >= nb + nt {
+                return;
+            }
+            let nodes = els[k].as_slice();
+            let nd = 2 * nodes.len();
+            let mut q = 0.0;
+            for a in 0..nd {
+                let ua = u[2 * nodes[a / 2] + a % 2];
+                for b in 0..nd {
+                    q += ua * h[nd * a + b] * u[2 * nodes[b / 2] + b % 2];
+                }
+            }
+            if k < nb {
+                e.stretch += 0.5 * q;
+            } else {
+                e.bend += 0.5 * q;
+            }
+        });
+        for d in &m.dipoles {
+            let du = [u[2 * d.n] - u[2 * d.m], u[2 * d.n + 1] - u[2 * d.m + 1]];
+            let lhat = [d.l0[0] / d.len0, d.l0[1] / d.len0];
+            e.dipole_rest += t * d.sf * (lhat[0] * du[0] + lhat[1] * du[1]);
+            e.dipole_ref += t * d.sf * d.len0;
+        }
+        e
+    }
+}
+
+impl StepSolver for Linear<'_> {
+    fn step(
+        &mut self,
+        u: &mut [f64],
+        _t_prev: f64,
+        t: f64,
+        tr: &mut Tracker,
+        timings: &mut Timings,
+    ) -> StepOut {
+        let mut out = StepOut {
+            end: StepEnd::Converged,
+            iterations: 0,
+            factorizations: 0,
+            linear_iterations: 0,
+            rel_energy_change: 0.0,
+        };
+        if self.u1.is_none() {
+            out.factorizations = self.solve_unit(timings);
+        }
+        if let Some(e) = &self.error {
+            out.end = StepEnd::Failed(e.clone());
+            return out;
+        }
+        let u1 = self.u1.as_ref().expect("solved");
+        for (x, y) in u.iter_mut().zip(u1) {
+            *x = t * y;
+        }
+        out.iterations = 1;
+        if tr.tick(1, 0.0) {
+            out.end = StepEnd::Failed("stopped by request".into());
+        }
+        out
+    }
+
+    fn check_minimum(&mut self, _: &[f64], _: f64, _: &mut Timings) -> (Option<bool>, usize) {
+        (None, 0)
+    }
+
+    fn energies(&self, u: &[f64], t: f64) -> Option<Energies> {
+        Some(self.quadratic_energies(u, t))
+    }
+}

@@ -1,0 +1,384 @@
+//! Equilibrium solvers behind one interface (SPEC.md §3).
+//!
+//! Every solver loads incrementally (`steps` equal force increments, each
+//! step starting from the previous equilibrium), records per step how well
+//! it solved, and reports failure as data (`converged: false` plus a
+//! reason) rather than panicking or returning NaN.
+
+mod cg;
+mod fire;
+mod linear;
+mod newton;
+
+use serde::Serialize;
+use std::time::Instant;
+
+use crate::energy::{Energies, Model};
+use crate::observer::{Flow, Observer, Progress};
+use crate::spec::{Method, ResolvedSolver};
+
+/// The unknowns of one solve: which nodes move.
+pub struct Problem<'a> {
+    pub model: &'a Model,
+    /// Free-dof index of each full dof, `u32::MAX` when fixed.
+    pub dof: Vec<u32>,
+    pub n_free: usize,
+    /// Nodes that take part in the model (free or pinned); the residual is
+    /// reported over these.
+    pub loaded_nodes: usize,
+}
+
+impl<'a> Problem<'a> {
+    /// `free(node)` says which nodes move; `loaded_nodes` counts the nodes
+    /// of the loaded part (free plus pinned).
+    pub fn new(model: &'a Model, free: impl Fn(usize) -> bool, loaded_nodes: usize) -> Self {
+        let mut dof = vec![u32::MAX; 2 * model.nodes];
+        let mut n = 0u32;
+        for node in 0..model.nodes {
+            if free(node) {
+                dof[2 * node] = n;
+                dof[2 * node + 1] = n + 1;
+                n += 2;
+            }
+        }
+        Problem {
+            model,
+            dof,
+            n_free: n as usize,
+            loaded_nodes,
+        }
+    }
+
+    /// Zeroes the fixed components of a full-length vector.
+    pub fn mask(&self, g: &mut [f64]) {
+        for (x, &d) in g.iter_mut().zip(&self.dof) {
+            if d == u32::MAX {
+                *x = 0.0;
+            }
+        }
+    }
+
+    fn gather(&self, full: &[f64], red: &mut [f64]) {
+        for (k, &d) in self.dof.iter().enumerate() {
+            if d != u32::MAX {
+                red[d as usize] = full[k];
+            }
+        }
+    }
+
+    fn scatter_add(&self, red: &[f64], alpha: f64, full: &mut [f64]) {
+        for (k, &d) in self.dof.iter().enumerate() {
+            if d != u32::MAX {
+                full[k] += alpha * red[d as usize];
+            }
+        }
+    }
+}
+
+/// Residual forces of a full gradient: `(max_i |g_i|, rms over loaded nodes)`.
+pub fn residual(g: &[f64], loaded_nodes: usize) -> (f64, f64) {
+    let mut max: f64 = 0.0;
+    let mut sum = 0.0;
+    for c in g.chunks_exact(2) {
+        let s = c[0] * c[0] + c[1] * c[1];
+        sum += s;
+        max = max.max(s);
+    }
+    (max.sqrt(), (sum / loaded_nodes.max(1) as f64).sqrt())
+}
+
+/// Energy terms as reported (SPEC.md §2 names).
+#[derive(Debug, Clone, Copy, Serialize, PartialEq, Default)]
+pub struct EnergyReport {
+    pub stretch: f64,
+    pub bend: f64,
+    pub elastic: f64,
+    pub dipole: f64,
+    pub total: f64,
+}
+
+impl From<Energies> for EnergyReport {
+    fn from(e: Energies) -> Self {
+        EnergyReport {
+            stretch: e.stretch,
+            bend: e.bend,
+            elastic: e.elastic(),
+            dipole: e.dipole(),
+            total: e.total(),
+        }
+    }
+}
+
+/// What one load step did.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct StepLog {
+    /// 1-based step number.
+    pub step: usize,
+    /// Load factor `t` (dipole forces are `t f`).
+    pub load: f64,
+    pub energy: EnergyReport,
+    pub max_force: f64,
+    pub rms_force: f64,
+    /// Relative energy change of the step's last iteration (objective).
+    pub rel_energy_change: f64,
+    pub iterations: usize,
+    pub factorizations: usize,
+    pub converged: bool,
+    pub wall_ms: f64,
+}
+
+/// Result of the Hessian check at the final state.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct HessianCheck {
+    /// Plain Cholesky of the reduced Hessian succeeded: a strict minimum.
+    pub positive_definite: bool,
+}
+
+/// Per-stage timings (ms), so a user sees where the time went.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq, Default)]
+pub struct Timings {
+    pub symbolic_ms: f64,
+    pub assembly_ms: f64,
+    pub factor_ms: f64,
+    pub solve_ms: f64,
+    pub energy_ms: f64,
+}
+
+/// The whole solve.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct SolveReport {
+    pub method: &'static str,
+    pub converged: bool,
+    /// Why the solve did not converge (absent when it did).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+    pub max_force: f64,
+    pub rms_force: f64,
+    pub iterations: usize,
+    pub factorizations: usize,
+    /// Inner linear iterations (PCG) summed over the solve, where used.
+    pub linear_iterations: usize,
+    pub wall_ms: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hessian: Option<HessianCheck>,
+    pub timings: Timings,
+    pub settings: ResolvedSolver,
+    pub steps: Vec<StepLog>,
+}
+
+/// Final state and report.
+pub struct Solution {
+    /// Full displacement vector (2N).
+    pub u: Vec<f64>,
+    pub report: SolveReport,
+    pub energies: Energies,
+}
+
+/// Shared per-step bookkeeping for the iterative solvers.
+pub(crate) struct Tracker<'o> {
+    pub obs: &'o mut dyn Observer,
+    pub progress: Progress,
+    pub stopped: bool,
+}
+
+impl Tracker<'_> {
+    /// Reports an iteration; returns true when the observer asks to stop.
+    pub fn tick(&mut self, iteration: usize, max_force: f64) -> bool {
+        self.progress.iteration = iteration;
+        self.progress.max_force = max_force;
+        if self.obs.progress(&self.progress) == Flow::Stop {
+            self.stopped = true;
+        }
+        self.stopped
+    }
+}
+
+/// Why a step ended.
+pub(crate) enum StepEnd {
+    Converged,
+    Failed(String),
+}
+
+/// Shorter dipoles than this fraction of their rest length count as
+/// collapsed: the network did not resist the load.
+pub const COLLAPSE_FRACTION: f64 = 1e-3;
+
+pub(crate) fn collapsed(model: &Model, u: &[f64]) -> Option<String> {
+    model
+        .dipole_lengths(u)
+        .iter()
+        .zip(&model.dipoles)
+        .position(|(l, d)| !(l.is_finite() && *l > COLLAPSE_FRACTION * d.len0))
+        .map(|k| {
+            format!("dipole {k} collapsed (its nodes met): the network cannot resist the load")
+        })
+}
+
+/// Runs `settings.method` on `problem` with `steps` load increments.
+pub fn solve(
+    problem: &Problem,
+    settings: &ResolvedSolver,
+    steps: usize,
+    obs: &mut dyn Observer,
+    solve_index: usize,
+    solves: usize,
+) -> Solution {
+    let start = Instant::now();
+    let mut tracker = Tracker {
+        obs,
+        progress: Progress {
+            solve: solve_index,
+            solves,
+            steps,
+            ..Progress::default()
+        },
+        stopped: false,
+    };
+    let mut u = vec![0.0; 2 * problem.model.nodes];
+    let mut logs = Vec::with_capacity(steps);
+    let mut timings = Timings::default();
+    let mut failure = None;
+    let mut totals = (0usize, 0usize, 0usize); // iterations, factorisations, linear its
+    let mut hessian = None;
+    let mut engine: Box<dyn StepSolver + '_> = match settings.method {
+        Method::Newton => Box::new(newton::Newton::new(problem, settings, &mut timings)),
+        Method::Cg => Box::new(cg::Cg::new(problem, settings)),
+        Method::Fire => Box::new(fire::Fire::new(problem, settings)),
+        Method::Linear => Box::new(linear::Linear::new(problem, &mut timings)),
+    };
+    if problem.n_free == 0 {
+        failure = Some("no free degrees of freedom: the dipoles touch no bonds".to_string());
+    }
+    let mut prev_t = 0.0;
+    for step in 1..=steps {
+        if failure.is_some() {
+            break;
+        }
+        let t = step as f64 / steps as f64;
+        tracker.progress.step = step;
+        let step_start = Instant::now();
+        let out = engine.step(&mut u, prev_t, t, &mut tracker, &mut timings);
+        prev_t = t;
+        let e = engine
+            .energies(&u, t)
+            .unwrap_or_else(|| problem.model.energies(&u, t));
+        let mut g = vec![0.0; u.len()];
+        problem.model.gradient(&u, t, &mut g);
+        let (max_force, rms_force) = residual(&g, problem.loaded_nodes);
+        totals.0 += out.iterations;
+        totals.1 += out.factorizations;
+        totals.2 += out.linear_iterations;
+        let converged = matches!(out.end, StepEnd::Converged);
+        logs.push(StepLog {
+            step,
+            load: t,
+            energy: e.into(),
+            max_force,
+            rms_force,
+            rel_energy_change: out.rel_energy_change,
+            iterations: out.iterations,
+            factorizations: out.factorizations,
+            converged,
+            wall_ms: ms(step_start),
+        });
+        if tracker.stopped {
+            failure = Some("stopped by request".to_string());
+        } else if let StepEnd::Failed(why) = out.end {
+            failure = Some(format!("load step {step}: {why}"));
+        } else if !(e.objective().is_finite() && max_force.is_finite()) {
+            failure = Some(format!("load step {step}: non-finite energy or force"));
+        }
+    }
+    if failure.is_none() {
+        let (check, f) = engine.check_minimum(&u, 1.0, &mut timings);
+        totals.1 += f;
+        if let Some(pd) = check {
+            hessian = Some(HessianCheck {
+                positive_definite: pd,
+            });
+        }
+    }
+    // A non-finite state is never reported: fall back to the last finite one.
+    if u.iter().any(|x| !x.is_finite()) {
+        u.iter_mut().for_each(|x| *x = 0.0);
+    }
+    let t_final = prev_t;
+    let energies = engine
+        .energies(&u, t_final)
+        .unwrap_or_else(|| problem.model.energies(&u, t_final));
+    let mut g = vec![0.0; u.len()];
+    problem.model.gradient(&u, t_final, &mut g);
+    let (max_force, rms_force) = residual(&g, problem.loaded_nodes);
+    let converged = failure.is_none() && logs.len() == steps && logs.iter().all(|s| s.converged);
+    let report = SolveReport {
+        method: settings.method.name(),
+        converged,
+        reason: failure,
+        max_force,
+        rms_force,
+        iterations: totals.0,
+        factorizations: totals.1,
+        linear_iterations: totals.2,
+        wall_ms: ms(start),
+        hessian,
+        timings,
+        settings: settings.clone(),
+        steps: logs,
+    };
+    Solution {
+        u,
+        report,
+        energies,
+    }
+}
+
+pub(crate) fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+/// What one load step reports back.
+pub(crate) struct StepOut {
+    pub end: StepEnd,
+    pub iterations: usize,
+    pub factorizations: usize,
+    pub linear_iterations: usize,
+    pub rel_energy_change: f64,
+}
+
+/// One solver's way of taking a load step from `t_prev` to `t`.
+pub(crate) trait StepSolver {
+    fn step(
+        &mut self,
+        u: &mut [f64],
+        t_prev: f64,
+        t: f64,
+        tracker: &mut Tracker,
+        timings: &mut Timings,
+    ) -> StepOut;
+
+    /// Checks that the reduced Hessian at `u` is positive definite
+    /// (None when the method has no factorisation to offer). Returns the
+    /// check and the factorisations it cost.
+    fn check_minimum(&mut self, u: &[f64], t: f64, timings: &mut Timings) -> (Option<bool>, usize);
+
+    /// Energies to report, when the method's model differs from the full
+    /// nonlinear one (the linear fast path).
+    fn energies(&self, _u: &[f64], _t: f64) -> Option<Energies> {
+        None
+    }
+}
+
+/// Relative change `|a - b| / max(|a|, |b|, tiny)`.
+pub(crate) fn rel_change(a: f64, b: f64) -> f64 {
+    (a - b).abs() / a.abs().max(b.abs()).max(1e-300)
+}
+
+/// Roundoff level of an objective evaluation: energies below this apart are
+/// indistinguishable, so a line search may not insist on decrease below it.
+pub(crate) fn energy_noise(e: &Energies) -> f64 {
+    64.0 * f64::EPSILON * (e.stretch.abs() + e.bend.abs() + e.dipole_rest.abs()) + 1e-300
+}
+
+pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}

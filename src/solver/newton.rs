@@ -1,0 +1,368 @@
+//! Newton's method with a sparse Cholesky factor that is reused.
+//!
+//! A numeric factorisation is the expensive part (~25 ms at L = 64), so the
+//! solver keeps one factor for as long as it is useful:
+//! - each load step starts from a tangent predictor `du = -K^-1 dg/dt dt`
+//!   solved with the factor in hand (the first Newton step from rest is
+//!   exactly this);
+//! - a Newton direction is the PCG solution of `H d = -g` preconditioned by
+//!   the (possibly stale) factor; a fresh factor makes PCG exact in one step;
+//! - the factor is renewed only when PCG needs too many iterations, breaks
+//!   down (H indefinite along the search), or the line search fails.
+//!
+//! Indefinite or singular Hessians (compressed bonds, floppy modes when
+//! kappa = 0 or p is below rigidity) get a modified Cholesky: pivots below a
+//! threshold are raised to it, which keeps every direction a descent
+//! direction; a diagonal shift is the next fallback, steepest descent the last.
+
+use std::time::Instant;
+
+use super::{
+    dot, energy_noise, ms, rel_change, residual, Problem, StepEnd, StepOut, StepSolver, Timings,
+    Tracker,
+};
+use crate::sparse::{Cholesky, FactorKind, Pattern};
+use crate::spec::ResolvedSolver;
+
+/// PCG iterations beyond which the factor is renewed.
+const MAX_PCG: usize = 25;
+/// Relative pivot threshold of the modified Cholesky.
+const REG_REL: f64 = 1e-12;
+/// Armijo constant.
+const C1: f64 = 1e-4;
+
+pub struct Newton<'a> {
+    p: &'a Problem<'a>,
+    tol: f64,
+    max_it: usize,
+    predictor: bool,
+    pattern: Pattern,
+    chol: Option<Cholesky>,
+    setup_error: Option<String>,
+    values: Vec<f64>,
+    /// The factor was computed at the current iterate (PCG exact).
+    fresh: bool,
+    refactor_next: bool,
+    // Scratch, sized once.
+    g: Vec<f64>,
+    gr: Vec<f64>,
+    d: Vec<f64>,
+    r: Vec<f64>,
+    z: Vec<f64>,
+    pv: Vec<f64>,
+    hp: Vec<f64>,
+    trial: Vec<f64>,
+}
+
+impl<'a> Newton<'a> {
+    pub fn new(p: &'a Problem<'a>, s: &ResolvedSolver, timings: &mut Timings) -> Self {
+        let t0 = Instant::now();
+        let pattern = Pattern::new(p.model, &p.dof, p.n_free);
+        let (chol, setup_error) = if p.n_free > 0 {
+            match Cholesky::new(&pattern) {
+                Ok(c) => (Some(c), None),
+                Err(e) => (None, Some(e)),
+            }
+        } else {
+            (None, None)
+        };
+        timings.symbolic_ms += ms(t0);
+        let n = p.n_free;
+        let full = 2 * p.model.nodes;
+        Newton {
+            p,
+            tol: s.force_tol.unwrap_or(1e-10),
+            max_it: s.max_iterations,
+            predictor: s.predictor,
+            values: vec![0.0; pattern.nnz()],
+            pattern,
+            chol,
+            setup_error,
+            fresh: false,
+            refactor_next: true,
+            g: vec![0.0; full],
+            gr: vec![0.0; n],
+            d: vec![0.0; n],
+            r: vec![0.0; n],
+            z: vec![0.0; n],
+            pv: vec![0.0; n],
+            hp: vec![0.0; n],
+            trial: vec![0.0; full],
+        }
+    }
+
+    /// Assembles H at (u, t) into `values`.
+    fn assemble(&mut self, u: &[f64], t: f64, timings: &mut Timings) {
+        let t0 = Instant::now();
+        self.pattern.assemble(self.p.model, u, t, &mut self.values);
+        timings.assembly_ms += ms(t0);
+    }
+
+    /// Factors the assembled `values` (modified Cholesky if needed, then
+    /// shifts). Returns the number of factorisations spent.
+    fn refactor(&mut self, timings: &mut Timings) -> usize {
+        let t0 = Instant::now();
+        let chol = self.chol.as_mut().expect("factor exists");
+        let scale = self.pattern.max_diag(&self.values).max(1e-300);
+        let mut count = 1;
+        let ok = chol
+            .factor(&self.pattern, &self.values, Some(REG_REL * scale))
+            .is_some();
+        if !ok {
+            // Should not happen (regularisation accepts any pivot), but a
+            // shift always yields a factor of a definite matrix.
+            let mut shift = 1e-6 * scale;
+            for _ in 0..12 {
+                let mut shifted = self.values.clone();
+                self.pattern.shift_diag(&mut shifted, shift);
+                count += 1;
+                if chol.factor(&self.pattern, &shifted, None).is_some() {
+                    break;
+                }
+                shift *= 10.0;
+            }
+        }
+        timings.factor_ms += ms(t0);
+        self.fresh = true;
+        self.refactor_next = false;
+        count
+    }
+
+    /// PCG for `H d = -g` (reduced), preconditioned by the factor.
+    /// Returns (iterations, success).
+    fn pcg(&mut self, eta: f64, timings: &mut Timings) -> (usize, bool) {
+        let t0 = Instant::now();
+        let chol = self.chol.as_mut().expect("factor exists");
+        let n = self.pattern.n;
+        for k in 0..n {
+            self.d[k] = 0.0;
+            self.r[k] = -self.gr[k];
+        }
+        let bnorm = dot(&self.r, &self.r).sqrt();
+        if bnorm == 0.0 {
+            timings.solve_ms += ms(t0);
+            return (0, true);
+        }
+        self.z.copy_from_slice(&self.r);
+        chol.solve(&mut self.z);
+        self.pv.copy_from_slice(&self.z);
+        let mut rz = dot(&self.r, &self.z);
+        let mut ok = false;
+        let mut it = 0;
+        while it < MAX_PCG {
+            it += 1;
+            self.pattern.matvec(&self.values, &self.pv, &mut self.hp);
+            let php = dot(&self.pv, &self.hp);
+            if !(php > 0.0) {
+                // Negative curvature along p: H is indefinite here.
+                break;
+            }
+            let alpha = rz / php;
+            for k in 0..n {
+                self.d[k] += alpha * self.pv[k];
+                self.r[k] -= alpha * self.hp[k];
+            }
+            if dot(&self.r, &self.r).sqrt() <= eta * bnorm {
+                ok = true;
+                break;
+            }
+            self.z.copy_from_slice(&self.r);
+            chol.solve(&mut self.z);
+            let rz_new = dot(&self.r, &self.z);
+            let beta = rz_new / rz;
+            rz = rz_new;
+            for k in 0..n {
+                self.pv[k] = self.z[k] + beta * self.pv[k];
+            }
+        }
+        timings.solve_ms += ms(t0);
+        (it, ok)
+    }
+
+    /// `d = -F^-1 g` with the current factor.
+    fn direct(&mut self, timings: &mut Timings) {
+        let t0 = Instant::now();
+        for k in 0..self.pattern.n {
+            self.d[k] = -self.gr[k];
+        }
+        self.chol.as_mut().expect("factor").solve(&mut self.d);
+        timings.solve_ms += ms(t0);
+    }
+
+    /// Backtracking Armijo line search along the reduced direction `d`.
+    /// Returns the accepted step length, or None.
+    fn line_search(
+        &mut self,
+        u: &mut [f64],
+        t: f64,
+        e0: &crate::energy::Energies,
+        gd: f64,
+        timings: &mut Timings,
+    ) -> Option<f64> {
+        let t0 = Instant::now();
+        let f0 = e0.objective();
+        let noise = energy_noise(e0);
+        let mut alpha = 1.0;
+        let mut out = None;
+        for _ in 0..40 {
+            self.trial.copy_from_slice(u);
+            self.p.scatter_add(&self.d, alpha, &mut self.trial);
+            let e = self.p.model.energies(&self.trial, t);
+            let f = e.objective();
+            if f.is_finite()
+                && super::collapsed(self.p.model, &self.trial).is_none()
+                && f <= f0 + C1 * alpha * gd + noise
+            {
+                u.copy_from_slice(&self.trial);
+                out = Some(alpha);
+                break;
+            }
+            alpha *= 0.5;
+        }
+        timings.energy_ms += ms(t0);
+        out
+    }
+}
+
+impl StepSolver for Newton<'_> {
+    fn step(
+        &mut self,
+        u: &mut [f64],
+        t_prev: f64,
+        t: f64,
+        tr: &mut Tracker,
+        timings: &mut Timings,
+    ) -> StepOut {
+        let mut out = StepOut {
+            end: StepEnd::Converged,
+            iterations: 0,
+            factorizations: 0,
+            linear_iterations: 0,
+            rel_energy_change: 0.0,
+        };
+        if let Some(e) = &self.setup_error {
+            out.end = StepEnd::Failed(e.clone());
+            return out;
+        }
+        let model = self.p.model;
+        // Tangent predictor: solve K du/dt = -dg/dt with the factor in hand.
+        if self.predictor && t_prev > 0.0 && self.chol.as_ref().is_some_and(|c| c.valid) {
+            model.gradient_dt(u, &mut self.g);
+            self.p.gather(&self.g, &mut self.gr);
+            let dt = t - t_prev;
+            self.gr.iter_mut().for_each(|x| *x *= dt);
+            self.direct(timings);
+            let before = model.energies(u, t).objective();
+            self.trial.copy_from_slice(u);
+            self.p.scatter_add(&self.d, 1.0, &mut self.trial);
+            let after = model.energies(&self.trial, t).objective();
+            if after.is_finite() && after < before && super::collapsed(model, &self.trial).is_none()
+            {
+                u.copy_from_slice(&self.trial);
+            }
+            self.fresh = false;
+        }
+        let mut prev_f = f64::NAN;
+        loop {
+            model.gradient(u, t, &mut self.g);
+            let (rmax, _) = residual(&self.g, self.p.loaded_nodes);
+            if tr.tick(out.iterations, rmax) {
+                out.end = StepEnd::Failed("stopped by request".into());
+                return out;
+            }
+            if !rmax.is_finite() {
+                out.end = StepEnd::Failed("non-finite residual force".into());
+                return out;
+            }
+            if rmax <= self.tol {
+                return out;
+            }
+            if out.iterations >= self.max_it {
+                out.end = StepEnd::Failed(format!(
+                    "iteration limit {} reached with residual {rmax:.3e}",
+                    self.max_it
+                ));
+                return out;
+            }
+            if let Some(why) = super::collapsed(model, u) {
+                out.end = StepEnd::Failed(why);
+                return out;
+            }
+            let e0 = model.energies(u, t);
+            self.p.gather(&self.g, &mut self.gr);
+            self.assemble(u, t, timings);
+            // Forcing term: loose far away, tight near the solution, so the
+            // outer iteration stays quadratic without oversolving.
+            let eta = (rmax.min(1e-2)).max(1e-14);
+            let mut attempt = 0;
+            loop {
+                if self.refactor_next || !self.chol.as_ref().is_some_and(|c| c.valid) {
+                    out.factorizations += self.refactor(timings);
+                }
+                let used_fresh = self.fresh;
+                let ok = if used_fresh {
+                    self.direct(timings);
+                    true
+                } else {
+                    let (its, ok) = self.pcg(eta, timings);
+                    out.linear_iterations += its;
+                    ok
+                };
+                let gd = dot(&self.gr, &self.d);
+                if ok && gd < 0.0 {
+                    if let Some(alpha) = self.line_search(u, t, &e0, gd, timings) {
+                        let f = model.energies(u, t).objective();
+                        out.rel_energy_change = rel_change(f, e0.objective());
+                        self.fresh = false;
+                        // A damped step means the model is poor here: renew.
+                        if alpha < 1.0 {
+                            self.refactor_next = true;
+                        }
+                        break;
+                    }
+                }
+                if !used_fresh {
+                    // Stale factor failed us: renew it and try again.
+                    self.refactor_next = true;
+                    continue;
+                }
+                attempt += 1;
+                if attempt >= 2 {
+                    // Even a fresh (modified) Newton direction makes no
+                    // progress: the energy is flat to roundoff here.
+                    out.end = StepEnd::Failed(format!(
+                        "line search stalled at residual {rmax:.3e} (energy flat to roundoff)"
+                    ));
+                    return out;
+                }
+                // Steepest descent as the last resort, scaled to a unit step.
+                let gn = dot(&self.gr, &self.gr).sqrt().max(1e-300);
+                for k in 0..self.pattern.n {
+                    self.d[k] = -self.gr[k] / gn * rmax.min(1.0);
+                }
+                let gd = dot(&self.gr, &self.d);
+                if self.line_search(u, t, &e0, gd, timings).is_some() {
+                    self.refactor_next = true;
+                    break;
+                }
+                out.end = StepEnd::Failed(format!("line search failed at residual {rmax:.3e}"));
+                return out;
+            }
+            let _ = prev_f;
+            prev_f = e0.objective();
+            out.iterations += 1;
+        }
+    }
+
+    fn check_minimum(&mut self, u: &[f64], t: f64, timings: &mut Timings) -> (Option<bool>, usize) {
+        if self.chol.is_none() {
+            return (None, 0);
+        }
+        self.assemble(u, t, timings);
+        let t0 = Instant::now();
+        let chol = self.chol.as_mut().expect("factor");
+        let pd = chol.factor(&self.pattern, &self.values, None) == Some(FactorKind::Exact);
+        timings.factor_ms += ms(t0);
+        (Some(pd), 1)
+    }
+}

@@ -1,0 +1,250 @@
+//! The Hessian's sparsity pattern, assembly into it, and its Cholesky factor.
+//!
+//! Symbolic once, numeric many: the pattern (lower triangle, CSC) and each
+//! element's scatter positions are built once per problem; every assembly
+//! only writes values. The symbolic factorisation (AMD ordering, supernodes)
+//! is likewise done once and reused by every numeric factorisation.
+
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt::factor::LltRegularization;
+use faer::sparse::linalg::cholesky::{
+    factorize_symbolic_cholesky, LltRef, SymbolicCholesky, SymmetricOrdering,
+};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+use faer::{Conj, MatMut, Par, Side};
+
+use crate::energy::Model;
+
+const NONE: u32 = u32::MAX;
+
+/// Lower-triangular CSC pattern over the free dofs, with scatter maps.
+pub struct Pattern {
+    /// Number of free dofs.
+    pub n: usize,
+    pub col_ptr: Vec<u32>,
+    pub row_idx: Vec<u32>,
+    /// For element `e`, `scatter[offset[e]..offset[e+1]]` holds the value
+    /// position of each local Hessian entry (row-major), or NONE.
+    scatter: Vec<u32>,
+    offset: Vec<usize>,
+    /// Position of each column's diagonal entry.
+    diag: Vec<u32>,
+}
+
+impl Pattern {
+    /// `dof[k]` is the free-dof index of full dof `k`, or `u32::MAX` if fixed.
+    pub fn new(model: &Model, dof: &[u32], n: usize) -> Pattern {
+        let mut cols: Vec<Vec<u32>> = vec![Vec::new(); n];
+        for c in 0..n {
+            cols[c].push(c as u32);
+        }
+        let mut local = Vec::with_capacity(6);
+        for el in model.element_nodes() {
+            local.clear();
+            for &node in el.as_slice() {
+                local.push(dof[2 * node]);
+                local.push(dof[2 * node + 1]);
+            }
+            for &r in &local {
+                for &c in &local {
+                    if r != NONE && c != NONE && r > c {
+                        cols[c as usize].push(r);
+                    }
+                }
+            }
+        }
+        let mut col_ptr = Vec::with_capacity(n + 1);
+        let mut row_idx = Vec::new();
+        col_ptr.push(0u32);
+        for col in &mut cols {
+            col.sort_unstable();
+            col.dedup();
+            row_idx.extend_from_slice(col);
+            col_ptr.push(row_idx.len() as u32);
+        }
+        let diag = (0..n).map(|c| col_ptr[c]).collect();
+        let mut scatter = Vec::new();
+        let mut offset = vec![0usize];
+        for el in model.element_nodes() {
+            local.clear();
+            for &node in el.as_slice() {
+                local.push(dof[2 * node]);
+                local.push(dof[2 * node + 1]);
+            }
+            for &r in &local {
+                for &c in &local {
+                    let pos = if r != NONE && c != NONE && r >= c {
+                        let (lo, hi) = (
+                            col_ptr[c as usize] as usize,
+                            col_ptr[c as usize + 1] as usize,
+                        );
+                        let k = row_idx[lo..hi].binary_search(&r).expect("entry in pattern");
+                        (lo + k) as u32
+                    } else {
+                        NONE
+                    };
+                    scatter.push(pos);
+                }
+            }
+            offset.push(scatter.len());
+        }
+        Pattern {
+            n,
+            col_ptr,
+            row_idx,
+            scatter,
+            offset,
+            diag,
+        }
+    }
+
+    pub fn nnz(&self) -> usize {
+        self.row_idx.len()
+    }
+
+    /// Assembles the Hessian of `model` at `(u, t)` into `values`.
+    pub fn assemble(&self, model: &Model, u: &[f64], t: f64, values: &mut [f64]) {
+        values.iter_mut().for_each(|v| *v = 0.0);
+        model.for_each_hessian(u, t, |e, h| {
+            let pos = &self.scatter[self.offset[e]..self.offset[e + 1]];
+            for (&p, &v) in pos.iter().zip(h) {
+                if p != NONE {
+                    values[p as usize] += v;
+                }
+            }
+        });
+    }
+
+    /// `y = H x` for the symmetric matrix whose lower triangle is `values`.
+    pub fn matvec(&self, values: &[f64], x: &[f64], y: &mut [f64]) {
+        y.iter_mut().for_each(|v| *v = 0.0);
+        for c in 0..self.n {
+            let (lo, hi) = (self.col_ptr[c] as usize, self.col_ptr[c + 1] as usize);
+            let xc = x[c];
+            let mut acc = 0.0;
+            for k in lo..hi {
+                let r = self.row_idx[k] as usize;
+                let v = values[k];
+                y[r] += v * xc;
+                if r != c {
+                    acc += v * x[r];
+                }
+            }
+            y[c] += acc;
+        }
+    }
+
+    /// Largest diagonal entry (the scale for regularisation).
+    pub fn max_diag(&self, values: &[f64]) -> f64 {
+        self.diag
+            .iter()
+            .map(|&p| values[p as usize].abs())
+            .fold(0.0, f64::max)
+    }
+
+    /// Adds `shift` to every diagonal entry.
+    pub fn shift_diag(&self, values: &mut [f64], shift: f64) {
+        for &p in &self.diag {
+            values[p as usize] += shift;
+        }
+    }
+}
+
+/// A reusable sparse Cholesky factor over one pattern.
+pub struct Cholesky {
+    symbolic: SymbolicCholesky<u32>,
+    l_values: Vec<f64>,
+    factor_buf: MemBuffer,
+    solve_buf: MemBuffer,
+    /// True when `l_values` holds a valid factor.
+    pub valid: bool,
+}
+
+/// How a numeric factorisation went.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FactorKind {
+    /// Plain Cholesky succeeded: the matrix is positive definite.
+    Exact,
+    /// Pivots at or below the threshold were replaced (a modified Cholesky):
+    /// the matrix is singular or indefinite; the factor is of a nearby
+    /// positive definite matrix.
+    Regularised,
+}
+
+impl Cholesky {
+    pub fn new(p: &Pattern) -> Result<Cholesky, String> {
+        let sym = SymbolicSparseColMatRef::new_checked(p.n, p.n, &p.col_ptr, None, &p.row_idx);
+        let symbolic = factorize_symbolic_cholesky(
+            sym,
+            Side::Lower,
+            SymmetricOrdering::Amd,
+            Default::default(),
+        )
+        .map_err(|e| format!("symbolic factorisation failed: {e:?}"))?;
+        let factor_buf = MemBuffer::new(
+            symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
+        );
+        let solve_buf = MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq));
+        let l_values = vec![0.0; symbolic.len_val()];
+        Ok(Cholesky {
+            symbolic,
+            l_values,
+            factor_buf,
+            solve_buf,
+            valid: false,
+        })
+    }
+
+    /// Nonzeros of the factor.
+    pub fn factor_nnz(&self) -> usize {
+        self.symbolic.len_val()
+    }
+
+    /// Numeric factorisation of `values` (lower triangle over `p`). With
+    /// `regularise = Some(eps)`, pivots `<= eps` are replaced by `eps`
+    /// instead of failing. Returns None when plain Cholesky fails.
+    pub fn factor(
+        &mut self,
+        p: &Pattern,
+        values: &[f64],
+        regularise: Option<f64>,
+    ) -> Option<FactorKind> {
+        let sym = SymbolicSparseColMatRef::new_checked(p.n, p.n, &p.col_ptr, None, &p.row_idx);
+        let mat = SparseColMatRef::new(sym, values);
+        let reg = match regularise {
+            Some(eps) => LltRegularization {
+                dynamic_regularization_delta: eps,
+                dynamic_regularization_epsilon: eps,
+            },
+            None => LltRegularization::default(),
+        };
+        let res = self.symbolic.factorize_numeric_llt::<f64>(
+            &mut self.l_values,
+            mat,
+            Side::Lower,
+            reg,
+            Par::Seq,
+            MemStack::new(&mut self.factor_buf),
+            Default::default(),
+        );
+        self.valid = res.is_ok();
+        match (res.is_ok(), regularise) {
+            (true, None) => Some(FactorKind::Exact),
+            (true, Some(_)) => Some(FactorKind::Regularised),
+            (false, _) => None,
+        }
+    }
+
+    /// Solves in place with the current factor.
+    pub fn solve(&mut self, rhs: &mut [f64]) {
+        debug_assert!(self.valid);
+        let n = rhs.len();
+        let llt = LltRef::<'_, u32, f64>::new(&self.symbolic, &self.l_values);
+        llt.solve_in_place_with_conj(
+            Conj::No,
+            MatMut::from_column_major_slice_mut(rhs, n, 1),
+            Par::Seq,
+            MemStack::new(&mut self.solve_buf),
+        );
+    }
+}
