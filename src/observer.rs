@@ -13,6 +13,9 @@ pub struct Progress {
     pub iteration: usize,
     /// Current max residual force `max_i |dE/dr_i|`.
     pub max_force: f64,
+    /// Current objective `E_s + E_b + E_d'` (where the solver has it; NaN
+    /// otherwise), so observers can watch the descent.
+    pub energy: f64,
 }
 
 /// The observer's answer.

@@ -150,6 +150,52 @@ impl Pattern {
     }
 }
 
+/// AMD ordering of the node graph, expanded to dofs (free dofs come in node
+/// pairs `2k, 2k+1`).
+fn node_amd(p: &Pattern) -> Result<(Vec<u32>, Vec<u32>), String> {
+    let nn = p.n / 2;
+    let mut cols: Vec<Vec<u32>> = vec![Vec::new(); nn];
+    for c in 0..p.n {
+        for k in p.col_ptr[c] as usize..p.col_ptr[c + 1] as usize {
+            let (rn, cn) = (p.row_idx[k] / 2, c as u32 / 2);
+            if rn >= cn {
+                cols[cn as usize].push(rn);
+            }
+        }
+    }
+    let mut col_ptr = vec![0u32];
+    let mut row_idx = Vec::new();
+    for col in &mut cols {
+        col.sort_unstable();
+        col.dedup();
+        row_idx.extend_from_slice(col);
+        col_ptr.push(row_idx.len() as u32);
+    }
+    let graph = SymbolicSparseColMatRef::new_checked(nn, nn, &col_ptr, None, &row_idx);
+    let mut perm = vec![0u32; nn];
+    let mut perm_inv = vec![0u32; nn];
+    let mut buf = MemBuffer::new(faer::sparse::linalg::amd::order_scratch::<u32>(nn, row_idx.len()));
+    faer::sparse::linalg::amd::order(
+        &mut perm,
+        &mut perm_inv,
+        graph,
+        Default::default(),
+        MemStack::new(&mut buf),
+    )
+    .map_err(|e| format!("AMD ordering failed: {e:?}"))?;
+    let mut fwd = vec![0u32; p.n];
+    let mut inv = vec![0u32; p.n];
+    for (k, &node) in perm.iter().enumerate() {
+        for x in 0..2 {
+            fwd[2 * k + x] = 2 * node + x as u32;
+        }
+    }
+    for (k, &f) in fwd.iter().enumerate() {
+        inv[f as usize] = k as u32;
+    }
+    Ok((fwd, inv))
+}
+
 /// A reusable sparse Cholesky factor over one pattern.
 pub struct Cholesky {
     symbolic: SymbolicCholesky<u32>,
@@ -174,10 +220,15 @@ pub enum FactorKind {
 impl Cholesky {
     pub fn new(p: &Pattern) -> Result<Cholesky, String> {
         let sym = SymbolicSparseColMatRef::new_checked(p.n, p.n, &p.col_ptr, None, &p.row_idx);
+        // Order nodes, not dofs: AMD on the node graph keeps each node's two
+        // dofs adjacent, which gives denser supernodes and less fill than AMD
+        // on the dof graph.
+        let (fwd, inv) = node_amd(p)?;
+        let perm = faer::perm::PermRef::new_checked(&fwd, &inv, p.n);
         let symbolic = factorize_symbolic_cholesky(
             sym,
             Side::Lower,
-            SymmetricOrdering::Amd,
+            SymmetricOrdering::Custom(perm),
             Default::default(),
         )
         .map_err(|e| format!("symbolic factorisation failed: {e:?}"))?;

@@ -26,6 +26,9 @@ pub struct Problem<'a> {
     /// Nodes that take part in the model (free or pinned); the residual is
     /// reported over these.
     pub loaded_nodes: usize,
+    /// Keep the state of every load step in [`Solution::step_states`]
+    /// (for per-step observables). (default: false)
+    pub record_steps: bool,
 }
 
 impl<'a> Problem<'a> {
@@ -46,6 +49,7 @@ impl<'a> Problem<'a> {
             dof,
             n_free: n as usize,
             loaded_nodes,
+            record_steps: false,
         }
     }
 
@@ -134,6 +138,16 @@ pub struct HessianCheck {
     pub positive_definite: bool,
 }
 
+/// Size of the factorised system.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct LinearSystem {
+    pub dofs: usize,
+    /// Nonzeros of the Hessian's lower triangle.
+    pub hessian_nnz: usize,
+    /// Nonzeros of the Cholesky factor (fill-reducing ordering applied).
+    pub factor_nnz: usize,
+}
+
 /// Per-stage timings (ms), so a user sees where the time went.
 #[derive(Debug, Clone, Copy, Serialize, PartialEq, Default)]
 pub struct Timings {
@@ -161,6 +175,8 @@ pub struct SolveReport {
     pub wall_ms: f64,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub hessian: Option<HessianCheck>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub system: Option<LinearSystem>,
     pub timings: Timings,
     pub settings: ResolvedSolver,
     pub steps: Vec<StepLog>,
@@ -172,6 +188,9 @@ pub struct Solution {
     pub u: Vec<f64>,
     pub report: SolveReport,
     pub energies: Energies,
+    /// Displacement at the end of each load step, when
+    /// [`Problem::record_steps`] asked for it (empty otherwise).
+    pub step_states: Vec<Vec<f64>>,
 }
 
 /// Shared per-step bookkeeping for the iterative solvers.
@@ -184,8 +203,14 @@ pub(crate) struct Tracker<'o> {
 impl Tracker<'_> {
     /// Reports an iteration; returns true when the observer asks to stop.
     pub fn tick(&mut self, iteration: usize, max_force: f64) -> bool {
+        self.tick_e(iteration, max_force, f64::NAN)
+    }
+
+    /// As [`Tracker::tick`], with the current objective.
+    pub fn tick_e(&mut self, iteration: usize, max_force: f64, energy: f64) -> bool {
         self.progress.iteration = iteration;
         self.progress.max_force = max_force;
+        self.progress.energy = energy;
         if self.obs.progress(&self.progress) == Flow::Stop {
             self.stopped = true;
         }
@@ -250,6 +275,7 @@ pub fn solve(
         failure = Some("no free degrees of freedom: the dipoles touch no bonds".to_string());
     }
     let mut prev_t = 0.0;
+    let mut step_states = Vec::new();
     for step in 1..=steps {
         if failure.is_some() {
             break;
@@ -259,6 +285,9 @@ pub fn solve(
         let step_start = Instant::now();
         let out = engine.step(&mut u, prev_t, t, &mut tracker, &mut timings);
         prev_t = t;
+        if problem.record_steps {
+            step_states.push(u.clone());
+        }
         let e = engine
             .energies(&u, t)
             .unwrap_or_else(|| problem.model.energies(&u, t));
@@ -321,6 +350,7 @@ pub fn solve(
         linear_iterations: totals.2,
         wall_ms: ms(start),
         hessian,
+        system: engine.system(),
         timings,
         settings: settings.clone(),
         steps: logs,
@@ -329,6 +359,7 @@ pub fn solve(
         u,
         report,
         energies,
+        step_states,
     }
 }
 
@@ -360,6 +391,11 @@ pub(crate) trait StepSolver {
     /// (None when the method has no factorisation to offer). Returns the
     /// check and the factorisations it cost.
     fn check_minimum(&mut self, u: &[f64], t: f64, timings: &mut Timings) -> (Option<bool>, usize);
+
+    /// Size of the linear system, for methods that factorise.
+    fn system(&self) -> Option<LinearSystem> {
+        None
+    }
 
     /// Energies to report, when the method's model differs from the full
     /// nonlinear one (the linear fast path).

@@ -262,11 +262,11 @@ impl StepSolver for Newton<'_> {
             }
             self.fresh = false;
         }
-        let mut prev_f = f64::NAN;
         loop {
             model.gradient(u, t, &mut self.g);
             let (rmax, _) = residual(&self.g, self.p.loaded_nodes);
-            if tr.tick(out.iterations, rmax) {
+            let e0 = model.energies(u, t);
+            if tr.tick_e(out.iterations, rmax, e0.objective()) {
                 out.end = StepEnd::Failed("stopped by request".into());
                 return out;
             }
@@ -288,7 +288,6 @@ impl StepSolver for Newton<'_> {
                 out.end = StepEnd::Failed(why);
                 return out;
             }
-            let e0 = model.energies(u, t);
             self.p.gather(&self.g, &mut self.gr);
             self.assemble(u, t, timings);
             // Forcing term: loose far away, tight near the solution, so the
@@ -348,10 +347,16 @@ impl StepSolver for Newton<'_> {
                 out.end = StepEnd::Failed(format!("line search failed at residual {rmax:.3e}"));
                 return out;
             }
-            let _ = prev_f;
-            prev_f = e0.objective();
             out.iterations += 1;
         }
+    }
+
+    fn system(&self) -> Option<super::LinearSystem> {
+        self.chol.as_ref().map(|c| super::LinearSystem {
+            dofs: self.pattern.n,
+            hessian_nnz: self.pattern.nnz(),
+            factor_nnz: c.factor_nnz(),
+        })
     }
 
     fn check_minimum(&mut self, u: &[f64], t: f64, timings: &mut Timings) -> (Option<bool>, usize) {

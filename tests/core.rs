@@ -1,0 +1,388 @@
+//! Physics-core checks through the public scene API: invariance, symmetry,
+//! the linear limit, solver agreement, and the hard cases.
+
+use fibernet::observer::{Flow, NoObserver, Progress};
+use fibernet::scene::{self, Outcome};
+use fibernet::spec::{self, SceneSpec};
+use serde_json::json;
+
+fn spec_of(v: serde_json::Value) -> SceneSpec {
+    spec::from_value(v).expect("valid spec")
+}
+
+fn run(v: serde_json::Value) -> Outcome {
+    scene::run(&spec_of(v), &mut NoObserver)
+}
+
+fn node(l: usize, i: usize, j: usize) -> usize {
+    j * l + i
+}
+
+#[track_caller]
+fn assert_rel(a: f64, b: f64, tol: f64, what: &str) {
+    let rel = (a - b).abs() / a.abs().max(b.abs()).max(1e-300);
+    assert!(rel <= tol, "{what}: {a} vs {b} (relative {rel:.3e} > {tol:.1e})");
+}
+
+#[test]
+fn default_scene_converges_to_a_minimum() {
+    let out = run(json!({
+        "network": {"size": 32},
+        "dipoles": [{"nodes": [node(32, 14, 16), node(32, 18, 16)]}]
+    }));
+    let s = &out.result.solver;
+    assert!(s.converged, "{:?}", s.reason);
+    assert!(s.max_force <= 1e-10);
+    assert_eq!(s.steps.len(), 10);
+    assert_eq!(s.hessian.as_ref().map(|h| h.positive_definite), Some(true));
+    // A contractile dipole shortens and stores positive elastic energy.
+    let d = &out.result.dipoles[0];
+    assert!(d.length < d.rest_length);
+    let e = &out.result.energy;
+    assert!(e.elastic > 0.0 && e.stretch > 0.0 && e.bend >= 0.0);
+    assert_rel(e.dipole, 0.4 * d.length, 1e-12, "E_d = f |l|");
+    assert_rel(e.total, e.elastic + e.dipole, 1e-14, "E_total");
+    // Energies grow along the loading path.
+    for w in s.steps.windows(2) {
+        assert!(w[1].energy.elastic > w[0].energy.elastic);
+    }
+}
+
+#[test]
+fn translating_the_dipole_by_a_lattice_vector_changes_no_energy() {
+    let l = 24;
+    let base = |i: usize, j: usize| {
+        run(json!({
+            "network": {"size": l, "kappa_tilde": 1e-2},
+            "dipoles": [{"nodes": [node(l, i, j), node(l, i + 4, j)], "force": 0.3}],
+            "loading": {"steps": 3}
+        }))
+    };
+    let a = base(3, 5);
+    // Odd and even row shifts, across the periodic boundary too.
+    for (i, j) in [(10, 6), (7, 11), (18, 22), (0, 0)] {
+        let b = base(i, j);
+        for (x, y, name) in [
+            (a.result.energy.stretch, b.result.energy.stretch, "stretch"),
+            (a.result.energy.bend, b.result.energy.bend, "bend"),
+            (a.result.energy.dipole, b.result.energy.dipole, "dipole"),
+            (a.result.energy.total, b.result.energy.total, "total"),
+        ] {
+            assert_rel(x, y, 1e-12, name);
+        }
+    }
+}
+
+#[test]
+fn strain_field_is_mirror_symmetric_about_the_dipole_axes() {
+    let l = 24;
+    let (ci, cj) = (12, 12);
+    let out = run(json!({
+        "network": {"size": l, "kappa_tilde": 1e-4},
+        "dipoles": [{"nodes": [node(l, ci - 2, cj), node(l, ci + 2, cj)]}]
+    }));
+    let lat = fibernet::lattice::Lattice::new(l);
+    let c = lat.position(node(l, ci, cj));
+    let mut eps = std::collections::HashMap::new();
+    for (b, e) in out.strains.bonds.iter().zip(&out.strains.eps) {
+        eps.insert((b[0].min(b[1]), b[0].max(b[1])), *e);
+    }
+    let mirror = |n: usize, axis: usize| {
+        let p = lat.position(n);
+        let q = if axis == 0 {
+            [p[0], 2.0 * c[1] - p[1]]
+        } else {
+            [2.0 * c[0] - p[0], p[1]]
+        };
+        let m = lat.nearest_node(q);
+        let d = lat.wrap([lat.position(m)[0] - q[0], lat.position(m)[1] - q[1]]);
+        assert!(d[0].abs() < 1e-9 && d[1].abs() < 1e-9, "mirror is a lattice map");
+        m
+    };
+    for axis in 0..2 {
+        let mut worst: f64 = 0.0;
+        for (&(a, b), &e) in &eps {
+            let (ma, mb) = (mirror(a, axis), mirror(b, axis));
+            let me = eps[&(ma.min(mb), ma.max(mb))];
+            worst = worst.max((e - me).abs());
+        }
+        assert!(worst < 1e-9, "axis {axis}: strain asymmetry {worst:.3e}");
+    }
+}
+
+#[test]
+fn linear_limit_matches_one_linear_solve() {
+    let l = 24;
+    let scene = |f: f64, method: &str| {
+        run(json!({
+            "network": {"size": l, "p": 0.85, "seed": 4, "kappa_tilde": 1e-3},
+            "dipoles": [{"nodes": [node(l, 10, 12), node(l, 14, 12)], "force": f}],
+            "loading": {"steps": 1},
+            "solver": {"method": method}
+        }))
+    };
+    let lin = scene(1.0, "linear");
+    assert!(lin.result.solver.converged, "{:?}", lin.result.solver.reason);
+    // 1/2 F.K+F at unit force.
+    let half_fkf = lin.result.energy.elastic;
+    assert!(half_fkf > 0.0);
+    let mut ratios = vec![];
+    for f in [1e-4, 1e-3, 1e-2] {
+        let nl = scene(f, "newton");
+        assert!(nl.result.solver.converged);
+        ratios.push(nl.result.energy.elastic / (f * f));
+    }
+    for r in &ratios {
+        assert_rel(*r, ratios[0], 1e-3, "E_el / f^2 constant");
+        assert_rel(*r, half_fkf, 1e-3, "E_el / f^2 = F.K+F / 2");
+    }
+    // And the smallest force is linear to far better than 1e-3.
+    assert_rel(ratios[0], half_fkf, 1e-5, "f = 1e-4");
+}
+
+#[test]
+fn newton_and_cg_agree_at_tight_tolerance() {
+    for p in [1.0, 0.8] {
+        let scene = |method: &str, tol: f64| {
+            run(json!({
+                "network": {"size": 16, "p": p, "seed": 2, "kappa_tilde": 1e-2},
+                "dipoles": [{"nodes": [node(16, 6, 8), node(16, 10, 8)]}],
+                "loading": {"steps": 2},
+                "solver": {"method": method, "force_tol": tol}
+            }))
+        };
+        let n = scene("newton", 1e-11);
+        let c = scene("cg", 1e-9);
+        let f = scene("fire", 1e-9);
+        for o in [&n, &c, &f] {
+            assert!(o.result.solver.converged, "{:?}", o.result.solver.reason);
+        }
+        assert_rel(n.result.energy.elastic, c.result.energy.elastic, 1e-8, "newton vs cg");
+        assert_rel(n.result.energy.elastic, f.result.energy.elastic, 1e-8, "newton vs fire");
+    }
+}
+
+#[test]
+fn paper_cg_rule_stops_early_with_visible_error() {
+    let scene = |solver: serde_json::Value| {
+        run(json!({
+            "network": {"size": 24, "kappa_tilde": 1e-6},
+            "dipoles": [{"nodes": [node(24, 10, 12), node(24, 14, 12)]}],
+            "solver": solver
+        }))
+    };
+    let paper = scene(json!({"method": "cg"}));
+    let exact = scene(json!({"method": "newton"}));
+    let s = &paper.result.solver;
+    assert!(s.converged);
+    assert_eq!(s.settings.energy_tol, Some(2e-6));
+    // The energy rule leaves a residual far above Newton's.
+    assert!(s.max_force > 1e3 * exact.result.solver.max_force);
+    let err = (paper.result.energy.elastic - exact.result.energy.elastic).abs()
+        / exact.result.energy.elastic;
+    assert!(err > 1e-9 && err < 0.5, "paper-rule error {err:.3e}");
+}
+
+/// Watches a Newton solve: energy must not rise within a load step.
+struct Monotone {
+    last: (usize, usize, f64),
+    worst_rise: f64,
+}
+
+impl fibernet::observer::Observer for Monotone {
+    fn progress(&mut self, p: &Progress) -> Flow {
+        if p.energy.is_finite() {
+            let key = (p.solve, p.step);
+            if (self.last.0, self.last.1) == key && self.last.2.is_finite() {
+                let rise = (p.energy - self.last.2) / self.last.2.abs().max(1e-300);
+                self.worst_rise = self.worst_rise.max(rise);
+            }
+            self.last = (key.0, key.1, p.energy);
+        }
+        Flow::Continue
+    }
+}
+
+/// Runs a hard case; asserts it ends cleanly (converged to tolerance, or a
+/// reason), with finite output and monotone Newton descent.
+fn hard(v: serde_json::Value) -> Outcome {
+    let spec = spec_of(v);
+    let mut obs = Monotone {
+        last: (usize::MAX, 0, f64::NAN),
+        worst_rise: 0.0,
+    };
+    let out = scene::run(&spec, &mut obs);
+    let r = &out.result;
+    let text = scene::to_json(r);
+    assert!(!text.contains("NaN") && !text.contains("null,\n") || r.solver.reason.is_some());
+    for x in [r.energy.stretch, r.energy.bend, r.energy.dipole, r.energy.total, r.solver.max_force] {
+        assert!(x.is_finite(), "non-finite output in {text}");
+    }
+    assert!(out.displacement.iter().all(|x| x.is_finite()));
+    if spec.solver.method == fibernet::spec::Method::Newton {
+        assert!(obs.worst_rise <= 1e-12, "energy rose by {:.3e}", obs.worst_rise);
+    }
+    if r.solver.converged {
+        assert!(r.solver.max_force <= spec.solver.resolved().force_tol.unwrap_or(1.0));
+        assert!(r.solver.reason.is_none());
+    } else {
+        assert!(!r.solver.reason.as_deref().unwrap_or("").is_empty());
+    }
+    out
+}
+
+#[test]
+fn hard_cases_diluted_bending_dominated_and_floppy() {
+    let l = 32;
+    let mut converged = 0;
+    for p in [0.67, 0.6, 0.48, 0.44, 0.35] {
+        for kt in [1e-6, 1e-2, 0.0] {
+            let out = hard(json!({
+                "network": {"size": l, "p": p, "seed": 1, "kappa_tilde": kt},
+                "dipoles": [{"nodes": [node(l, 14, 16), node(l, 18, 16)]}]
+            }));
+            converged += out.result.solver.converged as usize;
+        }
+    }
+    // The protected rigid strip always resists: most of these converge.
+    assert!(converged >= 10, "only {converged} of 15 converged");
+}
+
+#[test]
+fn unprotected_floppy_network_reports_collapse_or_failure() {
+    let l = 32;
+    let mut failures = 0;
+    for seed in 1..=4 {
+        let out = hard(json!({
+            "network": {"size": l, "p": 0.45, "seed": seed, "kappa_tilde": 0.0, "protect_radius": 0.0},
+            "dipoles": [{"nodes": [node(l, 14, 16), node(l, 18, 16)]}]
+        }));
+        failures += !out.result.solver.converged as usize;
+    }
+    // Far below rigidity with no bending, a bare dipole cannot be resisted.
+    assert!(failures >= 1);
+}
+
+#[test]
+fn hard_cases_geometry() {
+    let l = 16;
+    // Across the periodic boundary, in x and in y.
+    let a = hard(json!({
+        "network": {"size": l},
+        "dipoles": [{"nodes": [node(l, 14, 3), node(l, 2, 3)]}]
+    }));
+    let b = hard(json!({
+        "network": {"size": l},
+        "dipoles": [{"nodes": [node(l, 4, 3), node(l, 8, 3)]}]
+    }));
+    assert!(a.result.solver.converged && b.result.solver.converged);
+    assert_rel(a.result.energy.elastic, b.result.energy.elastic, 1e-12, "wrapped dipole");
+    // Two dipoles sharing a node.
+    let c = hard(json!({
+        "network": {"size": l, "p": 0.9, "seed": 3},
+        "dipoles": [{"nodes": [node(l, 4, 8), node(l, 8, 8)]}, {"nodes": [node(l, 8, 8), node(l, 12, 8)]}]
+    }));
+    assert!(c.result.solver.converged, "{:?}", c.result.solver.reason);
+    // L = 4 with an adjacent-node dipole.
+    let d = hard(json!({"network": {"size": 4}, "dipoles": [{"nodes": [5, 6]}]}));
+    assert!(d.result.solver.converged, "{:?}", d.result.solver.reason);
+}
+
+#[test]
+fn hard_cases_dipole_nodes_of_coordination_two() {
+    let l = 16;
+    let lat = fibernet::lattice::Lattice::new(l);
+    let (m, n) = (node(l, 4, 8), node(l, 8, 8));
+    // Keep only the two row bonds at each dipole node (a straight fibre).
+    let mut removed = vec![];
+    for v in [m, n] {
+        for d in [1, 2, 4, 5] {
+            let w = lat.neighbour(v, d);
+            removed.push([v.min(w), v.max(w)]);
+        }
+    }
+    for kt in [1e-2, 1e-6] {
+        let out = hard(json!({
+            "network": {"size": l, "kappa_tilde": kt, "removed_bonds": removed},
+            "dipoles": [{"nodes": [m, n]}]
+        }));
+        assert!(out.result.solver.converged, "{:?}", out.result.solver.reason);
+    }
+}
+
+#[test]
+fn hard_cases_force_extremes() {
+    let l = 24;
+    let scene = |f: f64| {
+        hard(json!({
+            "network": {"size": l, "p": 0.8, "seed": 5},
+            "dipoles": [{"nodes": [node(l, 10, 12), node(l, 14, 12)], "force": f}]
+        }))
+    };
+    let strong = scene(2.0);
+    let r = &strong.result;
+    assert!(r.solver.converged || r.solver.reason.is_some());
+    let tiny = scene(1e-8);
+    assert!(tiny.result.solver.converged, "{:?}", tiny.result.solver.reason);
+    // Far in the linear regime: E_el scales as f^2.
+    let small = scene(1e-6);
+    assert_rel(
+        small.result.energy.elastic / 1e-12,
+        tiny.result.energy.elastic / 1e-16,
+        1e-4,
+        "f^2 scaling",
+    );
+}
+
+#[test]
+fn dipole_across_components_is_reported_not_solved() {
+    let l = 8;
+    let lat = fibernet::lattice::Lattice::new(l);
+    // Isolate node 0 completely; a dipole from it cannot be resisted.
+    let removed: Vec<[usize; 2]> = (0..6)
+        .map(|d| {
+            let w = lat.neighbour(0, d);
+            [0usize.min(w), 0usize.max(w)]
+        })
+        .collect();
+    let out = hard(json!({
+        "network": {"size": l, "removed_bonds": removed},
+        "dipoles": [{"nodes": [0, 2]}]
+    }));
+    assert!(!out.result.solver.converged);
+    assert!(out.result.solver.reason.as_deref().unwrap().contains("component"));
+}
+
+#[test]
+fn same_spec_same_numbers() {
+    let v = json!({
+        "network": {"size": 16, "p": 0.7, "seed": 9, "kappa_tilde": 1e-4},
+        "dipoles": [{"nodes": [node(16, 4, 8), node(16, 8, 8)]}]
+    });
+    let a = run(v.clone());
+    let b = run(v);
+    assert_eq!(a.displacement, b.displacement);
+    assert_eq!(a.result.energy, b.result.energy);
+    assert_eq!(a.result.fibernet.spec_hash, b.result.fibernet.spec_hash);
+}
+
+#[test]
+fn bad_specs_name_their_field() {
+    for (v, field) in [
+        (json!({"network": {"size": 7}, "dipoles": [{"nodes": [1, 2]}]}), "network.size"),
+        (json!({"network": {"size": 8, "p": 1.5}, "dipoles": [{"nodes": [1, 2]}]}), "network.p"),
+        (json!({"network": {"size": 8}, "dipoles": [{"nodes": [1, 99]}]}), "dipoles[0].nodes"),
+        (json!({"network": {"size": 8}, "dipoles": [{"nodes": [1, 1]}]}), "dipoles[0].nodes"),
+        (json!({"network": {"size": 8, "colour": 1}, "dipoles": []}), "network.colour"),
+        (json!({"network": {"size": 8}, "dipoles": []}), "dipoles"),
+        (json!({"network": {"size": 8}, "dipoles": [{"nodes": [1, 2]}], "loading": {"steps": 0}}), "loading.steps"),
+        (json!({"network": {"size": 8}, "dipoles": [{"nodes": [1, 2], "force": -1}]}), "dipoles[0].force"),
+        (json!({"network": {"size": 8}, "dipoles": [{"nodes": [1, 2]}], "solver": {"method": "magic"}}), "solver.method"),
+        (json!({"network": {"size": 8, "removed_bonds": [[0, 9]]}, "dipoles": [{"nodes": [1, 2]}]}), "network.removed_bonds[0]"),
+    ] {
+        let err = spec::from_value(v.clone()).expect_err("invalid");
+        assert_eq!(err.field, field, "{v}: {err}");
+    }
+    let err = spec::parse("{not json").expect_err("malformed");
+    assert!(err.malformed);
+}
