@@ -19,6 +19,8 @@ pub enum Command {
         /// Scene spec: a JSON file, or `-` for stdin.
         spec: String,
     },
+    /// Run the HTTP job service.
+    Serve(crate::service::ServeArgs),
 }
 
 /// Reads a spec argument: a path, or `-` for stdin.

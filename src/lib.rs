@@ -14,5 +14,6 @@ pub const VERSION: &str = env!("CARGO_PKG_VERSION");
 pub mod cli;
 pub mod observer;
 pub mod scene;
+pub mod service;
 pub mod solver;
 pub mod sparse;

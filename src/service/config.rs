@@ -1,0 +1,109 @@
+//! Typed service configuration: the `fibernet serve` flags, each with an
+//! environment variable, doubling as the in-process config for tests.
+
+use std::time::Duration;
+
+/// How logs are written.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum LogFormat {
+    /// Human-readable lines (default).
+    #[default]
+    Human,
+    /// One JSON object per line, for log collectors.
+    Json,
+}
+
+/// `fibernet serve` options.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ServeArgs {
+    /// Address to listen on.
+    #[arg(long, env = "FIBERNET_ADDR", default_value = "127.0.0.1:8080")]
+    pub addr: String,
+    /// Database, as a sqlx URL; a SQLite file is created if missing.
+    #[arg(
+        long,
+        env = "FIBERNET_DATABASE_URL",
+        default_value = "sqlite://fibernet.db"
+    )]
+    pub database: String,
+    /// Solver workers (jobs run at once). Default: number of CPU cores.
+    #[arg(long, env = "FIBERNET_WORKERS")]
+    pub workers: Option<usize>,
+    /// Wall-time limit per job, seconds; a job over it fails with "time limit exceeded".
+    #[arg(long, env = "FIBERNET_JOB_TIME_LIMIT", default_value_t = 3600.0)]
+    pub job_time_limit: f64,
+    /// On SIGINT/SIGTERM, seconds running jobs may take to finish before they
+    /// are stopped and returned to the queue.
+    #[arg(long, env = "FIBERNET_SHUTDOWN_GRACE", default_value_t = 5.0)]
+    pub shutdown_grace: f64,
+    /// Per-request timeout, seconds.
+    #[arg(long, env = "FIBERNET_REQUEST_TIMEOUT", default_value_t = 30.0)]
+    pub request_timeout: f64,
+    /// Largest accepted request body, bytes.
+    #[arg(long, env = "FIBERNET_BODY_LIMIT", default_value_t = 4 * 1024 * 1024)]
+    pub body_limit: usize,
+    /// Log format.
+    #[arg(long, env = "FIBERNET_LOG_FORMAT", value_enum, default_value_t = LogFormat::Human)]
+    pub log_format: LogFormat,
+}
+
+/// Resolved configuration.
+#[derive(Debug, Clone)]
+pub struct Config {
+    pub addr: String,
+    pub database_url: String,
+    pub workers: usize,
+    pub job_time_limit: Duration,
+    pub shutdown_grace: Duration,
+    pub request_timeout: Duration,
+    pub body_limit: usize,
+    /// Fallback poll of the queue, in case a wake-up is missed (e.g. rows
+    /// inserted by another process).
+    pub poll_interval: Duration,
+    /// Least time between two progress writes of one job.
+    pub progress_interval: Duration,
+}
+
+impl Config {
+    /// Defaults for everything but where to listen and which database.
+    pub fn new(addr: impl Into<String>, database_url: impl Into<String>) -> Self {
+        Config {
+            addr: addr.into(),
+            database_url: database_url.into(),
+            workers: default_workers(),
+            job_time_limit: Duration::from_secs(3600),
+            shutdown_grace: Duration::from_secs(5),
+            request_timeout: Duration::from_secs(30),
+            body_limit: 4 * 1024 * 1024,
+            poll_interval: Duration::from_secs(2),
+            progress_interval: Duration::from_millis(250),
+        }
+    }
+}
+
+fn default_workers() -> usize {
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+}
+
+fn secs(v: f64, name: &str) -> anyhow::Result<Duration> {
+    Duration::try_from_secs_f64(v).map_err(|e| anyhow::anyhow!("--{name}: {e}"))
+}
+
+impl TryFrom<&ServeArgs> for Config {
+    type Error = anyhow::Error;
+
+    fn try_from(a: &ServeArgs) -> anyhow::Result<Config> {
+        let mut c = Config::new(a.addr.clone(), a.database.clone());
+        if let Some(w) = a.workers {
+            anyhow::ensure!(w >= 1, "--workers must be at least 1");
+            c.workers = w;
+        }
+        c.job_time_limit = secs(a.job_time_limit, "job-time-limit")?;
+        c.shutdown_grace = secs(a.shutdown_grace, "shutdown-grace")?;
+        c.request_timeout = secs(a.request_timeout, "request-timeout")?;
+        c.body_limit = a.body_limit;
+        Ok(c)
+    }
+}

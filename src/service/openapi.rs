@@ -1,0 +1,49 @@
+//! The OpenAPI 3.1 document, generated from the handlers and types. The
+//! committed `openapi/openapi.json` must equal it (test `openapi_drift`).
+
+use utoipa::OpenApi;
+
+use super::db::Interaction;
+use super::error::{ErrorBody, ErrorDetail};
+use super::routes::interactions::InteractionList;
+use super::routes::jobs::{Job, JobLinks, JobList, JobProgress, JobStatus, SceneSpecDoc};
+use super::routes::meta::Health;
+
+#[derive(OpenApi)]
+#[openapi(
+    info(
+        title = "fibernet",
+        description = "Force transmission in elastic fiber networks: submit scene specs as jobs, poll them, fetch results. Errors are always `{\"error\": {\"code\", \"message\", \"field\"}}`."
+    ),
+    paths(
+        super::routes::jobs::submit,
+        super::routes::jobs::list,
+        super::routes::jobs::status,
+        super::routes::jobs::result,
+        super::routes::jobs::strains,
+        super::routes::jobs::clusters,
+        super::routes::jobs::cancel,
+        super::routes::interactions::list,
+        super::routes::meta::healthz,
+        super::routes::meta::openapi_json,
+    ),
+    components(schemas(
+        Job, JobLinks, JobList, JobProgress, JobStatus, SceneSpecDoc,
+        ErrorBody, ErrorDetail, Interaction, InteractionList, Health
+    )),
+    tags(
+        (name = "jobs", description = "Scene jobs"),
+        (name = "interactions", description = "Two-dipole interaction energies"),
+        (name = "meta", description = "Liveness and API description"),
+    )
+)]
+pub struct ApiDoc;
+
+/// The document as served and committed (pretty JSON, trailing newline).
+pub fn document() -> String {
+    let mut s = ApiDoc::openapi()
+        .to_pretty_json()
+        .expect("OpenAPI document serialises");
+    s.push('\n');
+    s
+}

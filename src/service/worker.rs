@@ -1,0 +1,241 @@
+//! The worker pool: takes queued jobs FIFO, runs the core on the blocking
+//! pool, persists progress (throttled) and the outcome.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use tokio::sync::watch;
+
+use crate::observer::{Flow, Observer, Progress};
+
+use super::db::{self, JobRow};
+use super::documents;
+use super::Shared;
+
+/// Why the observer asked the core to stop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum StopReason {
+    Cancelled,
+    TimeLimit,
+    /// Server shutdown after the grace period: the job goes back to the queue.
+    Shutdown,
+}
+
+/// Lives on the blocking thread with the solve; every call is a few atomic
+/// loads and one clock read, the database is written from the async side.
+struct JobObserver {
+    cancel: Arc<AtomicBool>,
+    abort: Arc<AtomicBool>,
+    deadline: Instant,
+    interval: Duration,
+    last_sent: Option<Instant>,
+    latest: Progress,
+    tx: watch::Sender<Option<Progress>>,
+    stop: Option<StopReason>,
+}
+
+impl Observer for JobObserver {
+    fn progress(&mut self, p: &Progress) -> Flow {
+        self.latest = *p;
+        let now = Instant::now();
+        if self
+            .last_sent
+            .is_none_or(|t| now.duration_since(t) >= self.interval)
+        {
+            self.last_sent = Some(now);
+            self.tx.send_replace(Some(*p));
+        }
+        let reason = if self.cancel.load(Ordering::Relaxed) {
+            Some(StopReason::Cancelled)
+        } else if now >= self.deadline {
+            Some(StopReason::TimeLimit)
+        } else if self.abort.load(Ordering::Relaxed) {
+            Some(StopReason::Shutdown)
+        } else {
+            None
+        };
+        match reason {
+            Some(r) => {
+                self.stop.get_or_insert(r);
+                Flow::Stop
+            }
+            None => Flow::Continue,
+        }
+    }
+}
+
+/// Documents computed on the blocking thread (serialising a large strain
+/// field is real work).
+struct Done {
+    result: String,
+    strains: String,
+    clusters: String,
+    stop: Option<StopReason>,
+    latest: Progress,
+    spec: crate::spec::SceneSpec,
+}
+
+/// One worker: claim, run, repeat; sleep on the queue's `Notify` (or the
+/// fallback poll) when there is nothing to do; leave when shutdown starts.
+pub async fn worker_loop(index: usize, st: Arc<Shared>, mut shutdown: watch::Receiver<bool>) {
+    tracing::debug!(worker = index, "worker started");
+    loop {
+        if *shutdown.borrow() {
+            break;
+        }
+        match db::claim_next(&st.pool).await {
+            Ok(Some(job)) => run_job(&st, job).await,
+            Ok(None) => {
+                tokio::select! {
+                    _ = st.notify.notified() => {}
+                    _ = tokio::time::sleep(st.config.poll_interval) => {}
+                    r = shutdown.changed() => if r.is_err() { break },
+                }
+            }
+            Err(e) => {
+                tracing::error!(worker = index, error = %e, "cannot claim a job");
+                tokio::select! {
+                    _ = tokio::time::sleep(st.config.poll_interval) => {}
+                    r = shutdown.changed() => if r.is_err() { break },
+                }
+            }
+        }
+    }
+    tracing::debug!(worker = index, "worker stopped");
+}
+
+async fn run_job(st: &Arc<Shared>, job: JobRow) {
+    let id = job.id.clone();
+    let span = tracing::info_span!("job", id = %id);
+    let cancel = Arc::new(AtomicBool::new(false));
+    st.running
+        .lock()
+        .expect("running map")
+        .insert(id.clone(), cancel.clone());
+    // A cancel that arrived between the claim and the insert above is only
+    // in the database; see `routes::jobs::cancel` for the other half.
+    if db::cancel_requested(&st.pool, &id).await.unwrap_or(false) {
+        cancel.store(true, Ordering::Relaxed);
+    }
+    tracing::info!(parent: &span, attempt = job.attempts, "job started");
+
+    let outcome = execute(st, &job, cancel.clone()).await;
+    let end = finish(st, &id, outcome, cancel.load(Ordering::Relaxed)).await;
+    st.running.lock().expect("running map").remove(&id);
+    match end {
+        Ok(status) => tracing::info!(parent: &span, status, "job ended"),
+        // Left `running` in the database: start-up recovery requeues it.
+        Err(e) => tracing::error!(parent: &span, error = %e, "cannot record the end of a job"),
+    }
+}
+
+enum Outcome {
+    Done(Box<Done>),
+    Failed(String),
+}
+
+async fn execute(st: &Arc<Shared>, job: &JobRow, cancel: Arc<AtomicBool>) -> Outcome {
+    let spec = match crate::spec::parse(&job.spec) {
+        Ok(s) => s,
+        // Only possible if validation got stricter since the job was accepted.
+        Err(e) => return Outcome::Failed(format!("stored spec no longer valid: {e}")),
+    };
+    let (tx, rx) = watch::channel(None);
+    let writer = tokio::spawn(progress_writer(st.pool.clone(), job.id.clone(), rx));
+    let obs = JobObserver {
+        cancel,
+        abort: st.abort.clone(),
+        deadline: Instant::now() + st.config.job_time_limit,
+        interval: st.config.progress_interval,
+        last_sent: None,
+        latest: Progress::default(),
+        tx,
+        stop: None,
+    };
+    let joined = tokio::task::spawn_blocking(move || {
+        let mut obs = obs;
+        let out = crate::scene::run(&spec, &mut obs);
+        Done {
+            result: crate::scene::to_json(&out.result),
+            strains: documents::strains_json(&out),
+            clusters: documents::clusters_json(&spec, &out),
+            stop: obs.stop,
+            latest: obs.latest,
+            spec,
+        }
+    })
+    .await;
+    // The sender went with the observer, so the writer ends after its last write.
+    let _ = writer.await;
+    match joined {
+        Ok(done) => Outcome::Done(Box::new(done)),
+        Err(e) if e.is_panic() => Outcome::Failed("internal error: the solver panicked".into()),
+        Err(e) => Outcome::Failed(format!("internal error: {e}")),
+    }
+}
+
+async fn progress_writer(
+    pool: sqlx::SqlitePool,
+    id: String,
+    mut rx: watch::Receiver<Option<Progress>>,
+) {
+    while rx.changed().await.is_ok() {
+        let p = *rx.borrow_and_update();
+        if let Some(p) = p {
+            let text = serde_json::to_string(&p).expect("progress serialises");
+            if let Err(e) = db::set_progress(&pool, &id, &text).await {
+                tracing::warn!(job = %id, error = %e, "cannot persist progress");
+            }
+        }
+    }
+}
+
+/// Records how a job ended; returns the new status.
+async fn finish(
+    st: &Arc<Shared>,
+    id: &str,
+    outcome: Outcome,
+    cancel_flag: bool,
+) -> Result<&'static str, sqlx::Error> {
+    let pool = &st.pool;
+    let done = match outcome {
+        Outcome::Failed(msg) => {
+            db::finish_other(pool, id, "failed", Some(&msg)).await?;
+            return Ok("failed");
+        }
+        Outcome::Done(d) => d,
+    };
+    // A cancel asked for while the job was running wins even if the solve
+    // got to the end first: the client was told it would be cancelled.
+    if cancel_flag || done.stop == Some(StopReason::Cancelled) {
+        db::finish_other(pool, id, "cancelled", None).await?;
+        return Ok("cancelled");
+    }
+    match done.stop {
+        Some(StopReason::TimeLimit) => {
+            db::finish_other(pool, id, "failed", Some("time limit exceeded")).await?;
+            Ok("failed")
+        }
+        Some(StopReason::Shutdown) => {
+            db::requeue(pool, id).await?;
+            Ok("queued")
+        }
+        Some(StopReason::Cancelled) => unreachable!("handled above"),
+        None => {
+            let interaction = documents::interaction_row(id, &done.spec, &done.result);
+            let progress = serde_json::to_string(&done.latest).ok();
+            db::finish_succeeded(
+                pool,
+                id,
+                &done.result,
+                &done.strains,
+                &done.clusters,
+                progress.as_deref(),
+                interaction.as_ref(),
+            )
+            .await?;
+            Ok("succeeded")
+        }
+    }
+}
