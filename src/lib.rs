@@ -4,6 +4,7 @@
 //! pure and synchronous: it knows nothing of HTTP, SQL or async. The service
 //! (`service`) and the command line (`cli`) sit on top of it.
 
+pub mod analysis;
 pub mod energy;
 pub mod lattice;
 pub mod placement;

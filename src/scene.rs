@@ -1,8 +1,15 @@
 //! From a validated spec to a result: build the network once, set up each
 //! solve on the part of the network that carries load, solve, analyse.
+//! Only the observables the spec's `analysis` asks for are computed (the
+//! strain clusters always are: they are part of every result).
 
 use serde::Serialize;
 
+use crate::analysis::clusters::{ClusterReport, ClusterSets as Sets, StepClusters};
+use crate::analysis::decay::DecayReport;
+use crate::analysis::histogram::HistogramReport;
+use crate::analysis::interaction::{InteractionReport, InteractionSets, SolveState};
+use crate::analysis::{self, Fields, StepField};
 use crate::energy::{Dipole, Model};
 use crate::lattice::{BuildInfo, Network, RNG_NAME};
 use crate::observer::Observer;
@@ -59,16 +66,25 @@ pub struct SceneResult {
     pub dipoles: Vec<DipoleReport>,
     pub energy: EnergyReport,
     pub solver: SolveReport,
+    /// Strain clusters of the final state (of the solve with all dipoles).
+    pub clusters: ClusterReport,
+    /// Present when `analysis.decay` was asked for.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub decay: Option<DecayReport>,
+    /// Present when `analysis.histogram` was asked for.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub histogram: Option<HistogramReport>,
+    /// Present when `interaction` was asked for.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub interaction: Option<InteractionReport>,
+    /// Strain field and displacements, when `analysis.fields` was asked for.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fields: Option<Fields>,
 }
 
-/// Per-bond strain of the final state.
-#[derive(Debug, Clone, Serialize, PartialEq)]
-pub struct StrainField {
-    /// Node pairs of the present bonds, in bond-id order.
-    pub bonds: Vec<[usize; 2]>,
-    /// `eps = r/r0 - 1` per bond.
-    pub eps: Vec<f64>,
-}
+pub use crate::analysis::clusters::ClusterSets;
+/// Per-bond strain of the final state (defined with the analyses).
+pub use crate::analysis::StrainField;
 
 /// Everything a scene produced: the result document plus the fields that
 /// are served separately (too large to sit in every result).
@@ -77,6 +93,10 @@ pub struct Outcome {
     pub strains: StrainField,
     /// Final displacement, 2 per node.
     pub displacement: Vec<f64>,
+    /// Tensile and compressive node sets of the final state.
+    pub clusters: ClusterSets,
+    /// Node classes (common, gained, shielded) of an interaction scene.
+    pub interaction_sets: Option<InteractionSets>,
 }
 
 /// Serialises a result the one way both the CLI and the service use, so
@@ -87,11 +107,8 @@ pub fn to_json(result: &SceneResult) -> String {
 
 /// The network of a spec and its resolved dipole node pairs.
 pub fn build_network(spec: &SceneSpec) -> (Network, BuildInfo, Vec<[usize; 2]>) {
-    let pairs: Vec<[usize; 2]> = spec
-        .dipoles
-        .iter()
-        .map(|d| crate::placement::resolve(spec.network.size, d).expect("validated spec"))
-        .collect();
+    let pairs =
+        crate::placement::resolve_all(spec.network.size, &spec.dipoles).expect("validated spec");
     let (net, info) = Network::build(&spec.network, &pairs);
     (net, info, pairs)
 }
@@ -147,7 +164,9 @@ pub fn solve_dipoles(
             }
         }
     }
-    let problem = Problem::new(&model, |n| keep(n) && !is_pinned[n], loaded_nodes);
+    let mut problem = Problem::new(&model, |n| keep(n) && !is_pinned[n], loaded_nodes);
+    // Per-step observables come from the solve with all dipoles.
+    problem.record_steps = spec.analysis.per_step && which.len() == spec.dipoles.len();
     let settings = spec.solver.resolved();
     let mut solution = if let Some(k) = split {
         // Each part would feel a net force: no equilibrium exists.
@@ -169,21 +188,27 @@ pub fn solve_dipoles(
     };
     // Report displacements with zero mean per loaded component (the pin is
     // an arbitrary choice; the mean-free field is canonical).
-    let mut sum = vec![[0.0f64; 3]; ncomp];
-    for node in 0..lat.nodes() {
-        let c = label[node] as usize;
-        if loaded[c] {
-            sum[c][0] += solution.u[2 * node];
-            sum[c][1] += solution.u[2 * node + 1];
-            sum[c][2] += 1.0;
+    let mean_free = |u: &mut [f64]| {
+        let mut sum = vec![[0.0f64; 3]; ncomp];
+        for node in 0..lat.nodes() {
+            let c = label[node] as usize;
+            if loaded[c] {
+                sum[c][0] += u[2 * node];
+                sum[c][1] += u[2 * node + 1];
+                sum[c][2] += 1.0;
+            }
         }
-    }
-    for node in 0..lat.nodes() {
-        let c = label[node] as usize;
-        if loaded[c] {
-            solution.u[2 * node] -= sum[c][0] / sum[c][2];
-            solution.u[2 * node + 1] -= sum[c][1] / sum[c][2];
+        for node in 0..lat.nodes() {
+            let c = label[node] as usize;
+            if loaded[c] {
+                u[2 * node] -= sum[c][0] / sum[c][2];
+                u[2 * node + 1] -= sum[c][1] / sum[c][2];
+            }
         }
+    };
+    mean_free(&mut solution.u);
+    for u in &mut solution.step_states {
+        mean_free(u);
     }
     SubSolve {
         solution,
@@ -191,18 +216,10 @@ pub fn solve_dipoles(
     }
 }
 
-/// Strain of every present bond at displacement `u`.
+/// Strain of every present bond at displacement `u` (stretch energies with
+/// `mu = 1`; the scene uses [`analysis::strains`] with its own `mu`).
 pub fn strains(net: &Network, u: &[f64]) -> StrainField {
-    let mut bonds = Vec::with_capacity(net.bonds.len());
-    let mut eps = Vec::with_capacity(net.bonds.len());
-    for b in &net.bonds {
-        let e0 = crate::lattice::Lattice::direction(b.dir);
-        let d = [u[2 * b.j] - u[2 * b.i], u[2 * b.j + 1] - u[2 * b.i + 1]];
-        let (_, dr) = crate::energy::stretch_of(e0, d);
-        bonds.push([b.i, b.j]);
-        eps.push(dr);
-    }
-    StrainField { bonds, eps }
+    analysis::strains(net, 1.0, u)
 }
 
 /// Runs a validated scene.
@@ -214,7 +231,9 @@ pub fn run(spec: &SceneSpec, obs: &mut dyn Observer) -> Outcome {
     let deg = net.degrees();
     let (_, ncomp) = net.components();
     let lengths = main.solution_lengths(&net, &pairs);
-    let result = SceneResult {
+    let mu = spec.network.mu;
+    let centre = analysis::dipole_centre(&net.lattice, &pairs);
+    let result_without_analyses = |clusters| SceneResult {
         fibernet: Provenance {
             version: crate::VERSION,
             spec_hash: spec.hash(),
@@ -252,12 +271,108 @@ pub fn run(spec: &SceneSpec, obs: &mut dyn Observer) -> Outcome {
             .collect(),
         energy: main.solution.energies.into(),
         solver: main.solution.report.clone(),
+        clusters,
+        decay: None,
+        histogram: None,
+        interaction: None,
+        fields: None,
     };
-    let strains = strains(&net, &main.solution.u);
+    let strains = analysis::strains(&net, mu, &main.solution.u);
+    let th = spec.analysis.strain_threshold;
+    let (clusters, sets) = analysis::clusters::analyse(&net, &strains, th, centre, &pairs);
+    let mut result = result_without_analyses(clusters);
+    if let Some(d) = &spec.analysis.decay {
+        result.decay = Some(analysis::decay::decay(&net.lattice, &strains, centre, d));
+    }
+    if let Some(h) = &spec.analysis.histogram {
+        result.histogram = Some(analysis::histogram::histograms(
+            &net.lattice,
+            &strains,
+            th,
+            centre,
+            h,
+        ));
+    }
+    let mut interaction_sets = None;
+    if spec.interaction && pairs.len() == 2 {
+        let both = SolveState {
+            elastic: main.solution.energies.elastic(),
+            sets: sets.clone(),
+            lengths: [lengths[0].1, lengths[1].1],
+            converged: main.solution.report.converged,
+        };
+        let alone = |k: usize, obs: &mut dyn Observer| {
+            let sub = solve_dipoles(spec, &net, &pairs, &[k], obs, k + 1, solves);
+            let field = analysis::strains(&net, mu, &sub.solution.u);
+            let l = sub.solution_lengths(&net, &pairs);
+            SolveState {
+                elastic: sub.solution.energies.elastic(),
+                sets: Sets {
+                    tensile: analysis::clusters::cluster_nodes(
+                        &net,
+                        &field,
+                        th,
+                        analysis::clusters::Kind::Tensile,
+                    ),
+                    compressive: analysis::clusters::cluster_nodes(
+                        &net,
+                        &field,
+                        th,
+                        analysis::clusters::Kind::Compressive,
+                    ),
+                },
+                lengths: [l[0].1, l[1].1],
+                converged: sub.solution.report.converged,
+            }
+        };
+        let first = alone(0, obs);
+        let second = alone(1, obs);
+        let lat = &net.lattice;
+        let separation = lat.wrap([
+            analysis::dipole_midpoint(lat, pairs[1])[0]
+                - analysis::dipole_midpoint(lat, pairs[0])[0],
+            analysis::dipole_midpoint(lat, pairs[1])[1]
+                - analysis::dipole_midpoint(lat, pairs[0])[1],
+        ]);
+        let (report, classes) =
+            analysis::interaction::interaction(&both, &first, &second, lat.nodes(), separation);
+        result.interaction = Some(report);
+        interaction_sets = Some(classes);
+    }
+    let steps = &main.solution.report.steps;
+    let mut step_fields = Vec::new();
+    for (log, u) in steps.iter().zip(&main.solution.step_states) {
+        let field = analysis::strains(&net, mu, u);
+        let (c, _) = analysis::clusters::analyse(&net, &field, th, centre, &pairs);
+        result.clusters.steps.push(StepClusters {
+            step: log.step,
+            load: log.load,
+            force: spec.dipoles.iter().map(|d| log.load * d.force).collect(),
+            tensile: c.tensile,
+            compressive: c.compressive,
+        });
+        if spec.analysis.fields {
+            step_fields.push(StepField {
+                step: log.step,
+                load: log.load,
+                eps: field.eps,
+                displacement: analysis::node_pairs(u),
+            });
+        }
+    }
+    if spec.analysis.fields {
+        result.fields = Some(Fields {
+            strains: strains.clone(),
+            displacement: analysis::node_pairs(&main.solution.u),
+            steps: step_fields,
+        });
+    }
     Outcome {
         result,
         strains,
         displacement: main.solution.u,
+        clusters: sets,
+        interaction_sets,
     }
 }
 

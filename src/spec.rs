@@ -140,12 +140,40 @@ pub struct DipoleSpec {
     /// Placement form: node spacing in units of r0. (default: 4)
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub span: Option<f64>,
+    /// Offset form: this dipole is an earlier one translated by a lattice
+    /// vector (and optionally turned by 90 degrees).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub offset: Option<OffsetSpec>,
     /// Force magnitude `f` on each node at full load (units mu r0). (default: 0.4)
     #[serde(default = "default_force")]
     pub force: f64,
     /// (default: contractile)
     #[serde(default)]
     pub kind: DipoleKind,
+}
+
+/// A dipole placed relative to an earlier one (paper Figs. 8-11, S7, S8).
+///
+/// The translation is the lattice vector `(d_x + (d_y mod 2)/2, d_y sqrt3/2)`:
+/// `d_x` lattice spacings along a row and `d_y` rows up. Even `d_y` moves a
+/// dipole straight up; an odd `d_y` has no purely vertical lattice
+/// translation, so it also moves half a spacing to the right.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct OffsetSpec {
+    /// Index of the earlier dipole this one is placed from. (default: 0)
+    #[serde(default)]
+    pub of: usize,
+    /// Separation along x, in lattice spacings r0. (default: 0)
+    #[serde(default)]
+    pub d_x: i64,
+    /// Separation along y, in rows (`sqrt3/2 r0` each). (default: 0)
+    #[serde(default)]
+    pub d_y: i64,
+    /// Turn the copied dipole by 90 degrees about its centre, snapping its
+    /// ends to the nearest nodes (keeps the span). (default: false)
+    #[serde(default)]
+    pub perpendicular: bool,
 }
 
 /// Incremental loading (SPEC.md §3).
@@ -275,21 +303,150 @@ impl SolverSpec {
     }
 }
 
-/// Which observables to compute (only those asked for are computed).
+/// Which observables to compute (only those asked for are computed). The
+/// strain clusters are always computed: they are part of every result.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct AnalysisSpec {
-    /// Strain threshold `eps_th` for clusters. (default: 0.003)
+    /// Strain threshold `eps_th` for clusters and histograms. (default: 0.003,
+    /// the paper's)
     #[serde(default = "default_eps_th")]
     pub strain_threshold: f64,
+    /// Put the per-bond strain field and the node displacements in the
+    /// result document (large: 3 L^2 bonds). (default: false)
+    #[serde(default)]
+    pub fields: bool,
+    /// Also report the clusters (and, with `fields`, the strain field and
+    /// displacements) at every load step of the one solve, so growth with
+    /// force needs no extra solves. (default: false)
+    #[serde(default)]
+    pub per_step: bool,
+    /// Strain-energy decay in annuli (Fig. 6): `true` for the defaults or an
+    /// object of annulus settings. (default: not computed)
+    #[serde(
+        default,
+        deserialize_with = "toggle",
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub decay: Option<DecaySpec>,
+    /// Strain histograms (Figs. 7, S5, S6): `true` for the defaults or an
+    /// object of bin settings. (default: not computed)
+    #[serde(
+        default,
+        deserialize_with = "toggle",
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub histogram: Option<HistogramSpec>,
 }
 
 impl Default for AnalysisSpec {
     fn default() -> Self {
         AnalysisSpec {
             strain_threshold: default_eps_th(),
+            fields: false,
+            per_step: false,
+            decay: None,
+            histogram: None,
         }
     }
+}
+
+/// Annuli of the strain-energy decay, centred on the dipole midpoint.
+/// Annulus `k` spans `[R_min + k dR, R_min + (k+1) dR)`, for every annulus
+/// whose outer radius is at most `R_max`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DecaySpec {
+    /// Annulus width, units r0. (default: 2)
+    #[serde(rename = "dR", default = "two")]
+    pub d_r: f64,
+    /// Inner radius of the first annulus, units r0. (default: 4)
+    #[serde(rename = "R_min", default = "four")]
+    pub r_min: f64,
+    /// Largest outer radius, units r0. Annuli reaching beyond half the box
+    /// are reported but not fitted. (default: 40, which needs L = 96)
+    #[serde(rename = "R_max", default = "forty")]
+    pub r_max: f64,
+}
+
+impl Default for DecaySpec {
+    fn default() -> Self {
+        DecaySpec {
+            d_r: two(),
+            r_min: four(),
+            r_max: forty(),
+        }
+    }
+}
+
+/// Bins of the strain histograms, in `x = |eps| / eps_th`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct HistogramSpec {
+    /// Number of log-spaced bins between `min` and `max`. (default: 16, four
+    /// per decade)
+    #[serde(default = "default_bins")]
+    pub bins: usize,
+    /// Lower edge of the first log bin; smaller `x` go to the `below` bin.
+    /// (default: 0.01, the paper's lowest-bin edge)
+    #[serde(default = "default_hist_min")]
+    pub min: f64,
+    /// Upper edge of the last log bin; larger `x` go to the `above` bin.
+    /// (default: 100)
+    #[serde(default = "default_hist_max")]
+    pub max: f64,
+    /// Also histogram the compressed bonds. (default: false)
+    #[serde(default)]
+    pub compressive: bool,
+}
+
+impl Default for HistogramSpec {
+    fn default() -> Self {
+        HistogramSpec {
+            bins: default_bins(),
+            min: default_hist_min(),
+            max: default_hist_max(),
+            compressive: false,
+        }
+    }
+}
+
+/// `true` -> defaults, `false` -> off, an object -> those settings. Goes
+/// through a `Value` so that a bad object keeps its own error message
+/// (an untagged enum would only say "did not match any variant").
+fn toggle<'de, D, T>(de: D) -> Result<Option<T>, D::Error>
+where
+    D: serde::Deserializer<'de>,
+    T: Default + serde::de::DeserializeOwned,
+{
+    use serde::de::Error;
+    match serde_json::Value::deserialize(de)? {
+        serde_json::Value::Bool(true) => Ok(Some(T::default())),
+        serde_json::Value::Bool(false) | serde_json::Value::Null => Ok(None),
+        v @ serde_json::Value::Object(_) => T::deserialize(v).map(Some).map_err(D::Error::custom),
+        _ => Err(D::Error::custom(
+            "expected true, false or an object of settings",
+        )),
+    }
+}
+
+fn two() -> f64 {
+    2.0
+}
+fn four() -> f64 {
+    4.0
+}
+fn forty() -> f64 {
+    40.0
+}
+fn default_bins() -> usize {
+    16
+}
+fn default_hist_min() -> f64 {
+    0.01
+}
+fn default_hist_max() -> f64 {
+    100.0
 }
 
 fn one() -> f64 {
@@ -433,9 +590,9 @@ impl SceneSpec {
         }
         for (k, d) in self.dipoles.iter().enumerate() {
             finite_in(&format!("dipoles[{k}].force"), d.force, 0.0, 1e6)?;
-            crate::placement::resolve(n.size, d)
-                .map_err(|(f, m)| SpecError::new(format!("dipoles[{k}].{f}"), m))?;
         }
+        crate::placement::resolve_all(n.size, &self.dipoles)
+            .map_err(|(k, f, m)| SpecError::new(format!("dipoles[{k}].{f}"), m))?;
         if self.loading.steps == 0 || self.loading.steps > MAX_STEPS {
             return Err(SpecError::new(
                 "loading.steps",
@@ -484,6 +641,45 @@ impl SceneSpec {
                 "analysis.strain_threshold",
                 "must be positive",
             ));
+        }
+        if let Some(d) = &self.analysis.decay {
+            finite_in("analysis.decay.dR", d.d_r, 0.0, 1e4)?;
+            if d.d_r <= 0.0 {
+                return Err(SpecError::new("analysis.decay.dR", "must be positive"));
+            }
+            finite_in("analysis.decay.R_min", d.r_min, 0.0, 1e4)?;
+            finite_in("analysis.decay.R_max", d.r_max, 0.0, 1e4)?;
+            if d.r_max < d.r_min + d.d_r {
+                return Err(SpecError::new(
+                    "analysis.decay.R_max",
+                    format!(
+                        "must be at least R_min + dR = {} (room for one annulus)",
+                        d.r_min + d.d_r
+                    ),
+                ));
+            }
+        }
+        if let Some(h) = &self.analysis.histogram {
+            if h.bins == 0 || h.bins > 1000 {
+                return Err(SpecError::new(
+                    "analysis.histogram.bins",
+                    format!("must be in [1, 1000], got {}", h.bins),
+                ));
+            }
+            finite_in("analysis.histogram.min", h.min, 0.0, 1e12)?;
+            if h.min <= 0.0 {
+                return Err(SpecError::new(
+                    "analysis.histogram.min",
+                    "must be positive (the bins are log-spaced)",
+                ));
+            }
+            finite_in("analysis.histogram.max", h.max, 0.0, 1e12)?;
+            if h.max <= h.min {
+                return Err(SpecError::new(
+                    "analysis.histogram.max",
+                    "must be larger than analysis.histogram.min",
+                ));
+            }
         }
         if self.interaction && self.dipoles.len() != 2 {
             return Err(SpecError::new(
