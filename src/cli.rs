@@ -21,6 +21,27 @@ pub enum Command {
     },
     /// Run the HTTP job service.
     Serve(crate::service::ServeArgs),
+    /// The speed-against-error report: every solver on the standard scenes,
+    /// Newton scaling, the hard cases (writes bench.md, bench.json,
+    /// time_vs_error.svg).
+    Bench {
+        /// A small subset that runs in under a minute.
+        #[arg(long)]
+        quick: bool,
+        /// Output directory.
+        #[arg(long, default_value = "bench")]
+        out: std::path::PathBuf,
+        /// Repeats per measurement (default 3; 1 with --quick).
+        #[arg(long)]
+        repeats: Option<usize>,
+        /// Internal: run one measurement job (JSON) and print its measure.
+        #[arg(long, hide = true)]
+        one: Option<String>,
+        /// Re-render bench.md and time_vs_error.svg from an existing
+        /// bench.json into --out, without measuring.
+        #[arg(long)]
+        render: Option<std::path::PathBuf>,
+    },
 }
 
 /// Reads a spec argument: a path, or `-` for stdin.

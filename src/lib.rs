@@ -5,6 +5,7 @@
 //! (`service`) and the command line (`cli`) sit on top of it.
 
 pub mod analysis;
+pub mod bench;
 pub mod energy;
 pub mod lattice;
 pub mod placement;

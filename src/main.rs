@@ -6,6 +6,13 @@ fn main() {
     let code = match cli.command {
         Command::Solve { spec } => fibernet::cli::solve(&spec),
         Command::Serve(args) => fibernet::service::serve(&args),
+        Command::Bench {
+            quick,
+            out,
+            repeats,
+            one,
+            render,
+        } => fibernet::bench::cli(quick, &out, repeats, one.as_deref(), render.as_deref()),
     };
     std::process::exit(code);
 }

@@ -1,0 +1,759 @@
+//! `fibernet bench`: the speed-against-error report (issue 6).
+//!
+//! Every (scene, solver) measurement runs in its own child process
+//! (`fibernet bench --one JOB`, hidden), so the peak memory reported is that
+//! solve's own (the child's VmHWM). Each scene is first solved by a tight
+//! Newton reference; every other solver's energy, displacement, tensile
+//! cluster and interaction energy are compared with it. Iterative solvers
+//! run under an iteration cap and a wall budget; a run that hits either is
+//! reported as failed with its reason, and tighter tolerances of the same
+//! family on the same scene are then not run (recorded as such).
+//!
+//! Outputs (in `--out`): `bench.json` (everything), `bench.md` (tables),
+//! `time_vs_error.svg` (log-log plot, hand-written SVG).
+
+mod measure;
+pub mod report;
+pub mod stats;
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+use serde_json::{json, Value};
+
+pub use measure::{child_main, measure, measure_in_child, tensile_n, vm_hwm_kb, Job, Measure};
+pub use stats::{errors, power_fit, spread, Errors, PowerFit, Spread};
+
+/// Iteration cap per load step for `cg` and `fire` in the bench.
+pub const ITERATION_CAP: usize = 200_000;
+/// A first run slower than this (ms) is not repeated.
+pub const REPEAT_BELOW_MS: f64 = 2_000.0;
+
+/// One solver configuration of the bench.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct SolverCase {
+    /// Row label, e.g. `cg f<=1e-8`.
+    pub label: String,
+    /// Series of the plot: `newton`, `cg paper (|l|)`, `cg paper (|l|-l0)`,
+    /// `cg force_tol`, `fire force_tol`, `linear`.
+    pub family: String,
+    pub force_tol: Option<f64>,
+    /// The `solver` object of the spec.
+    pub solver: Value,
+}
+
+fn case(label: &str, family: &str, force_tol: Option<f64>, solver: Value) -> SolverCase {
+    SolverCase {
+        label: label.into(),
+        family: family.into(),
+        force_tol,
+        solver,
+    }
+}
+
+/// The solver set: newton (default 1e-10), cg with the paper's rule under
+/// both energy zeros, cg and fire to each force tolerance, linear.
+pub fn solver_cases(tols: &[f64], paper_rest: bool) -> Vec<SolverCase> {
+    let mut v = vec![case(
+        "newton",
+        "newton",
+        Some(1e-10),
+        json!({"method": "newton"}),
+    )];
+    v.push(case(
+        "cg 2e-6 |l|",
+        "cg paper (|l|)",
+        None,
+        json!({"method": "cg", "energy_zero": "absolute", "max_iterations": ITERATION_CAP}),
+    ));
+    if paper_rest {
+        v.push(case(
+            "cg 2e-6 |l|-l0",
+            "cg paper (|l|-l0)",
+            None,
+            json!({"method": "cg", "energy_zero": "rest", "max_iterations": ITERATION_CAP}),
+        ));
+    }
+    for m in ["cg", "fire"] {
+        for &t in tols {
+            v.push(case(
+                &format!("{m} f<={t:e}"),
+                &format!("{m} force_tol"),
+                Some(t),
+                json!({"method": m, "force_tol": t, "max_iterations": ITERATION_CAP}),
+            ));
+        }
+    }
+    v.push(case("linear", "linear", None, json!({"method": "linear"})));
+    v
+}
+
+/// A scene of the bench.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Scene {
+    pub name: String,
+    /// The spec without its `solver` object.
+    pub spec: Value,
+}
+
+/// The default dipole of an `L` lattice: row `L/2`, columns `L/2` and `L/2 + 4`.
+pub fn centre_dipole(l: usize) -> [usize; 2] {
+    let c = (l / 2) * l + l / 2;
+    [c, c + 4]
+}
+
+fn scene(l: usize, p: f64, kappa: f64, dipoles: Value, interaction: bool) -> Value {
+    json!({
+        "network": {"size": l, "p": p, "seed": 1, "kappa_tilde": kappa},
+        "dipoles": dipoles,
+        "interaction": interaction,
+    })
+}
+
+fn std_scene(l: usize, p: f64, kappa: f64) -> Scene {
+    Scene {
+        name: format!("L={l} p={p} k={kappa:e}"),
+        spec: scene(l, p, kappa, json!([{"nodes": centre_dipole(l)}]), false),
+    }
+}
+
+fn interaction_scene(l: usize, dx: usize) -> Scene {
+    let [a, b] = centre_dipole(l);
+    Scene {
+        name: format!("L={l} p=1 k=1e-6 E_int d_x={dx}"),
+        spec: scene(
+            l,
+            1.0,
+            1e-6,
+            json!([{"nodes": [a, b]}, {"nodes": [a + dx, b + dx]}]),
+            true,
+        ),
+    }
+}
+
+/// The standard scenes.
+pub fn standard_scenes(quick: bool) -> Vec<Scene> {
+    if quick {
+        return vec![
+            std_scene(32, 1.0, 1e-6),
+            std_scene(32, 0.6, 1e-6),
+            interaction_scene(32, 8),
+        ];
+    }
+    let mut v = Vec::new();
+    for p in [1.0, 0.8, 0.67, 0.6, 0.48] {
+        for k in [1e-6, 1e-2] {
+            v.push(std_scene(64, p, k));
+        }
+    }
+    v.push(std_scene(96, 1.0, 1e-6));
+    v.push(interaction_scene(64, 16));
+    v
+}
+
+/// Bonds to remove so that both nodes of the dipole `[m, n]` (n to the
+/// right of m along x) keep only two bonds each, at 60 degrees.
+pub fn coordination_two(l: usize, m: usize, n: usize) -> Vec<[usize; 2]> {
+    let lat = crate::lattice::Lattice::new(l);
+    let mut removed = Vec::new();
+    for (node, keep) in [(m, [0usize, 1]), (n, [3, 2])] {
+        for d in 0..6 {
+            if !keep.contains(&d) {
+                removed.push([node, lat.neighbour(node, d)]);
+            }
+        }
+    }
+    removed
+}
+
+/// The hard cases of the core issue.
+pub fn hard_scenes(quick: bool) -> Vec<Scene> {
+    let l = if quick { 16 } else { 64 };
+    let [a, b] = centre_dipole(l);
+    let mut v = Vec::new();
+    let (ps, ks): (&[f64], &[f64]) = if quick {
+        (&[0.48], &[0.0])
+    } else {
+        (&[0.67, 0.6, 0.48, 0.44, 0.35], &[1e-6, 1e-2, 0.0])
+    };
+    for &p in ps {
+        for &k in ks {
+            v.push(std_scene(l, p, k));
+        }
+    }
+    let row = (l / 2) * l;
+    let mut extra = vec![
+        (
+            "dipole across the boundary",
+            json!({"network": {"size": l, "p": 0.8, "seed": 1},
+                   "dipoles": [{"nodes": [row + l - 2, row + 2]}]}),
+        ),
+        (
+            "dipole nodes of coordination 2",
+            json!({"network": {"size": l, "removed_bonds": coordination_two(l, a, b)},
+                   "dipoles": [{"nodes": [a, b]}]}),
+        ),
+        (
+            "two dipoles sharing a node",
+            json!({"network": {"size": l, "p": 0.8, "seed": 1},
+                   "dipoles": [{"nodes": [a, b]}, {"nodes": [b, b + 4]}]}),
+        ),
+        (
+            "f = 2",
+            json!({"network": {"size": l, "p": 0.8, "seed": 1},
+                   "dipoles": [{"nodes": [a, b], "force": 2.0}]}),
+        ),
+        (
+            "f = 1e-8",
+            json!({"network": {"size": l, "p": 0.8, "seed": 1},
+                   "dipoles": [{"nodes": [a, b], "force": 1e-8}]}),
+        ),
+        (
+            "L = 4",
+            json!({"network": {"size": 4}, "dipoles": [{"nodes": [0, 1]}]}),
+        ),
+    ];
+    if quick {
+        extra.retain(|(n, _)| n.starts_with("two") || n.starts_with("L ="));
+    }
+    for (name, spec) in extra {
+        v.push(Scene {
+            name: format!("{name} (L={})", spec["network"]["size"]),
+            spec,
+        });
+    }
+    v
+}
+
+/// Solvers tried on the hard cases.
+pub fn hard_solvers() -> Vec<SolverCase> {
+    vec![
+        case("newton", "newton", Some(1e-10), json!({"method": "newton"})),
+        case(
+            "cg 2e-6 |l|",
+            "cg paper (|l|)",
+            None,
+            json!({"method": "cg", "max_iterations": ITERATION_CAP}),
+        ),
+        case(
+            "cg f<=1e-8",
+            "cg force_tol",
+            Some(1e-8),
+            json!({"method": "cg", "force_tol": 1e-8, "max_iterations": ITERATION_CAP}),
+        ),
+        case(
+            "fire f<=1e-8",
+            "fire force_tol",
+            Some(1e-8),
+            json!({"method": "fire", "force_tol": 1e-8, "max_iterations": ITERATION_CAP}),
+        ),
+        case("linear", "linear", None, json!({"method": "linear"})),
+    ]
+}
+
+/// Bench parameters.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Plan {
+    pub quick: bool,
+    pub repeats: usize,
+    pub budget_s: f64,
+    pub hard_budget_s: f64,
+    pub scaling_budget_s: f64,
+    pub tolerances: Vec<f64>,
+    pub scaling_sizes: Vec<usize>,
+    pub iteration_cap: usize,
+    pub repeat_below_ms: f64,
+}
+
+impl Plan {
+    pub fn new(quick: bool, repeats: Option<usize>) -> Plan {
+        Plan {
+            quick,
+            repeats: repeats.unwrap_or(if quick { 1 } else { 3 }).max(1),
+            budget_s: if quick { 2.0 } else { 20.0 },
+            hard_budget_s: if quick { 1.0 } else { 6.0 },
+            scaling_budget_s: if quick { 10.0 } else { 300.0 },
+            tolerances: if quick {
+                vec![1e-8]
+            } else {
+                vec![1e-6, 1e-8, 1e-10]
+            },
+            scaling_sizes: if quick {
+                vec![16, 32]
+            } else {
+                vec![32, 64, 128, 256]
+            },
+            iteration_cap: ITERATION_CAP,
+            repeat_below_ms: REPEAT_BELOW_MS,
+        }
+    }
+}
+
+/// One row of the report: a solver on a scene.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Row {
+    pub scene: String,
+    pub solver: String,
+    pub family: String,
+    pub force_tol: Option<f64>,
+    /// False when the row was skipped (a looser tolerance already failed).
+    pub ran: bool,
+    pub converged: bool,
+    pub reason: Option<String>,
+    pub repeats: usize,
+    /// Solver wall time (ms) over the repeats.
+    pub time_ms: Option<Spread>,
+    pub iterations: usize,
+    pub factorizations: usize,
+    pub linear_iterations: usize,
+    pub peak_rss_mb: Option<f64>,
+    #[serde(deserialize_with = "stats::f64_or_nan")]
+    pub max_force: f64,
+    #[serde(deserialize_with = "stats::f64_or_nan")]
+    pub elastic: f64,
+    pub tensile_n: usize,
+    pub e_int: Option<f64>,
+    pub errors: Errors,
+    /// Cost of one numeric factorisation (`factor_ms / factorizations`).
+    pub one_factor_ms: Option<f64>,
+    /// Main solve wall time / one factorisation (methods that factorise).
+    pub factor_ratio: Option<f64>,
+}
+
+/// The reference of a scene.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Reference {
+    pub scene: String,
+    pub force_tol: f64,
+    pub converged: bool,
+    pub reason: Option<String>,
+    #[serde(deserialize_with = "stats::f64_or_nan")]
+    pub max_force: f64,
+    #[serde(deserialize_with = "stats::f64_or_nan")]
+    pub elastic: f64,
+    pub tensile_n: usize,
+    pub e_int: Option<f64>,
+    pub solve_ms: f64,
+}
+
+/// A scaling point.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct ScalePoint {
+    pub size: usize,
+    pub p: f64,
+    pub dofs: usize,
+    pub factor_nnz: usize,
+    pub converged: bool,
+    pub reason: Option<String>,
+    pub time_ms: Option<Spread>,
+    pub one_factor_ms: Option<f64>,
+    pub factorizations: usize,
+    pub iterations: usize,
+    pub peak_rss_mb: Option<f64>,
+}
+
+/// The fitted exponent of one scaling series.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct ScaleFit {
+    pub p: f64,
+    pub time_vs_dofs: Option<PowerFit>,
+    pub memory_vs_dofs: Option<PowerFit>,
+}
+
+/// Where and how the bench ran.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Machine {
+    pub nproc: usize,
+    pub cpu: String,
+    pub date: String,
+    pub version: String,
+    pub git_commit: Option<String>,
+    pub command: String,
+    pub total_s: f64,
+}
+
+/// The whole report (`bench.json`).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Report {
+    pub machine: Machine,
+    pub plan: Plan,
+    pub references: Vec<Reference>,
+    pub rows: Vec<Row>,
+    pub hard: Vec<Row>,
+    pub scaling: Vec<ScalePoint>,
+    pub scaling_fits: Vec<ScaleFit>,
+}
+
+fn with_solver(spec: &Value, solver: &Value) -> Value {
+    let mut s = spec.clone();
+    s["solver"] = solver.clone();
+    s
+}
+
+fn mb(kb: Option<u64>) -> Option<f64> {
+    kb.map(|k| k as f64 / 1024.0)
+}
+
+/// Measures `spec` up to `repeats` times (a slow or failed first run is
+/// not repeated). Returns the first measure and the wall times.
+fn repeated(spec: Value, budget_s: f64, want_u: bool, plan: &Plan) -> (Measure, Vec<f64>) {
+    let job = Job {
+        spec,
+        budget_s,
+        want_u,
+    };
+    let first = measure_in_child(&job);
+    let mut times = vec![first.solve_ms];
+    if first.converged && first.solve_ms < plan.repeat_below_ms {
+        let job = Job {
+            want_u: false,
+            ..job
+        };
+        for _ in 1..plan.repeats {
+            let m = measure_in_child(&job);
+            times.push(m.solve_ms);
+        }
+    }
+    (first, times)
+}
+
+fn row_from(
+    scene: &str,
+    c: &SolverCase,
+    m: &Measure,
+    times: &[f64],
+    reference: Option<&Measure>,
+) -> Row {
+    let one_factor = (m.factorizations > 0).then(|| m.factor_ms / m.factorizations as f64);
+    Row {
+        scene: scene.into(),
+        solver: c.label.clone(),
+        family: c.family.clone(),
+        force_tol: c.force_tol,
+        ran: true,
+        converged: m.converged,
+        reason: m.reason.clone(),
+        repeats: times.len(),
+        time_ms: spread(times),
+        iterations: m.iterations,
+        factorizations: m.factorizations,
+        linear_iterations: m.linear_iterations,
+        peak_rss_mb: mb(m.peak_rss_kb),
+        max_force: m.max_force,
+        elastic: m.elastic,
+        tensile_n: m.tensile_n,
+        e_int: m.e_int,
+        errors: reference.map(|r| errors(m, r)).unwrap_or_default(),
+        one_factor_ms: one_factor,
+        factor_ratio: one_factor.filter(|f| *f > 0.0).map(|f| m.main_solve_ms / f),
+    }
+}
+
+fn skipped_row(scene: &str, c: &SolverCase, why: String) -> Row {
+    Row {
+        scene: scene.into(),
+        solver: c.label.clone(),
+        family: c.family.clone(),
+        force_tol: c.force_tol,
+        ran: false,
+        converged: false,
+        reason: Some(why),
+        repeats: 0,
+        time_ms: None,
+        iterations: 0,
+        factorizations: 0,
+        linear_iterations: 0,
+        peak_rss_mb: None,
+        max_force: f64::NAN,
+        elastic: f64::NAN,
+        tensile_n: 0,
+        e_int: None,
+        errors: Errors::default(),
+        one_factor_ms: None,
+        factor_ratio: None,
+    }
+}
+
+/// The reference of a scene: newton to 1e-12, else the tightest of 1e-11,
+/// 1e-10 that converges (else the 1e-12 attempt, flagged).
+fn reference(scene: &Scene, budget_s: f64) -> (Reference, Measure) {
+    let mut first: Option<(f64, Measure)> = None;
+    for tol in [1e-12, 1e-11, 1e-10] {
+        let spec = with_solver(
+            &scene.spec,
+            &json!({"method": "newton", "force_tol": tol, "max_iterations": 400}),
+        );
+        let m = measure_in_child(&Job {
+            spec,
+            budget_s,
+            want_u: true,
+        });
+        if m.converged {
+            first = Some((tol, m));
+            break;
+        }
+        if first.is_none() {
+            first = Some((tol, m));
+        }
+    }
+    let (tol, m) = first.expect("at least one attempt");
+    (
+        Reference {
+            scene: scene.name.clone(),
+            force_tol: tol,
+            converged: m.converged,
+            reason: m.reason.clone(),
+            max_force: m.max_force,
+            elastic: m.elastic,
+            tensile_n: m.tensile_n,
+            e_int: m.e_int,
+            solve_ms: m.solve_ms,
+        },
+        m,
+    )
+}
+
+/// Runs every solver case on `scene`; returns the rows.
+fn run_scene(
+    scene: &Scene,
+    cases: &[SolverCase],
+    reference: Option<&Measure>,
+    budget_s: f64,
+    plan: &Plan,
+    log: &mut dyn FnMut(&str),
+) -> Vec<Row> {
+    let mut rows = Vec::new();
+    // family -> (tolerance, failure class) of a failure that bars tighter runs
+    let mut barred: Vec<(String, f64, String)> = Vec::new();
+    for c in cases {
+        if let Some(t) = c.force_tol {
+            if let Some((_, t0, why)) = barred.iter().find(|(f, _, _)| *f == c.family) {
+                rows.push(skipped_row(
+                    &scene.name,
+                    c,
+                    format!(
+                        "not run: force_tol {t0:e} of this family already failed ({why}); {t:e} is tighter"
+                    ),
+                ));
+                continue;
+            }
+        }
+        let spec = with_solver(&scene.spec, &c.solver);
+        let (m, times) = repeated(spec, budget_s, reference.is_some(), plan);
+        let row = row_from(&scene.name, c, &m, &times, reference);
+        log(&format!(
+            "  {:<16} {:>10.1} ms  conv={} its={} {}",
+            c.label,
+            row.time_ms.map(|s| s.median).unwrap_or(f64::NAN),
+            m.converged,
+            m.iterations,
+            m.reason.as_deref().unwrap_or("")
+        ));
+        if !m.converged {
+            if let (Some(t), Some(r)) = (c.force_tol, m.reason.as_deref()) {
+                let class = stats::failure_class(r);
+                if class == "wall budget" || class == "iteration cap" {
+                    barred.push((c.family.clone(), t, class.to_string()));
+                }
+            }
+        }
+        rows.push(row);
+    }
+    rows
+}
+
+fn scaling(plan: &Plan, log: &mut dyn FnMut(&str)) -> (Vec<ScalePoint>, Vec<ScaleFit>) {
+    let mut pts = Vec::new();
+    let mut fits = Vec::new();
+    for p in [1.0, 0.8] {
+        let mut series = Vec::new();
+        for &l in &plan.scaling_sizes {
+            let spec = with_solver(&std_scene(l, p, 1e-6).spec, &json!({"method": "newton"}));
+            let (m, times) = repeated(spec, plan.scaling_budget_s, false, plan);
+            let t = spread(&times);
+            log(&format!(
+                "  scaling L={l} p={p}: {:.1} ms, dofs {}, peak {:.1} MB",
+                t.map(|s| s.median).unwrap_or(f64::NAN),
+                m.dofs,
+                mb(m.peak_rss_kb).unwrap_or(f64::NAN)
+            ));
+            let pt = ScalePoint {
+                size: l,
+                p,
+                dofs: m.dofs,
+                factor_nnz: m.factor_nnz,
+                converged: m.converged,
+                reason: m.reason.clone(),
+                time_ms: t,
+                one_factor_ms: (m.factorizations > 0)
+                    .then(|| m.factor_ms / m.factorizations as f64),
+                factorizations: m.factorizations,
+                iterations: m.iterations,
+                peak_rss_mb: mb(m.peak_rss_kb),
+            };
+            series.push(pt.clone());
+            pts.push(pt);
+        }
+        let ok: Vec<&ScalePoint> = series.iter().filter(|s| s.converged).collect();
+        let x: Vec<f64> = ok.iter().map(|s| s.dofs as f64).collect();
+        let yt: Vec<f64> = ok
+            .iter()
+            .map(|s| s.time_ms.map(|t| t.median).unwrap_or(f64::NAN))
+            .collect();
+        let ym: Vec<f64> = ok
+            .iter()
+            .map(|s| s.peak_rss_mb.unwrap_or(f64::NAN))
+            .collect();
+        fits.push(ScaleFit {
+            p,
+            time_vs_dofs: power_fit(&x, &yt),
+            memory_vs_dofs: power_fit(&x, &ym),
+        });
+    }
+    (pts, fits)
+}
+
+fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown".into())
+}
+
+fn git_commit() -> Option<String> {
+    let out = std::process::Command::new("git")
+        .args(["rev-parse", "HEAD"])
+        .output()
+        .ok()?;
+    out.status
+        .success()
+        .then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
+}
+
+/// Runs the whole bench.
+pub fn run(plan: &Plan, command: String, log: &mut dyn FnMut(&str)) -> Report {
+    let start = std::time::Instant::now();
+    let mut references = Vec::new();
+    let mut rows = Vec::new();
+    let cases = solver_cases(&plan.tolerances, true);
+    for sc in standard_scenes(plan.quick) {
+        log(&format!("scene {}", sc.name));
+        let (r, m) = reference(&sc, plan.scaling_budget_s);
+        log(&format!(
+            "  reference newton f<={:e}: conv={} |F|={:.2e} E_el={:.12e}",
+            r.force_tol, r.converged, r.max_force, r.elastic
+        ));
+        references.push(r);
+        rows.extend(run_scene(&sc, &cases, Some(&m), plan.budget_s, plan, log));
+    }
+    let mut hard = Vec::new();
+    let hcases = hard_solvers();
+    let hplan = Plan {
+        repeats: 1,
+        ..plan.clone()
+    };
+    for sc in hard_scenes(plan.quick) {
+        log(&format!("hard case {}", sc.name));
+        hard.extend(run_scene(
+            &sc,
+            &hcases,
+            None,
+            plan.hard_budget_s,
+            &hplan,
+            log,
+        ));
+    }
+    log("scaling");
+    let (scaling, scaling_fits) = scaling(plan, log);
+    Report {
+        machine: Machine {
+            nproc: std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1),
+            cpu: cpu_model(),
+            date: chrono::Utc::now().to_rfc3339(),
+            version: crate::VERSION.into(),
+            git_commit: git_commit(),
+            command,
+            total_s: start.elapsed().as_secs_f64(),
+        },
+        plan: plan.clone(),
+        references,
+        rows,
+        hard,
+        scaling,
+        scaling_fits,
+    }
+}
+
+/// Writes `bench.json`, `bench.md` and `time_vs_error.svg` into `out`.
+pub fn write(report: &Report, out: &Path) -> std::io::Result<()> {
+    std::fs::create_dir_all(out)?;
+    std::fs::write(
+        out.join("bench.json"),
+        serde_json::to_string_pretty(report).expect("report serialises"),
+    )?;
+    write_views(report, out)
+}
+
+/// Writes `bench.md` and `time_vs_error.svg` into `out`.
+pub fn write_views(report: &Report, out: &Path) -> std::io::Result<()> {
+    std::fs::create_dir_all(out)?;
+    std::fs::write(out.join("bench.md"), report::markdown(report))?;
+    std::fs::write(out.join("time_vs_error.svg"), report::svg(&report.rows))?;
+    Ok(())
+}
+
+/// `fibernet bench`: returns the process exit code.
+pub fn cli(
+    quick: bool,
+    out: &Path,
+    repeats: Option<usize>,
+    one: Option<&str>,
+    render: Option<&Path>,
+) -> i32 {
+    if let Some(job) = one {
+        return child_main(job);
+    }
+    if let Some(json) = render {
+        let report: Report = match std::fs::read_to_string(json)
+            .map_err(|e| e.to_string())
+            .and_then(|t| serde_json::from_str(&t).map_err(|e| e.to_string()))
+        {
+            Ok(r) => r,
+            Err(e) => {
+                eprintln!("error: cannot read {}: {e}", json.display());
+                return 2;
+            }
+        };
+        return match write_views(&report, out) {
+            Ok(()) => 0,
+            Err(e) => {
+                eprintln!("error: cannot write {}: {e}", out.display());
+                1
+            }
+        };
+    }
+    let plan = Plan::new(quick, repeats);
+    let command = std::env::args().collect::<Vec<_>>().join(" ");
+    let pinned = measure::pin_executable();
+    let report = run(&plan, command, &mut |s| eprintln!("{s}"));
+    if let Some(p) = pinned {
+        let _ = std::fs::remove_file(p);
+    }
+    if let Err(e) = write(&report, out) {
+        eprintln!("error: cannot write {}: {e}", out.display());
+        return 1;
+    }
+    eprintln!(
+        "bench: wrote {}/bench.md, bench.json, time_vs_error.svg in {:.0} s",
+        out.display(),
+        report.machine.total_s
+    );
+    0
+}

@@ -1,0 +1,483 @@
+//! The bench's outputs: the Markdown report and the log-log SVG plot.
+
+use std::fmt::Write;
+
+use super::{Report, Row};
+
+/// A Markdown table cell: pipes escaped, newlines flattened.
+pub fn cell(s: &str) -> String {
+    s.replace('|', "\\|").replace('\n', " ")
+}
+
+/// Compact number: scientific for small or large magnitudes.
+pub fn num(x: f64) -> String {
+    if !x.is_finite() {
+        return "–".into();
+    }
+    let a = x.abs();
+    if a == 0.0 {
+        "0".into()
+    } else if !(1e-3..1e5).contains(&a) {
+        format!("{x:.2e}")
+    } else if a >= 100.0 {
+        format!("{x:.0}")
+    } else {
+        format!("{x:.3}")
+    }
+}
+
+fn opt(x: Option<f64>) -> String {
+    x.map(num).unwrap_or_else(|| "–".into())
+}
+
+fn time_cell(r: &Row) -> String {
+    match r.time_ms {
+        Some(t) if r.repeats > 1 => format!(
+            "{} [{}, {}] ×{}",
+            num(t.median),
+            num(t.min),
+            num(t.max),
+            r.repeats
+        ),
+        Some(t) => num(t.median),
+        None => "–".into(),
+    }
+}
+
+fn status(r: &Row) -> &'static str {
+    if !r.ran {
+        "skip"
+    } else if r.converged {
+        "yes"
+    } else {
+        "**no**"
+    }
+}
+
+fn row_table(out: &mut String, rows: &[&Row]) {
+    out.push_str(
+        "| solver | conv | time ms (median [min, max] ×n) | iters | facts | time/fact | peak MB | max \\|F\\| | rel err E_el | max \\|Δu\\| | ΔN | ΔE_int (rel) | reason |\n",
+    );
+    out.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    for r in rows {
+        let de = match (r.errors.delta_e_int, r.errors.rel_e_int) {
+            (Some(d), Some(rel)) => format!("{} ({})", num(d), num(rel)),
+            _ => "–".into(),
+        };
+        let _ = writeln!(
+            out,
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            cell(&r.solver),
+            status(r),
+            time_cell(r),
+            if r.ran {
+                r.iterations.to_string()
+            } else {
+                "–".into()
+            },
+            if r.ran {
+                r.factorizations.to_string()
+            } else {
+                "–".into()
+            },
+            opt(r.factor_ratio),
+            opt(r.peak_rss_mb),
+            num(r.max_force),
+            opt(r.errors.rel_energy),
+            opt(r.errors.max_displacement),
+            r.errors
+                .delta_n
+                .map(|d| d.to_string())
+                .unwrap_or_else(|| "–".into()),
+            de,
+            cell(r.reason.as_deref().unwrap_or("")),
+        );
+    }
+}
+
+fn median(r: &Row) -> Option<f64> {
+    r.time_ms.map(|t| t.median)
+}
+
+/// Speed of `other` relative to `newton` at the scene: "12x", or "> 12x
+/// (class)" when `other` did not converge (its time is then a lower bound).
+fn speedup(newton: &Row, other: Option<&Row>) -> String {
+    let (Some(tn), Some(o)) = (median(newton), other) else {
+        return "–".into();
+    };
+    match (o.ran, o.converged, median(o)) {
+        (true, true, Some(t)) => format!("{} ms ({}x)", num(t), num(t / tn)),
+        (true, false, Some(t)) => format!(
+            "fails after {} ms (> {}x; {})",
+            num(t),
+            num(t / tn),
+            super::stats::failure_class(o.reason.as_deref().unwrap_or(""))
+        ),
+        _ => format!(
+            "not run ({})",
+            super::stats::failure_class(o.reason.as_deref().unwrap_or(""))
+        ),
+    }
+}
+
+/// The whole Markdown report.
+pub fn markdown(rep: &Report) -> String {
+    let mut o = String::new();
+    let m = &rep.machine;
+    let _ = writeln!(o, "# fibernet bench: speed against error\n");
+    let _ = writeln!(
+        o,
+        "- machine: {} cores, {}\n- date: {}\n- fibernet {} (commit {})\n- command: `{}`\n- total bench time: {:.0} s",
+        m.nproc,
+        m.cpu,
+        m.date,
+        m.version,
+        m.git_commit.as_deref().unwrap_or("unknown"),
+        m.command,
+        m.total_s
+    );
+    let p = &rep.plan;
+    let _ = writeln!(
+        o,
+        "- plan: {} repeats (a first run slower than {} ms or failed is not repeated); cg/fire iteration cap {} per load step; wall budget {} s per run ({} s on hard cases); time = solver wall time (sum of the three solves on E_int scenes); peak MB = VmHWM of the child process running that one measurement\n",
+        p.repeats, p.repeat_below_ms, p.iteration_cap, p.budget_s, p.hard_budget_s
+    );
+    o.push_str("Errors are against a Newton reference of the same scene (tolerance and residual below). `max |F|` is the core's reported residual `max_i |dE/dr_i|` over all loaded nodes including the pinned one. `max |Δu|` is the largest per-node distance between the mean-free displacement fields. `ΔN`: change of the tensile-cluster size (eps > 0.003). `time/fact`: Newton's wall time over the cost of one numeric factorisation (`factor_ms / factorizations`).\n\n");
+
+    // Targets summary.
+    o.push_str("## Newton against the iterative solvers\n\n");
+    o.push_str("| scene | newton ms | time/fact | cg f<=1e-10 | fire f<=1e-10 | cg 2e-6 \\|l\\| | rel err E_el: newton / cg 2e-6 \\|l\\| / cg 2e-6 \\|l\\|-l0 |\n");
+    o.push_str("|---|---|---|---|---|---|---|\n");
+    for r in &rep.references {
+        let rows: Vec<&Row> = rep.rows.iter().filter(|x| x.scene == r.scene).collect();
+        let get = |label: &str| rows.iter().copied().find(|x| x.solver == label);
+        let Some(nt) = get("newton") else { continue };
+        let tight_cg = rows
+            .iter()
+            .copied()
+            .filter(|x| x.family == "cg force_tol")
+            .min_by(|a, b| a.force_tol.partial_cmp(&b.force_tol).expect("finite"));
+        let tight_fire = rows
+            .iter()
+            .copied()
+            .filter(|x| x.family == "fire force_tol")
+            .min_by(|a, b| a.force_tol.partial_cmp(&b.force_tol).expect("finite"));
+        let err = |x: Option<&Row>| opt(x.and_then(|x| x.errors.rel_energy));
+        let _ = writeln!(
+            o,
+            "| {} | {} | {} | {} | {} | {} | {} / {} / {} |",
+            cell(&r.scene),
+            opt(median(nt)),
+            opt(nt.factor_ratio),
+            speedup(nt, tight_cg),
+            speedup(nt, tight_fire),
+            speedup(nt, get("cg 2e-6 |l|")),
+            err(Some(nt)),
+            err(get("cg 2e-6 |l|")),
+            err(get("cg 2e-6 |l|-l0")),
+        );
+    }
+    o.push('\n');
+
+    o.push_str("## All standard scenes\n\n");
+    for r in &rep.references {
+        let _ = writeln!(
+            o,
+            "### {}\n\nreference: newton force_tol {:e}, converged {}, residual {}, E_el = {:.12e}, N_tensile = {}{}{}\n",
+            r.scene,
+            r.force_tol,
+            r.converged,
+            num(r.max_force),
+            r.elastic,
+            r.tensile_n,
+            r.e_int
+                .map(|e| format!(", E_int = {e:.10e}"))
+                .unwrap_or_default(),
+            r.reason
+                .as_ref()
+                .map(|s| format!(" ({})", cell(s)))
+                .unwrap_or_default()
+        );
+        let rows: Vec<&Row> = rep.rows.iter().filter(|x| x.scene == r.scene).collect();
+        row_table(&mut o, &rows);
+        o.push('\n');
+    }
+
+    // Hard cases.
+    o.push_str("## Hard cases\n\nWhich solvers converge; a failure shows its class (the full reason is in the table below and in bench.json).\n\n");
+    let mut solvers: Vec<String> = Vec::new();
+    let mut scenes: Vec<String> = Vec::new();
+    for r in &rep.hard {
+        if !solvers.contains(&r.solver) {
+            solvers.push(r.solver.clone());
+        }
+        if !scenes.contains(&r.scene) {
+            scenes.push(r.scene.clone());
+        }
+    }
+    o.push_str("| case |");
+    for s in &solvers {
+        let _ = write!(o, " {} |", cell(s));
+    }
+    o.push_str("\n|---|");
+    for _ in &solvers {
+        o.push_str("---|");
+    }
+    o.push('\n');
+    for sc in &scenes {
+        let _ = write!(o, "| {} |", cell(sc));
+        for s in &solvers {
+            let c = rep
+                .hard
+                .iter()
+                .find(|r| &r.scene == sc && &r.solver == s)
+                .map(|r| {
+                    if r.converged {
+                        format!("ok {} ms", opt(median(r)))
+                    } else {
+                        format!(
+                            "**{}**",
+                            super::stats::failure_class(r.reason.as_deref().unwrap_or(""))
+                        )
+                    }
+                })
+                .unwrap_or_else(|| "–".into());
+            let _ = write!(o, " {} |", c);
+        }
+        o.push('\n');
+    }
+    o.push_str("\n| case | solver | time ms | iters | max \\|F\\| | E_el | reason |\n|---|---|---|---|---|---|---|\n");
+    for r in rep.hard.iter().filter(|r| !r.converged) {
+        let _ = writeln!(
+            o,
+            "| {} | {} | {} | {} | {} | {} | {} |",
+            cell(&r.scene),
+            cell(&r.solver),
+            opt(median(r)),
+            r.iterations,
+            num(r.max_force),
+            num(r.elastic),
+            cell(r.reason.as_deref().unwrap_or(""))
+        );
+    }
+    o.push('\n');
+
+    // Scaling.
+    o.push_str("## Scaling of newton\n\n| L | p | dofs | factor nnz | conv | time ms | one factorisation ms | factorisations | iterations | peak MB |\n|---|---|---|---|---|---|---|---|---|---|\n");
+    for s in &rep.scaling {
+        let _ = writeln!(
+            o,
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            s.size,
+            s.p,
+            s.dofs,
+            s.factor_nnz,
+            if s.converged { "yes" } else { "**no**" },
+            s.time_ms
+                .map(|t| format!("{} [{}, {}]", num(t.median), num(t.min), num(t.max)))
+                .unwrap_or_else(|| "–".into()),
+            opt(s.one_factor_ms),
+            s.factorizations,
+            s.iterations,
+            opt(s.peak_rss_mb)
+        );
+    }
+    o.push('\n');
+    for f in &rep.scaling_fits {
+        let _ = writeln!(
+            o,
+            "- p = {}: time ~ dofs^{} ({} points), peak memory ~ dofs^{}",
+            f.p,
+            f.time_vs_dofs
+                .map(|x| format!("{:.3}", x.exponent))
+                .unwrap_or_else(|| "?".into()),
+            f.time_vs_dofs.map(|x| x.points).unwrap_or(0),
+            f.memory_vs_dofs
+                .map(|x| format!("{:.3}", x.exponent))
+                .unwrap_or_else(|| "?".into()),
+        );
+    }
+    o
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+const COLORS: [&str; 8] = [
+    "#1f77b4", "#d62728", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f",
+];
+
+/// Smallest energy error drawn (errors below it are drawn at it).
+pub const ERROR_FLOOR: f64 = 1e-16;
+
+/// The plot's series: family name and its points `(scene, force_tol,
+/// rel energy error, time ms)`, converged rows only, in first-seen order.
+pub type Series = Vec<(String, Vec<(String, Option<f64>, f64, f64)>)>;
+
+pub fn series(rows: &[Row]) -> Series {
+    let mut out: Series = Vec::new();
+    for r in rows.iter().filter(|r| r.converged) {
+        let (Some(e), Some(t)) = (r.errors.rel_energy, r.time_ms.map(|t| t.median)) else {
+            continue;
+        };
+        if !(t > 0.0) {
+            continue;
+        }
+        let pt = (r.scene.clone(), r.force_tol, e.max(ERROR_FLOOR), t);
+        match out.iter_mut().find(|(f, _)| *f == r.family) {
+            Some((_, v)) => v.push(pt),
+            None => out.push((r.family.clone(), vec![pt])),
+        }
+    }
+    out
+}
+
+/// Log-log plot of wall time against relative elastic-energy error: one
+/// `<path>` per series (cross markers; points of one scene joined in
+/// tolerance order).
+pub fn svg(rows: &[Row]) -> String {
+    let ser = series(rows);
+    let (w, h) = (900.0, 600.0);
+    let (ml, mr, mt, mb) = (80.0, 230.0, 40.0, 60.0);
+    let all: Vec<(f64, f64)> = ser
+        .iter()
+        .flat_map(|(_, v)| v.iter().map(|p| (p.2.log10(), p.3.log10())))
+        .collect();
+    let (mut x0, mut x1, mut y0, mut y1) = all.iter().fold(
+        (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ),
+        |(a, b, c, d), &(x, y)| (a.min(x), b.max(x), c.min(y), d.max(y)),
+    );
+    if !x0.is_finite() {
+        (x0, x1, y0, y1) = (-12.0, 0.0, 0.0, 4.0);
+    }
+    let (x0, x1) = (x0.floor(), x1.ceil().max(x0.floor() + 1.0));
+    let (y0, y1) = (y0.floor(), y1.ceil().max(y0.floor() + 1.0));
+    let px = |x: f64| ml + (x - x0) / (x1 - x0) * (w - ml - mr);
+    let py = |y: f64| h - mb - (y - y0) / (y1 - y0) * (h - mt - mb);
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="sans-serif" font-size="12">"#
+    );
+    let _ = writeln!(
+        s,
+        r#"<rect x="0" y="0" width="{w}" height="{h}" fill="white"/>"#
+    );
+    let _ = writeln!(
+        s,
+        r#"<text x="{}" y="24" text-anchor="middle" font-size="15">fibernet bench: wall time against relative elastic-energy error (converged runs)</text>"#,
+        (ml + w - mr) / 2.0
+    );
+    // Axes box and decade grid.
+    let _ = writeln!(
+        s,
+        r#"<rect x="{ml}" y="{mt}" width="{}" height="{}" fill="none" stroke="black"/>"#,
+        w - ml - mr,
+        h - mt - mb
+    );
+    let mut k = x0;
+    while k <= x1 + 1e-9 {
+        let x = px(k);
+        let _ = writeln!(
+            s,
+            r##"<line x1="{x:.1}" y1="{mt}" x2="{x:.1}" y2="{}" stroke="#ddd"/><text x="{x:.1}" y="{}" text-anchor="middle">1e{}</text>"##,
+            h - mb,
+            h - mb + 18.0,
+            k as i64
+        );
+        k += 1.0;
+    }
+    let mut k = y0;
+    while k <= y1 + 1e-9 {
+        let y = py(k);
+        let _ = writeln!(
+            s,
+            r##"<line x1="{ml}" y1="{y:.1}" x2="{}" y2="{y:.1}" stroke="#ddd"/><text x="{}" y="{:.1}" text-anchor="end">1e{}</text>"##,
+            w - mr,
+            ml - 6.0,
+            y + 4.0,
+            k as i64
+        );
+        k += 1.0;
+    }
+    let _ = writeln!(
+        s,
+        r#"<text x="{}" y="{}" text-anchor="middle">relative elastic-energy error |E_el - E_ref| / |E_ref| (floor {ERROR_FLOOR:e})</text>"#,
+        (ml + w - mr) / 2.0,
+        h - 18.0
+    );
+    let _ = writeln!(
+        s,
+        r#"<text x="18" y="{}" text-anchor="middle" transform="rotate(-90 18 {})">solver wall time (ms)</text>"#,
+        (mt + h - mb) / 2.0,
+        (mt + h - mb) / 2.0
+    );
+    for (i, (fam, pts)) in ser.iter().enumerate() {
+        let c = COLORS[i % COLORS.len()];
+        let mut d = String::new();
+        for p in pts {
+            let (x, y) = (px(p.2.log10()), py(p.3.log10()));
+            let _ = write!(
+                d,
+                "M{:.1} {:.1}L{:.1} {:.1}M{:.1} {:.1}L{:.1} {:.1}",
+                x - 4.0,
+                y - 4.0,
+                x + 4.0,
+                y + 4.0,
+                x - 4.0,
+                y + 4.0,
+                x + 4.0,
+                y - 4.0
+            );
+        }
+        // Join the tolerances of one scene (descending tolerance).
+        let mut scenes: Vec<&String> = Vec::new();
+        for p in pts {
+            if !scenes.contains(&&p.0) {
+                scenes.push(&p.0);
+            }
+        }
+        for sc in scenes {
+            let mut v: Vec<_> = pts.iter().filter(|p| &p.0 == sc && p.1.is_some()).collect();
+            if v.len() < 2 {
+                continue;
+            }
+            v.sort_by(|a, b| b.1.partial_cmp(&a.1).expect("finite"));
+            for (j, p) in v.iter().enumerate() {
+                let _ = write!(
+                    d,
+                    "{}{:.1} {:.1}",
+                    if j == 0 { "M" } else { "L" },
+                    px(p.2.log10()),
+                    py(p.3.log10())
+                );
+            }
+        }
+        let _ = writeln!(
+            s,
+            r#"<path class="series" data-series="{}" d="{d}" fill="none" stroke="{c}" stroke-width="1.5" stroke-opacity="0.85"/>"#,
+            esc(fam)
+        );
+        let ly = mt + 10.0 + 22.0 * i as f64;
+        let lx = w - mr + 15.0;
+        let _ = writeln!(
+            s,
+            r#"<rect x="{lx}" y="{}" width="14" height="4" fill="{c}"/><text x="{}" y="{ly:.1}" dominant-baseline="middle">{} ({} pts)</text>"#,
+            ly - 2.0,
+            lx + 20.0,
+            esc(fam),
+            pts.len()
+        );
+    }
+    s.push_str("</svg>\n");
+    s
+}
