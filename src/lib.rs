@@ -15,6 +15,7 @@ pub mod spec;
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");
 pub mod cli;
 pub mod observer;
+pub mod render;
 pub mod scene;
 pub mod service;
 pub mod solver;
