@@ -425,3 +425,18 @@ fn histogram_of_the_uniform_lattice_follows_the_affine_law() {
     let d: Vec<f64> = h.bins.iter().filter_map(|b| b.mean_distance).collect();
     assert!(d.first().unwrap() > d.last().unwrap());
 }
+
+#[test]
+fn examples_are_valid_specs() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/examples");
+    let mut seen = 0;
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "json") {
+            let text = std::fs::read_to_string(&path).unwrap();
+            spec::parse(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            seen += 1;
+        }
+    }
+    assert!(seen >= 6, "{seen} examples");
+}
