@@ -4,6 +4,14 @@
 //! pure and synchronous: it knows nothing of HTTP, SQL or async. The service
 //! (`service`) and the command line (`cli`) sit on top of it.
 
+// Numerical kernels index several arrays by one node/dof index; iterator
+// chains would hide that. `!(x > 0.0)` is deliberate: it is true for NaN.
+#![allow(
+    clippy::needless_range_loop,
+    clippy::neg_cmp_op_on_partial_ord,
+    clippy::too_many_arguments
+)]
+
 pub mod energy;
 pub mod lattice;
 pub mod placement;

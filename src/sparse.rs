@@ -174,7 +174,10 @@ fn node_amd(p: &Pattern) -> Result<(Vec<u32>, Vec<u32>), String> {
     let graph = SymbolicSparseColMatRef::new_checked(nn, nn, &col_ptr, None, &row_idx);
     let mut perm = vec![0u32; nn];
     let mut perm_inv = vec![0u32; nn];
-    let mut buf = MemBuffer::new(faer::sparse::linalg::amd::order_scratch::<u32>(nn, row_idx.len()));
+    let mut buf = MemBuffer::new(faer::sparse::linalg::amd::order_scratch::<u32>(
+        nn,
+        row_idx.len(),
+    ));
     faer::sparse::linalg::amd::order(
         &mut perm,
         &mut perm_inv,

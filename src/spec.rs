@@ -351,22 +351,12 @@ pub fn from_value(value: serde_json::Value) -> Result<SceneSpec, SpecError> {
     let spec: SceneSpec = serde_path_to_error::deserialize(value).map_err(|e| {
         let path = e.path().to_string();
         let inner = e.into_inner().to_string();
-        // serde reports an unknown field at its parent's path; name the field itself.
-        let field = match unknown_field_name(&inner) {
-            Some(name) if path == "." => name,
-            Some(name) => format!("{path}.{name}"),
-            None if path == "." => String::new(),
-            None => path,
-        };
+        // The path already ends in the unknown field's name; "." is the root.
+        let field = if path == "." { String::new() } else { path };
         SpecError::new(field, inner)
     })?;
     spec.validate()?;
     Ok(spec)
-}
-
-fn unknown_field_name(msg: &str) -> Option<String> {
-    let rest = msg.strip_prefix("unknown field `")?;
-    Some(rest.split('`').next()?.to_string())
 }
 
 fn finite_in(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), SpecError> {

@@ -26,8 +26,17 @@ use crate::spec::ResolvedSolver;
 
 /// PCG iterations beyond which the factor is renewed.
 const MAX_PCG: usize = 25;
+
+/// How a PCG solve ended.
+struct Pcg {
+    iterations: usize,
+    converged: bool,
+    negative_curvature: bool,
+}
 /// Relative pivot threshold of the modified Cholesky.
 const REG_REL: f64 = 1e-12;
+/// Iterations without halving the residual after which a step is stalled.
+const STALL: usize = 40;
 /// Armijo constant.
 const C1: f64 = 1e-4;
 
@@ -43,6 +52,9 @@ pub struct Newton<'a> {
     /// The factor was computed at the current iterate (PCG exact).
     fresh: bool,
     refactor_next: bool,
+    /// Diagonal shift of the current factor (0 unless H was indefinite).
+    shift: f64,
+    shifted: Vec<f64>,
     // Scratch, sized once.
     g: Vec<f64>,
     gr: Vec<f64>,
@@ -80,6 +92,8 @@ impl<'a> Newton<'a> {
             setup_error,
             fresh: false,
             refactor_next: true,
+            shift: 0.0,
+            shifted: Vec::new(),
             g: vec![0.0; full],
             gr: vec![0.0; n],
             d: vec![0.0; n],
@@ -98,39 +112,43 @@ impl<'a> Newton<'a> {
         timings.assembly_ms += ms(t0);
     }
 
-    /// Factors the assembled `values` (modified Cholesky if needed, then
-    /// shifts). Returns the number of factorisations spent.
-    fn refactor(&mut self, timings: &mut Timings) -> usize {
+    /// Factors the assembled `values` plus `shift` on the diagonal. Pivots
+    /// that are zero to roundoff (floppy modes) are raised to a small floor
+    /// rather than failing; a clearly indefinite matrix shows up later as
+    /// negative curvature in PCG. Returns the factorisations spent.
+    fn refactor(&mut self, shift: f64, timings: &mut Timings) -> usize {
         let t0 = Instant::now();
         let chol = self.chol.as_mut().expect("factor exists");
         let scale = self.pattern.max_diag(&self.values).max(1e-300);
         let mut count = 1;
-        let ok = chol
-            .factor(&self.pattern, &self.values, Some(REG_REL * scale))
-            .is_some();
-        if !ok {
-            // Should not happen (regularisation accepts any pivot), but a
-            // shift always yields a factor of a definite matrix.
-            let mut shift = 1e-6 * scale;
-            for _ in 0..12 {
-                let mut shifted = self.values.clone();
-                self.pattern.shift_diag(&mut shifted, shift);
-                count += 1;
-                if chol.factor(&self.pattern, &shifted, None).is_some() {
-                    break;
-                }
-                shift *= 10.0;
+        let mut shift = shift;
+        loop {
+            let ok = if shift > 0.0 {
+                self.shifted.clone_from(&self.values);
+                self.pattern.shift_diag(&mut self.shifted, shift);
+                chol.factor(&self.pattern, &self.shifted, None).is_some()
+            } else {
+                chol.factor(&self.pattern, &self.values, Some(REG_REL * scale))
+                    .is_some()
+            };
+            if ok || count > 16 {
+                break;
             }
+            shift = (10.0 * shift).max(1e-8 * scale);
+            count += 1;
         }
+        self.shift = shift;
         timings.factor_ms += ms(t0);
         self.fresh = true;
         self.refactor_next = false;
         count
     }
 
-    /// PCG for `H d = -g` (reduced), preconditioned by the factor.
-    /// Returns (iterations, success).
-    fn pcg(&mut self, eta: f64, timings: &mut Timings) -> (usize, bool) {
+    /// Truncated PCG for `H d = -g` (reduced), preconditioned by the factor.
+    /// Stops at relative residual `eta`, at `MAX_PCG` iterations, or on
+    /// negative curvature; the iterate is a descent direction in every case
+    /// but the first-iteration breakdown.
+    fn pcg(&mut self, eta: f64, timings: &mut Timings) -> Pcg {
         let t0 = Instant::now();
         let chol = self.chol.as_mut().expect("factor exists");
         let n = self.pattern.n;
@@ -139,31 +157,34 @@ impl<'a> Newton<'a> {
             self.r[k] = -self.gr[k];
         }
         let bnorm = dot(&self.r, &self.r).sqrt();
+        let mut res = Pcg {
+            iterations: 0,
+            converged: bnorm == 0.0,
+            negative_curvature: false,
+        };
         if bnorm == 0.0 {
             timings.solve_ms += ms(t0);
-            return (0, true);
+            return res;
         }
         self.z.copy_from_slice(&self.r);
         chol.solve(&mut self.z);
         self.pv.copy_from_slice(&self.z);
         let mut rz = dot(&self.r, &self.z);
-        let mut ok = false;
-        let mut it = 0;
-        while it < MAX_PCG {
-            it += 1;
+        while res.iterations < MAX_PCG {
             self.pattern.matvec(&self.values, &self.pv, &mut self.hp);
             let php = dot(&self.pv, &self.hp);
             if !(php > 0.0) {
-                // Negative curvature along p: H is indefinite here.
+                res.negative_curvature = true;
                 break;
             }
+            res.iterations += 1;
             let alpha = rz / php;
             for k in 0..n {
                 self.d[k] += alpha * self.pv[k];
                 self.r[k] -= alpha * self.hp[k];
             }
             if dot(&self.r, &self.r).sqrt() <= eta * bnorm {
-                ok = true;
+                res.converged = true;
                 break;
             }
             self.z.copy_from_slice(&self.r);
@@ -176,7 +197,7 @@ impl<'a> Newton<'a> {
             }
         }
         timings.solve_ms += ms(t0);
-        (it, ok)
+        res
     }
 
     /// `d = -F^-1 g` with the current factor.
@@ -262,6 +283,7 @@ impl StepSolver for Newton<'_> {
             }
             self.fresh = false;
         }
+        let mut best = (f64::INFINITY, 0usize);
         loop {
             model.gradient(u, t, &mut self.g);
             let (rmax, _) = residual(&self.g, self.p.loaded_nodes);
@@ -275,6 +297,17 @@ impl StepSolver for Newton<'_> {
                 return out;
             }
             if rmax <= self.tol {
+                return out;
+            }
+            // Stall detector: no halving of the residual in STALL iterations
+            // means we are at the conditioning/roundoff floor; say so instead
+            // of burning the iteration budget.
+            if rmax < 0.5 * best.0 {
+                best = (rmax, out.iterations);
+            } else if out.iterations >= best.1 + STALL {
+                out.end = StepEnd::Failed(format!(
+                    "stalled at residual {rmax:.3e} (no progress in {STALL} iterations: ill-conditioned, near-floppy network)"
+                ));
                 return out;
             }
             if out.iterations >= self.max_it {
@@ -292,47 +325,54 @@ impl StepSolver for Newton<'_> {
             self.assemble(u, t, timings);
             // Forcing term: loose far away, tight near the solution, so the
             // outer iteration stays quadratic without oversolving.
-            let eta = (rmax.min(1e-2)).max(1e-14);
-            let mut attempt = 0;
+            let eta = rmax.clamp(1e-14, 1e-2);
+            let mut shift = 0.0;
+            let mut tries = 0;
             loop {
+                tries += 1;
                 if self.refactor_next || !self.chol.as_ref().is_some_and(|c| c.valid) {
-                    out.factorizations += self.refactor(timings);
+                    out.factorizations += self.refactor(shift, timings);
                 }
-                let used_fresh = self.fresh;
-                let ok = if used_fresh {
-                    self.direct(timings);
-                    true
-                } else {
-                    let (its, ok) = self.pcg(eta, timings);
-                    out.linear_iterations += its;
-                    ok
-                };
+                let fresh = self.fresh;
+                let pcg = self.pcg(eta, timings);
+                out.linear_iterations += pcg.iterations;
+                if pcg.iterations == 0 && !pcg.converged {
+                    // Negative curvature along the preconditioned gradient.
+                    if fresh {
+                        // H itself is indefinite here: shift it until
+                        // definite and take that (descent) direction.
+                        let scale = self.pattern.max_diag(&self.values).max(1e-300);
+                        shift = (4.0 * self.shift).max(1e-6 * scale);
+                    }
+                    self.refactor_next = true;
+                    if tries < 12 {
+                        if fresh {
+                            out.factorizations += self.refactor(shift, timings);
+                            self.direct(timings);
+                        } else {
+                            continue;
+                        }
+                    }
+                } else if !pcg.converged && !fresh {
+                    // The stale factor is no longer a good preconditioner.
+                    self.refactor_next = true;
+                }
                 let gd = dot(&self.gr, &self.d);
-                if ok && gd < 0.0 {
+                if gd < 0.0 {
                     if let Some(alpha) = self.line_search(u, t, &e0, gd, timings) {
                         let f = model.energies(u, t).objective();
                         out.rel_energy_change = rel_change(f, e0.objective());
-                        self.fresh = false;
-                        // A damped step means the model is poor here: renew.
-                        if alpha < 1.0 {
+                        // A damped step from a stale factor: renew it.
+                        if alpha < 1.0 && !fresh {
                             self.refactor_next = true;
                         }
+                        self.fresh = false;
                         break;
                     }
                 }
-                if !used_fresh {
-                    // Stale factor failed us: renew it and try again.
+                if !fresh && tries < 12 {
                     self.refactor_next = true;
                     continue;
-                }
-                attempt += 1;
-                if attempt >= 2 {
-                    // Even a fresh (modified) Newton direction makes no
-                    // progress: the energy is flat to roundoff here.
-                    out.end = StepEnd::Failed(format!(
-                        "line search stalled at residual {rmax:.3e} (energy flat to roundoff)"
-                    ));
-                    return out;
                 }
                 // Steepest descent as the last resort, scaled to a unit step.
                 let gn = dot(&self.gr, &self.gr).sqrt().max(1e-300);
@@ -342,9 +382,12 @@ impl StepSolver for Newton<'_> {
                 let gd = dot(&self.gr, &self.d);
                 if self.line_search(u, t, &e0, gd, timings).is_some() {
                     self.refactor_next = true;
+                    self.fresh = false;
                     break;
                 }
-                out.end = StepEnd::Failed(format!("line search failed at residual {rmax:.3e}"));
+                out.end = StepEnd::Failed(format!(
+                    "line search stalled at residual {rmax:.3e} (energy flat to roundoff)"
+                ));
                 return out;
             }
             out.iterations += 1;
