@@ -1,22 +1,31 @@
 //! fibernet: force transmission in elastic fiber networks.
 //!
-//! The physics core (`lattice`, `energy`, `sparse`, `solver`, `scene`) is
-//! pure and synchronous: it knows nothing of HTTP, SQL or async. The service
-//! (`service`) and the command line (`cli`) sit on top of it.
+//! The physics core (`lattice`, `energy`, `sparse`, `solver`, `scene`,
+//! `analysis`) is pure and synchronous: it knows nothing of HTTP, SQL or
+//! async. The service (`service`), the command line (`cli`), the pictures
+//! (`render`) and the benchmark (`bench`) sit on top of it.
+
+// Numerical kernels index several arrays by one node/dof index; iterator
+// chains would hide that. `!(x > 0.0)` is deliberate: it is true for NaN.
+#![allow(
+    clippy::needless_range_loop,
+    clippy::neg_cmp_op_on_partial_ord,
+    clippy::too_many_arguments
+)]
 
 pub mod analysis;
 pub mod bench;
+pub mod cli;
 pub mod energy;
 pub mod lattice;
-pub mod placement;
-pub mod spec;
-
-/// The code version recorded with every result.
-pub const VERSION: &str = env!("CARGO_PKG_VERSION");
-pub mod cli;
 pub mod observer;
+pub mod placement;
 pub mod render;
 pub mod scene;
 pub mod service;
 pub mod solver;
 pub mod sparse;
+pub mod spec;
+
+/// The code version recorded with every result.
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");
