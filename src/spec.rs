@@ -411,23 +411,31 @@ impl Default for HistogramSpec {
     }
 }
 
-/// `true` -> defaults, `false` -> off, an object -> those settings. Goes
-/// through a `Value` so that a bad object keeps its own error message
-/// (an untagged enum would only say "did not match any variant").
+/// `true` -> defaults, `false` -> off, an object -> those settings. A
+/// visitor (not an untagged enum or a `Value` detour) so that an error inside
+/// the object keeps its own message and field path.
 fn toggle<'de, D, T>(de: D) -> Result<Option<T>, D::Error>
 where
     D: serde::Deserializer<'de>,
-    T: Default + serde::de::DeserializeOwned,
+    T: Default + Deserialize<'de>,
 {
-    use serde::de::Error;
-    match serde_json::Value::deserialize(de)? {
-        serde_json::Value::Bool(true) => Ok(Some(T::default())),
-        serde_json::Value::Bool(false) | serde_json::Value::Null => Ok(None),
-        v @ serde_json::Value::Object(_) => T::deserialize(v).map(Some).map_err(D::Error::custom),
-        _ => Err(D::Error::custom(
-            "expected true, false or an object of settings",
-        )),
+    struct Toggle<T>(std::marker::PhantomData<T>);
+    impl<'de, T: Default + Deserialize<'de>> serde::de::Visitor<'de> for Toggle<T> {
+        type Value = Option<T>;
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("true, false or an object of settings")
+        }
+        fn visit_bool<E>(self, v: bool) -> Result<Option<T>, E> {
+            Ok(v.then(T::default))
+        }
+        fn visit_unit<E>(self) -> Result<Option<T>, E> {
+            Ok(None)
+        }
+        fn visit_map<A: serde::de::MapAccess<'de>>(self, map: A) -> Result<Option<T>, A::Error> {
+            T::deserialize(serde::de::value::MapAccessDeserializer::new(map)).map(Some)
+        }
     }
+    de.deserialize_any(Toggle(std::marker::PhantomData))
 }
 
 fn two() -> f64 {

@@ -28,8 +28,10 @@ pub struct ClusterSets {
 pub struct Gyration {
     pub n: usize,
     /// Radius of gyration, units r0 (absent for an empty set).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub rg: Option<f64>,
     /// `Rg^2 / (N r0^2)` (absent for an empty set).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub shape: Option<f64>,
 }
 
@@ -37,7 +39,9 @@ pub struct Gyration {
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct Component {
     pub n: usize,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub rg: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub shape: Option<f64>,
     /// Indices of the dipoles with a node in this component.
     pub dipoles: Vec<usize>,
@@ -49,14 +53,17 @@ pub struct ClusterStats {
     /// Node count `N` of the whole cluster.
     pub n: usize,
     /// `Rg` of the whole cluster, positions unwrapped about the dipole centre.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub rg: Option<f64>,
     /// `Rg^2 / (N r0^2)` of the whole cluster.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub shape: Option<f64>,
     /// Bonds beyond the threshold.
     pub bonds: usize,
     /// Number of connected components.
     pub components: usize,
     /// The component containing the first dipole's node(s), if any.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub dipole_component: Option<Component>,
     /// The largest components (at most [`LISTED_COMPONENTS`]), largest first.
     pub largest: Vec<Component>,

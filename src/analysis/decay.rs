@@ -24,6 +24,7 @@ pub struct Annulus {
     /// Bonds whose midpoint lies inside.
     pub bonds: usize,
     /// Mean `(mu/2) eps^2` (absent when the annulus holds no bond).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub mean_energy: Option<f64>,
     /// Whether the whole annulus lies within half the box (beyond it, the
     /// minimum image folds periodic copies into the ring).
@@ -40,12 +41,16 @@ pub struct DecayReport {
     pub center: [f64; 2],
     pub annuli: Vec<Annulus>,
     /// Least-squares log-log slope (absent with fewer than two fitted annuli).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub slope: Option<f64>,
     /// Its standard error (absent with fewer than three fitted annuli).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub slope_error: Option<f64>,
     /// Intercept `ln(mean)` at `r = 1`.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub intercept: Option<f64>,
     /// `[first, last]` fitted mid-radius.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub fit_range: Option<[f64; 2]>,
     pub fit_points: usize,
     pub theory_slope: f64,

@@ -22,19 +22,24 @@ pub const AFFINE_EXPONENT: f64 = -2.0;
 pub struct Bin {
     pub lo: f64,
     /// Upper edge (absent for the open `above` bin).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub hi: Option<f64>,
     pub count: usize,
     /// Fraction of the histogrammed bonds in this bin.
     pub fraction: f64,
     /// `fraction / (hi - lo)`: the density per unit `x` (log bins only).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub density: Option<f64>,
     /// Mean `x = |eps| / eps_th` of its bonds.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub mean_x: Option<f64>,
     /// Mean minimum-image distance of its bonds' midpoints from the dipole
     /// centre, units r0.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub mean_distance: Option<f64>,
     /// Affine reference density `A x^-2` at the bin's geometric centre, `A`
     /// fitted to the non-empty log bins (log bins only).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub affine: Option<f64>,
 }
 
@@ -59,8 +64,10 @@ pub struct Histogram {
     pub above: Bin,
     /// Least-squares slope of `ln density` vs `ln x` over the non-empty log
     /// bins (affine: -2).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub slope: Option<f64>,
     pub affine_exponent: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub lowest_bins: Option<LowestBins>,
 }
 

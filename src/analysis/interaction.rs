@@ -47,6 +47,7 @@ pub struct ClusterInteraction {
     pub n_union: usize,
     pub delta_n: i64,
     /// `dN / N1` (absent when `C1` is empty).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub delta_n_ratio: Option<f64>,
     pub common: usize,
     pub gained: usize,
@@ -58,6 +59,15 @@ pub struct ClusterInteraction {
 pub struct PerKind<T> {
     pub tensile: T,
     pub compressive: T,
+}
+
+/// `dN/N1` per kind (each absent when `C1` of that kind is empty).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Ratios {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tensile: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub compressive: Option<f64>,
 }
 
 /// Elastic energies of the three solves.
@@ -75,7 +85,7 @@ pub struct InteractionReport {
     pub energy: f64,
     pub elastic: ThreeEnergies,
     pub delta_n: PerKind<i64>,
-    pub delta_n_ratio: PerKind<Option<f64>>,
+    pub delta_n_ratio: Ratios,
     pub clusters: PerKind<ClusterInteraction>,
     /// `dd = |l_1|(both) - |l_1|(1 alone)`, units r0 (> 0: dipole 2 holds
     /// dipole 1 open).
@@ -168,7 +178,7 @@ pub fn interaction(
             tensile: t.delta_n,
             compressive: c.delta_n,
         },
-        delta_n_ratio: PerKind {
+        delta_n_ratio: Ratios {
             tensile: t.delta_n_ratio,
             compressive: c.delta_n_ratio,
         },
