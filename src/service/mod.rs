@@ -13,6 +13,7 @@ pub mod db;
 pub mod documents;
 pub mod error;
 pub mod openapi;
+pub mod pictures;
 pub mod routes;
 pub mod worker;
 

@@ -74,6 +74,9 @@ pub struct JobProgress {
     pub iteration: usize,
     /// Max residual force, units of mu r0.
     pub max_force: f64,
+    /// Current total energy, when the core reports it.
+    #[serde(default)]
+    pub energy: Option<f64>,
 }
 
 #[derive(Debug, Serialize, ToSchema)]

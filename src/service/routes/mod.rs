@@ -14,5 +14,6 @@ pub fn router() -> Router<AppState> {
         .merge(jobs::router())
         .merge(interactions::router())
         .merge(meta::router())
+        .merge(super::pictures::router())
         .fallback(|| async { ApiError::NotFound("no such route".into()) })
 }

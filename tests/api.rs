@@ -1,0 +1,666 @@
+//! The HTTP service against a real server on a random port with a fresh
+//! SQLite file (and, for the crash test, the real binary).
+
+mod common;
+
+use std::collections::HashSet;
+use std::io::Read;
+use std::time::Duration;
+
+use common::*;
+use serde_json::{json, Value};
+
+const SHORT: Duration = Duration::from_secs(30);
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn submit_poll_result_matches_cli() {
+    let app = spawn_app().await;
+    let api = Api::from(&app);
+    let spec = small_spec();
+    let r = api.submit_raw(&spec.to_string()).await;
+    assert_eq!(r.status(), 202);
+    let location = r.headers()["location"].to_str().unwrap().to_string();
+    assert!(r.headers().contains_key("x-request-id"));
+    let created: Value = r.json().await.unwrap();
+    assert_eq!(created["status"], "queued");
+    let id = created["id"].as_str().unwrap();
+    assert_eq!(location, format!("/v1/jobs/{id}"));
+    uuid::Uuid::parse_str(id).expect("id is a uuid");
+
+    let job = api.wait_status(id, "succeeded", SHORT).await;
+    assert!(job["finished_at"].is_string());
+    assert_eq!(job["attempts"], 1);
+    assert!(job["progress"]["iteration"].as_u64().is_some(), "{job}");
+
+    let r = api.get(&format!("/v1/jobs/{id}/result")).await;
+    assert_eq!(r.status(), 200);
+    assert!(r.headers()["content-type"]
+        .to_str()
+        .unwrap()
+        .starts_with("application/json"));
+    let mut served: Value = serde_json::from_str(&r.text().await.unwrap()).unwrap();
+    assert_eq!(served["fibernet"]["spec_hash"], job["spec_hash"]);
+    let mut cli = solve_cli(&spec);
+    strip_timing(&mut served);
+    strip_timing(&mut cli);
+    assert_eq!(served, cli, "service result differs from `fibernet solve`");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn strains_are_gzipped_and_clusters_served() {
+    let app = spawn_app().await;
+    let api = Api::from(&app);
+    let id = api.submit(&small_spec()).await;
+    api.wait_status(&id, "succeeded", SHORT).await;
+
+    // A client that does not decompress, to see the wire.
+    let raw = reqwest::Client::builder().no_gzip().build().unwrap();
+    let r = raw
+        .get(app.url(&format!("/v1/jobs/{id}/strains")))
+        .header("accept-encoding", "gzip")
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    assert_eq!(r.headers()["content-encoding"], "gzip");
+    let bytes = r.bytes().await.unwrap();
+    let mut text = String::new();
+    flate2::read::GzDecoder::new(&bytes[..])
+        .read_to_string(&mut text)
+        .expect("valid gzip");
+    let strains: Value = serde_json::from_str(&text).unwrap();
+    let bonds = strains["bonds"].as_array().unwrap();
+    assert_eq!(bonds.len(), 768, "full L=16 lattice");
+    assert_eq!(strains["eps"].as_array().unwrap().len(), bonds.len());
+
+    let c: Value = api
+        .get(&format!("/v1/jobs/{id}/clusters"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let tensile = c["tensile"].as_array().expect("tensile set");
+    let compressive = c["compressive"].as_array().expect("compressive set");
+    // A contractile dipole pulls its nodes together: both kinds of strain appear.
+    assert!(!tensile.is_empty() && !compressive.is_empty(), "{c}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_validation_error_names_its_field() {
+    let app = spawn_app().await;
+    let api = Api::from(&app);
+    let cases: Vec<(Value, &str)> = vec![
+        (
+            json!({"network": {"size": 15}, "dipoles": [{"nodes": [0, 4]}]}),
+            "network.size",
+        ),
+        (
+            json!({"network": {"size": 2}, "dipoles": [{"nodes": [0, 1]}]}),
+            "network.size",
+        ),
+        (
+            json!({"network": {"size": 100000}, "dipoles": [{"nodes": [0, 4]}]}),
+            "network.size",
+        ),
+        (
+            json!({"network": {"size": 16, "p": 1.5}, "dipoles": [{"nodes": [136, 140]}]}),
+            "network.p",
+        ),
+        (
+            json!({"network": {"size": 16, "p": -0.1}, "dipoles": [{"nodes": [136, 140]}]}),
+            "network.p",
+        ),
+        (
+            json!({"network": {"size": 16, "kappa_tilde": -1.0}, "dipoles": [{"nodes": [136, 140]}]}),
+            "network.kappa_tilde",
+        ),
+        (
+            json!({"network": {"size": 16, "bogus": 1}, "dipoles": [{"nodes": [136, 140]}]}),
+            "network.bogus",
+        ),
+        (
+            json!({"network": {"size": 16}, "dipoles": [{"nodes": [136, 140]}], "colour": "red"}),
+            "colour",
+        ),
+        (
+            json!({"network": {"size": 16}, "dipoles": [{"nodes": [136, 256]}]}),
+            "dipoles[0].nodes",
+        ),
+        (
+            json!({"network": {"size": 16}, "dipoles": [{"nodes": [136, 136]}]}),
+            "dipoles[0].nodes",
+        ),
+        (
+            json!({"network": {"size": 16}, "dipoles": [{"nodes": [136, 140], "force": -1.0}]}),
+            "dipoles[0].force",
+        ),
+        (json!({"network": {"size": 16}, "dipoles": []}), "dipoles"),
+        (
+            json!({"network": {"size": 16}, "dipoles": [{"nodes": [136, 140]}], "loading": {"steps": 0}}),
+            "loading.steps",
+        ),
+        (
+            json!({"network": {"size": 16}, "dipoles": [{"nodes": [136, 140]}], "solver": {"max_iterations": 0}}),
+            "solver.max_iterations",
+        ),
+        (
+            json!({"network": {"size": 16}, "dipoles": [{"nodes": [136, 140]}], "interaction": true}),
+            "interaction",
+        ),
+        (
+            json!({"network": {"size": "big"}, "dipoles": [{"nodes": [136, 140]}]}),
+            "network.size",
+        ),
+    ];
+    for (spec, field) in cases {
+        let r = api.submit_raw(&spec.to_string()).await;
+        let status = r.status().as_u16();
+        let body: Value = r.json().await.expect("error body is JSON");
+        assert_error(status, &body, 422, "validation_failed", Some(field));
+    }
+
+    for bad in ["{", "not json", "", "{\"network\": }"] {
+        let r = api.submit_raw(bad).await;
+        let status = r.status().as_u16();
+        let body: Value = r.json().await.unwrap();
+        assert_error(status, &body, 400, "malformed_json", None);
+    }
+
+    let r = app
+        .client
+        .post(app.url("/v1/jobs"))
+        .header("content-type", "text/plain")
+        .body(small_spec().to_string())
+        .send()
+        .await
+        .unwrap();
+    let status = r.status().as_u16();
+    assert_error(
+        status,
+        &r.json().await.unwrap(),
+        415,
+        "unsupported_media_type",
+        None,
+    );
+
+    // Nothing rejected was stored.
+    let list: Value = api.get("/v1/jobs").await.json().await.unwrap();
+    assert_eq!(list["items"].as_array().unwrap().len(), 0, "{list}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn oversized_body_is_413_in_the_error_shape() {
+    // A small limit, so the whole body is written before the server answers
+    // (with megabytes the server may close the socket while the client still sends).
+    let app = spawn_app_with(|c| c.body_limit = 1024).await;
+    let api = Api::from(&app);
+    let mut spec = small_spec();
+    spec["network"]["removed_bonds"] = json!(vec![[0, 1]; 300]);
+    let r = api.submit_raw(&spec.to_string()).await;
+    let status = r.status().as_u16();
+    assert_error(
+        status,
+        &r.json().await.unwrap(),
+        413,
+        "payload_too_large",
+        None,
+    );
+    // Under the limit is fine.
+    api.submit(&small_spec()).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn unknown_jobs_routes_and_methods_answer_in_the_error_shape() {
+    let app = spawn_app_with(|c| c.workers = 1).await;
+    let api = Api::from(&app);
+    for path in [
+        format!("/v1/jobs/{}", uuid::Uuid::new_v4()),
+        format!("/v1/jobs/{}/result", uuid::Uuid::new_v4()),
+        "/v1/jobs/not-a-uuid".to_string(),
+        "/v1/nothing".to_string(),
+    ] {
+        let r = api.get(&path).await;
+        let status = r.status().as_u16();
+        assert_error(status, &r.json().await.unwrap(), 404, "not_found", None);
+    }
+    let r = api
+        .post(&format!("/v1/jobs/{}/cancel", uuid::Uuid::new_v4()))
+        .await;
+    let status = r.status().as_u16();
+    assert_error(status, &r.json().await.unwrap(), 404, "not_found", None);
+
+    let r = app.client.delete(app.url("/v1/jobs")).send().await.unwrap();
+    let status = r.status().as_u16();
+    assert_error(
+        status,
+        &r.json().await.unwrap(),
+        405,
+        "method_not_allowed",
+        None,
+    );
+
+    // Result of an unfinished job, then cancel of a finished one: 409.
+    let slow = api.submit(&slow_spec()).await;
+    let r = api.get(&format!("/v1/jobs/{slow}/result")).await;
+    let status = r.status().as_u16();
+    assert_error(status, &r.json().await.unwrap(), 409, "conflict", None);
+    let r = api.post(&format!("/v1/jobs/{slow}/cancel")).await;
+    assert!(r.status().is_success());
+    api.wait_status(&slow, "cancelled", SHORT).await;
+    let r = api.get(&format!("/v1/jobs/{slow}/strains")).await;
+    let status = r.status().as_u16();
+    assert_error(status, &r.json().await.unwrap(), 409, "conflict", None);
+
+    let done = api.submit(&small_spec()).await;
+    api.wait_status(&done, "succeeded", SHORT).await;
+    let r = api.post(&format!("/v1/jobs/{done}/cancel")).await;
+    let status = r.status().as_u16();
+    assert_error(status, &r.json().await.unwrap(), 409, "conflict", None);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cancel_queued_and_running_jobs() {
+    let app = spawn_app_with(|c| c.workers = 1).await;
+    let api = Api::from(&app);
+    let busy = api.submit(&slow_spec()).await;
+    api.wait_status(&busy, "running", SHORT).await;
+    let queued = api.submit(&small_spec()).await;
+    assert_eq!(api.job(&queued).await["status"], "queued");
+
+    let r = api.post(&format!("/v1/jobs/{queued}/cancel")).await;
+    assert_eq!(r.status(), 200);
+    let j: Value = r.json().await.unwrap();
+    assert_eq!(j["status"], "cancelled");
+    // Cancelling again is a no-op, not an error.
+    assert_eq!(
+        api.post(&format!("/v1/jobs/{queued}/cancel"))
+            .await
+            .status(),
+        200
+    );
+
+    // The running job reports progress before we stop it.
+    let running = api
+        .wait_for(&busy, SHORT, |j| {
+            j["progress"]["iteration"].as_u64().is_some()
+        })
+        .await;
+    assert_eq!(running["status"], "running");
+    let r = api.post(&format!("/v1/jobs/{busy}/cancel")).await;
+    assert_eq!(r.status(), 202);
+    let j: Value = r.json().await.unwrap();
+    assert_eq!(j["cancel_requested"], true);
+    let t = std::time::Instant::now();
+    api.wait_status(&busy, "cancelled", Duration::from_secs(5))
+        .await;
+    assert!(t.elapsed() < Duration::from_secs(5));
+
+    // The worker is free again, and the cancelled queued job never ran.
+    let next = api.submit(&small_spec()).await;
+    api.wait_status(&next, "succeeded", SHORT).await;
+    let q = api.job(&queued).await;
+    assert_eq!(q["status"], "cancelled");
+    assert!(q["started_at"].is_null(), "{q}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn job_over_its_time_limit_fails() {
+    let app = spawn_app_with(|c| c.job_time_limit = Duration::from_millis(300)).await;
+    let api = Api::from(&app);
+    let id = api.submit(&slow_spec()).await;
+    let j = api.wait_status(&id, "failed", SHORT).await;
+    assert_eq!(j["error"], "time limit exceeded");
+    let small = api.submit(&small_spec()).await;
+    api.wait_status(&small, "succeeded", SHORT).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn list_is_newest_first_filtered_and_paginated() {
+    let app = spawn_app().await;
+    let api = Api::from(&app);
+    let mut ids = Vec::new();
+    for seed in 1..=5 {
+        let spec = json!({"network": {"size": 8, "seed": seed, "p": 0.9}, "dipoles": [{"nodes": [34, 36]}]});
+        ids.push(api.submit(&spec).await);
+    }
+    for id in &ids {
+        api.wait_status(id, "succeeded", SHORT).await;
+    }
+    let mut seen = Vec::new();
+    let mut cursor: Option<String> = None;
+    let mut pages = 0;
+    loop {
+        let path = match &cursor {
+            Some(c) => format!("/v1/jobs?limit=2&cursor={c}"),
+            None => "/v1/jobs?limit=2".into(),
+        };
+        let page: Value = api.get(&path).await.json().await.unwrap();
+        pages += 1;
+        for j in page["items"].as_array().unwrap() {
+            seen.push(j["id"].as_str().unwrap().to_string());
+        }
+        match page["next_cursor"].as_str() {
+            Some(c) => cursor = Some(c.to_string()),
+            None => break,
+        }
+    }
+    assert_eq!(pages, 3);
+    let newest_first: Vec<String> = ids.iter().rev().cloned().collect();
+    assert_eq!(seen, newest_first);
+
+    let count = |v: Value| v["items"].as_array().unwrap().len();
+    assert_eq!(
+        count(
+            api.get("/v1/jobs?status=succeeded")
+                .await
+                .json()
+                .await
+                .unwrap()
+        ),
+        5
+    );
+    assert_eq!(
+        count(
+            api.get("/v1/jobs?status=queued")
+                .await
+                .json()
+                .await
+                .unwrap()
+        ),
+        0
+    );
+    let third = api.job(&ids[2]).await;
+    let t = third["created_at"].as_str().unwrap();
+    let older: Value = api
+        .get(&format!("/v1/jobs?created_before={t}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let older: Vec<&str> = older["items"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|j| j["id"].as_str().unwrap())
+        .collect();
+    assert_eq!(older, vec![ids[1].as_str(), ids[0].as_str()]);
+    let newer: Value = api
+        .get(&format!("/v1/jobs?created_after={t}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(count(newer), 2);
+
+    for (q, field) in [
+        ("status=done", "status"),
+        ("limit=0", "limit"),
+        ("cursor=abc", "cursor"),
+        ("created_after=yesterday", "created_after"),
+    ] {
+        let r = api.get(&format!("/v1/jobs?{q}")).await;
+        let status = r.status().as_u16();
+        assert_error(
+            status,
+            &r.json().await.unwrap(),
+            422,
+            "validation_failed",
+            Some(field),
+        );
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_hundred_concurrent_submissions_all_complete_once() {
+    let app = spawn_app().await;
+    let api = Api::from(&app);
+    let mut set = tokio::task::JoinSet::new();
+    for k in 0..200u64 {
+        let api = api.clone();
+        set.spawn(async move {
+            let spec = json!({"network": {"size": 8, "seed": k, "p": 0.95},
+                              "dipoles": [{"nodes": [34, 36]}], "loading": {"steps": 2}});
+            api.submit(&spec).await
+        });
+    }
+    let mut ids = HashSet::new();
+    while let Some(id) = set.join_next().await {
+        assert!(ids.insert(id.unwrap()), "duplicate id");
+    }
+    assert_eq!(ids.len(), 200);
+
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    let listed = loop {
+        let mut all = Vec::new();
+        let mut cursor = String::new();
+        loop {
+            let page: Value = api
+                .get(&format!("/v1/jobs?limit=500{cursor}"))
+                .await
+                .json()
+                .await
+                .unwrap();
+            all.extend(page["items"].as_array().unwrap().iter().cloned());
+            match page["next_cursor"].as_str() {
+                Some(c) => cursor = format!("&cursor={c}"),
+                None => break,
+            }
+        }
+        if all.iter().all(|j| j["status"] == "succeeded") {
+            break all;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "jobs did not all finish"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    let listed_ids: HashSet<String> = listed
+        .iter()
+        .map(|j| j["id"].as_str().unwrap().to_string())
+        .collect();
+    assert_eq!(listed.len(), 200, "no extra rows");
+    assert_eq!(listed_ids, ids, "exactly the submitted jobs");
+    assert!(listed.iter().all(|j| j["attempts"] == 1), "each ran once");
+    // Every one has its result.
+    for id in ids.iter().take(20) {
+        assert_eq!(
+            api.get(&format!("/v1/jobs/{id}/result")).await.status(),
+            200
+        );
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn killed_server_resumes_the_job_after_restart() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("x.db");
+    let server = start_server_process(&db, &["--workers", "1"]).await;
+    let id = server.api.submit(&medium_spec()).await;
+    server
+        .api
+        .wait_for(&id, SHORT, |j| {
+            j["status"] == "running" && !j["progress"].is_null()
+        })
+        .await;
+    // A real SIGKILL: no shutdown code runs.
+    let mut server = server;
+    server.child.kill().unwrap();
+    server.child.wait().unwrap();
+    drop(server);
+
+    let server = start_server_process(&db, &["--workers", "1"]).await;
+    let j = server
+        .api
+        .wait_status(&id, "succeeded", Duration::from_secs(60))
+        .await;
+    assert_eq!(j["attempts"], 2, "ran again after the restart: {j}");
+    let r: Value = server
+        .api
+        .get(&format!("/v1/jobs/{id}/result"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(r["solver"]["converged"], true);
+}
+
+#[cfg(unix)]
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigterm_returns_running_jobs_to_the_queue() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("x.db");
+    let server = start_server_process(&db, &["--workers", "1", "--shutdown-grace", "0"]).await;
+    let id = server.api.submit(&slow_spec()).await;
+    server.api.wait_status(&id, "running", SHORT).await;
+    let mut server = server;
+    let pid = server.child.id() as i32;
+    // SAFETY: signalling our own child process.
+    assert_eq!(unsafe { libc::kill(pid, libc::SIGTERM) }, 0);
+    let t = std::time::Instant::now();
+    let status = server.child.wait().unwrap();
+    assert!(status.success(), "clean exit on SIGTERM: {status:?}");
+    assert!(t.elapsed() < Duration::from_secs(10));
+    drop(server);
+
+    // Back in the queue, not failed: a restarted server runs it again.
+    let server = start_server_process(&db, &["--workers", "1"]).await;
+    let j = server.api.job(&id).await;
+    assert!(
+        matches!(j["status"].as_str(), Some("queued" | "running")),
+        "{j}"
+    );
+    server.api.post(&format!("/v1/jobs/{id}/cancel")).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cors_request_id_and_health() {
+    let app = spawn_app().await;
+    let r = app
+        .client
+        .request(reqwest::Method::OPTIONS, app.url("/v1/jobs"))
+        .header("origin", "http://dashboard.example")
+        .header("access-control-request-method", "POST")
+        .header("access-control-request-headers", "content-type")
+        .send()
+        .await
+        .unwrap();
+    assert!(r.status().is_success());
+    assert_eq!(r.headers()["access-control-allow-origin"], "*");
+
+    let r = app
+        .client
+        .get(app.url("/healthz"))
+        .header("x-request-id", "abc-123")
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    assert_eq!(
+        r.headers()["x-request-id"],
+        "abc-123",
+        "request id propagated"
+    );
+    let h: Value = r.json().await.unwrap();
+    assert_eq!(h["status"], "ok");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn interaction_energies_are_queryable_rows() {
+    let app = spawn_app().await;
+    let api = Api::from(&app);
+    let spec = json!({"network": {"size": 16, "kappa_tilde": 1e-4},
+                      "dipoles": [{"nodes": [66, 68]}, {"nodes": [162, 164]}],
+                      "interaction": true});
+    let id = api.submit(&spec).await;
+    api.wait_status(&id, "succeeded", SHORT).await;
+    let result: Value = api
+        .get(&format!("/v1/jobs/{id}/result"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let rows: Value = api
+        .get("/v1/interactions?p=1&kappa_tilde=1e-4")
+        .await
+        .json()
+        .await
+        .unwrap();
+    let rows = rows["items"].as_array().unwrap();
+    let none: Value = api
+        .get("/v1/interactions?kappa_tilde=0.5")
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(none["items"].as_array().unwrap().len(), 0);
+    let Some(int) = result.get("interaction") else {
+        // The core does not report the interaction (yet): no row either.
+        assert!(rows.is_empty());
+        return;
+    };
+    assert_eq!(rows.len(), 1, "{rows:?}");
+    let row = &rows[0];
+    assert_eq!(row["job_id"], id.as_str());
+    let num = |v: &Value| v.as_f64().expect("number");
+    assert_eq!(num(&row["e_int"]), num(&int["energy"]));
+    assert_eq!(num(&row["dn_tensile"]), num(&int["delta_n"]["tensile"]));
+    assert_eq!(
+        num(&row["dn_compressive"]),
+        num(&int["delta_n"]["compressive"])
+    );
+    assert_eq!(num(&row["dd"]), num(&int["delta_d"]));
+    // Centres at rows 4 and 10, same columns: 6 rows apart, sqrt(3)/2 each.
+    let d = row["distance"].as_f64().unwrap();
+    assert!((d - 6.0 * 3f64.sqrt() / 2.0).abs() < 1e-9, "distance {d}");
+    assert!(row["d_x"].as_f64().unwrap().abs() < 1e-9);
+
+    let r = api.get("/v1/interactions?p=high").await;
+    let status = r.status().as_u16();
+    assert_error(
+        status,
+        &r.json().await.unwrap(),
+        422,
+        "validation_failed",
+        Some("p"),
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn openapi_drift() {
+    let generated = fibernet::service::openapi::document();
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/openapi/openapi.json");
+    if std::env::var_os("UPDATE_OPENAPI").is_some() {
+        std::fs::write(path, &generated).unwrap();
+    }
+    let committed = std::fs::read_to_string(path).unwrap_or_default();
+    assert!(
+        committed == generated,
+        "openapi/openapi.json is stale: rerun with UPDATE_OPENAPI=1 and commit it"
+    );
+    let v: Value = serde_json::from_str(&generated).unwrap();
+    assert_eq!(v["openapi"], "3.1.0");
+    for route in [
+        "/v1/jobs",
+        "/v1/jobs/{id}",
+        "/v1/jobs/{id}/result",
+        "/v1/jobs/{id}/strains",
+        "/v1/jobs/{id}/clusters",
+        "/v1/jobs/{id}/cancel",
+        "/healthz",
+        "/openapi.json",
+    ] {
+        assert!(v["paths"].get(route).is_some(), "{route} documented");
+    }
+    let app = spawn_app().await;
+    let served = Api::from(&app)
+        .get("/openapi.json")
+        .await
+        .text()
+        .await
+        .unwrap();
+    assert_eq!(
+        served, committed,
+        "served document equals the committed one"
+    );
+}
