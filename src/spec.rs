@@ -516,8 +516,18 @@ pub fn from_value(value: serde_json::Value) -> Result<SceneSpec, SpecError> {
     let spec: SceneSpec = serde_path_to_error::deserialize(value).map_err(|e| {
         let path = e.path().to_string();
         let inner = e.into_inner().to_string();
-        // The path already ends in the unknown field's name; "." is the root.
-        let field = if path == "." { String::new() } else { path };
+        // Usually the path already ends in an unknown field's name, but not
+        // inside hand-written deserialisers (e.g. `decay: true | {..}`).
+        let unknown = inner
+            .strip_prefix("unknown field `")
+            .and_then(|r| r.split('`').next())
+            .map(str::to_string);
+        let field = match (path.as_str(), unknown) {
+            (".", Some(name)) => name,
+            (".", None) => String::new(),
+            (p, Some(name)) if !p.ends_with(&name) => format!("{p}.{name}"),
+            _ => path,
+        };
         SpecError::new(field, inner)
     })?;
     spec.validate()?;
