@@ -18,6 +18,10 @@ pub enum Command {
     Solve {
         /// Scene spec: a JSON file, or `-` for stdin.
         spec: String,
+        /// Also write the pictures (strain map, clusters, plots) as SVG
+        /// files into this directory.
+        #[arg(long, value_name = "DIR")]
+        svg: Option<std::path::PathBuf>,
     },
     /// Run the HTTP job service.
     Serve(crate::service::ServeArgs),
@@ -59,6 +63,12 @@ pub fn read_spec_text(arg: &str) -> Result<String, String> {
 
 /// `fibernet solve`: returns the process exit code.
 pub fn solve(arg: &str) -> i32 {
+    solve_with(arg, None)
+}
+
+/// `fibernet solve [--svg DIR]`: returns the process exit code. Shows a
+/// progress bar on stderr when stderr is a terminal.
+pub fn solve_with(arg: &str, svg: Option<&std::path::Path>) -> i32 {
     let text = match read_spec_text(arg) {
         Ok(t) => t,
         Err(e) => {
@@ -77,7 +87,29 @@ pub fn solve(arg: &str) -> i32 {
             return 2;
         }
     };
-    let out = crate::scene::run(&spec, &mut crate::observer::NoObserver);
+    let out = match crate::render::progress::TermProgress::if_terminal() {
+        Some(mut bar) => {
+            let out = crate::scene::run(&spec, &mut bar);
+            bar.finish();
+            out
+        }
+        None => crate::scene::run(&spec, &mut crate::observer::NoObserver),
+    };
     println!("{}", crate::scene::to_json(&out.result));
+    if let Some(dir) = svg {
+        let written = crate::render::job::docs_of_outcome(&out)
+            .and_then(|d| d.write_all(dir).map_err(|e| format!("{}: {e}", dir.display())));
+        match written {
+            Ok(paths) => {
+                for p in paths {
+                    eprintln!("wrote {}", p.display());
+                }
+            }
+            Err(e) => {
+                eprintln!("error: cannot write pictures: {e}");
+                return 1;
+            }
+        }
+    }
     0
 }

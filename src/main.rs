@@ -4,7 +4,7 @@ use fibernet::cli::{Cli, Command};
 fn main() {
     let cli = Cli::parse();
     let code = match cli.command {
-        Command::Solve { spec } => fibernet::cli::solve(&spec),
+        Command::Solve { spec, svg } => fibernet::cli::solve_with(&spec, svg.as_deref()),
         Command::Serve(args) => fibernet::service::serve(&args),
         Command::Bench {
             quick,

@@ -266,7 +266,7 @@ fn cluster_and_interaction_maps_have_legends_and_nodes() {
         legend.iter().any(|s| s.starts_with("tensile")),
         "{legend:?}"
     );
-    assert!(legend.iter().any(|s| s.starts_with("compressive")));
+    assert!(legend.iter().any(|s| s.starts_with("compressive only")));
 
     let (common, gained, shielded) =
         maps::interaction_classes(lat.nodes(), &[1, 2, 3, 4], &[1, 2, 9], &[3, 10]);

@@ -459,6 +459,15 @@ pub fn strain_map(input: &MapInput, eps: &[f64], opts: &StrainMapOptions) -> Str
         );
     }
     doc.text(bx, by + bh + 18.0, "start", "", "compression  ε < 0");
+    if opts.threshold >= clip {
+        doc.text(
+            bx - 10.0,
+            by + bh + 100.0,
+            "start",
+            r#"font-size="11""#,
+            "(ε_th beyond the scale)",
+        );
+    }
     let how = match opts.clip {
         Some(c) if c > 0.0 => "set".to_string(),
         _ => format!("{:.0}th pct of |ε|", 100.0 * opts.clip_quantile),
@@ -509,21 +518,7 @@ fn draw_dipoles(doc: &mut Doc, view: &View, geo: &Geometry, dipoles: &[DipoleMar
         let dir = [v[0] / len, v[1] / len];
         // Arrow length: 1.5 r0 at f = 0.4, at least 3 arrow heads.
         let al = (1.5 * d.force.abs() / 0.4).clamp(0.6, 3.0) * view.s;
-        let al = al.max(4.0 * aw);
-        for (p, sgn) in [(pm, d.sign), (pn, -d.sign)] {
-            let (x, y) = view.px(p);
-            // Screen y points down.
-            let (dx, dy) = (sgn * dir[0], -sgn * dir[1]);
-            let _ = writeln!(
-                doc,
-                r##"<line class="force" x1="{}" y1="{}" x2="{}" y2="{}" stroke="#111" stroke-width="{}" marker-end="url(#arrow)"/>"##,
-                num(x),
-                num(y),
-                num(x + dx * al),
-                num(y + dy * al),
-                num(aw)
-            );
-        }
+        let al = al.max(4.0 * aw).max(18.0);
         for p in [pm, pn] {
             let (x, y) = view.px(p);
             let _ = writeln!(
@@ -532,6 +527,32 @@ fn draw_dipoles(doc: &mut Doc, view: &View, geo: &Geometry, dipoles: &[DipoleMar
                 num(x),
                 num(y),
                 num(r)
+            );
+        }
+        // Force arrows on top, black on a white halo so they show on the
+        // dark strained bonds around the dipole.
+        for (p, sgn) in [(pm, d.sign), (pn, -d.sign)] {
+            let (x, y) = view.px(p);
+            // Screen y points down.
+            let (dx, dy) = (sgn * dir[0], -sgn * dir[1]);
+            let (x2, y2) = (x + dx * al, y + dy * al);
+            let _ = writeln!(
+                doc,
+                r##"<line x1="{}" y1="{}" x2="{}" y2="{}" stroke="white" stroke-width="{}" stroke-linecap="round"/>"##,
+                num(x),
+                num(y),
+                num(x2),
+                num(y2),
+                num(aw + 3.0)
+            );
+            let _ = writeln!(
+                doc,
+                r##"<line class="force" x1="{}" y1="{}" x2="{}" y2="{}" stroke="#111" stroke-width="{}" marker-end="url(#arrow)"/>"##,
+                num(x),
+                num(y),
+                num(x2),
+                num(y2),
+                num(aw)
             );
         }
     }
@@ -628,7 +649,7 @@ pub fn node_map(input: &MapInput, classes: &[NodeClass], opts: &NodeMapOptions) 
             y + 4.0,
             "start",
             "",
-            &format!("{} (N = {})", class.label, class.nodes.len()),
+            &format!("{}: {}", class.label, class.nodes.len()),
         );
     }
     doc.raw("</g>\n");
@@ -667,17 +688,17 @@ pub fn cluster_map(
         input,
         &[
             NodeClass {
-                label: "tensile".into(),
+                label: format!("tensile only (cluster N = {})", tensile.len()),
                 colour: TENSILE,
                 nodes: &t,
             },
             NodeClass {
-                label: "compressive".into(),
+                label: format!("compressive only (cluster N = {})", compressive.len()),
                 colour: COMPRESSIVE,
                 nodes: &c,
             },
             NodeClass {
-                label: "both".into(),
+                label: "tensile and compressive".into(),
                 colour: BOTH,
                 nodes: &b,
             },

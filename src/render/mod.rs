@@ -11,6 +11,7 @@
 //! a line across the picture.
 
 pub mod colour;
+pub mod job;
 pub mod maps;
 pub mod plots;
 pub mod progress;

@@ -14,6 +14,7 @@ pub mod documents;
 pub mod error;
 pub mod openapi;
 pub mod pictures;
+pub mod pictures;
 pub mod routes;
 pub mod worker;
 

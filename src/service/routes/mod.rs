@@ -15,5 +15,6 @@ pub fn router() -> Router<AppState> {
         .merge(interactions::router())
         .merge(meta::router())
         .merge(super::pictures::router())
+        .merge(super::pictures::router())
         .fallback(|| async { ApiError::NotFound("no such route".into()) })
 }

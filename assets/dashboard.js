@@ -1,0 +1,284 @@
+// fibernet dashboard: plain JS, no build step, no dependencies.
+// Polls GET /v1/jobs (conditional when the server sends an ETag), shows the
+// selected job's energies, solver report and pictures, submits scenes from
+// the form and cancels jobs.
+//
+// Query string: ?job=ID selects a job; ?autosubmit=1 fills the form from
+// the other parameters (size, p, seed, kappa_tilde, nodes, force, steps,
+// method, ...) and submits it through the same path as the Submit button
+// (used by the end-to-end browser test).
+"use strict";
+
+const POLL_MS = 1500;
+const state = { jobs: [], selected: null, etag: null, lastText: null, results: {}, waiting: null };
+const $ = (sel) => document.querySelector(sel);
+
+function el(tag, attrs, ...kids) {
+  const e = document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs || {})) {
+    if (k === "class") e.className = v;
+    else if (k === "text") e.textContent = v;
+    else if (k.startsWith("on")) e.addEventListener(k.slice(2), v);
+    else e.setAttribute(k, v);
+  }
+  for (const k of kids) e.append(k);
+  return e;
+}
+
+function fmt(x) {
+  if (x === null || x === undefined) return "–";
+  if (typeof x !== "number") return String(x);
+  if (x === 0) return "0";
+  const a = Math.abs(x);
+  return a >= 1e-3 && a < 1e5 ? x.toPrecision(6).replace(/\.?0+$/, "") : x.toExponential(4);
+}
+
+function fraction(job) {
+  if (job.status === "succeeded") return 1;
+  const p = job.progress;
+  if (!p) return 0;
+  const solves = Math.max(p.solves || 1, 1), steps = Math.max(p.steps || 1, 1);
+  return Math.min(1, Math.max(0, ((p.solve || 0) + Math.max((p.step || 1) - 1, 0) / steps) / solves));
+}
+
+function progressText(job) {
+  const p = job.progress;
+  if (job.status === "running" && p) {
+    const s = p.solves > 1 ? `solve ${p.solve + 1}/${p.solves} ` : "";
+    return `${s}step ${p.step}/${p.steps} it ${p.iteration} |F| ${Number(p.max_force).toExponential(1)}`;
+  }
+  return job.status === "succeeded" ? "done" : "";
+}
+
+function netSummary(spec) {
+  const n = (spec && spec.network) || {};
+  return `${n.size ?? "?"}, ${n.p ?? "?"}, ${n.kappa_tilde ?? "?"}`;
+}
+
+// ---- polling the job list ----
+async function poll() {
+  try {
+    const headers = {};
+    if (state.etag) headers["If-None-Match"] = state.etag;
+    const r = await fetch("/v1/jobs?limit=100", { headers, cache: "no-store" });
+    $("#conn").textContent = "live";
+    $("#conn").classList.remove("bad");
+    if (r.status === 304) return;
+    if (!r.ok) throw new Error(`GET /v1/jobs: ${r.status}`);
+    state.etag = r.headers.get("ETag");
+    const text = await r.text();
+    if (text === state.lastText) return;
+    state.lastText = text;
+    state.jobs = JSON.parse(text).items || [];
+    renderJobs();
+    const sel = state.jobs.find((j) => j.id === state.selected);
+    if (sel) renderDetail(sel);
+  } catch (e) {
+    $("#conn").textContent = "offline: " + e.message;
+    $("#conn").classList.add("bad");
+  } finally {
+    setTimeout(poll, POLL_MS);
+  }
+}
+
+function renderJobs() {
+  const tbody = $("#jobs tbody");
+  tbody.replaceChildren();
+  $("#job-count").textContent = `(${state.jobs.length})`;
+  for (const job of state.jobs) {
+    const f = fraction(job);
+    const bar = el("span", { class: "bar" + (job.status === "succeeded" ? " done" : "") },
+      el("span", { style: `width:${(100 * f).toFixed(1)}%` }));
+    const actions = el("td");
+    if (job.status === "queued" || job.status === "running") {
+      actions.append(el("button", {
+        class: "secondary cancel", type: "button", "data-job": job.id, text: "Cancel",
+        onclick: (ev) => { ev.stopPropagation(); cancel(job.id); },
+      }));
+    }
+    const tr = el("tr", {
+      id: "job-" + job.id, "data-status": job.status,
+      class: job.id === state.selected ? "selected" : "",
+      onclick: () => select(job.id),
+    },
+      el("td", { class: "id", title: job.id, text: job.id.slice(-8) }),
+      el("td", { text: netSummary(job.spec) }),
+      el("td", {}, el("span", { class: "badge " + job.status, text: job.status })),
+      el("td", {}, bar, el("span", { class: "ptext", text: progressText(job) })),
+      actions);
+    tbody.append(tr);
+  }
+}
+
+// ---- the selected job ----
+function select(id) {
+  state.selected = id;
+  const u = new URL(location.href);
+  u.searchParams.set("job", id);
+  u.searchParams.delete("autosubmit");
+  history.replaceState(null, "", u);
+  for (const tr of document.querySelectorAll("#jobs tbody tr")) {
+    tr.classList.toggle("selected", tr.id === "job-" + id);
+  }
+  const job = state.jobs.find((j) => j.id === id);
+  if (job) renderDetail(job);
+  else fetchJob(id).then((j) => j && renderDetail(j));
+}
+
+async function fetchJob(id) {
+  const r = await fetch(`/v1/jobs/${id}`, { cache: "no-store" });
+  return r.ok ? r.json() : null;
+}
+
+// Long-polls the selected job until it finishes, so the pictures appear
+// as soon as it does (between list polls).
+async function waitFor(id) {
+  if (state.waiting === id) return;
+  state.waiting = id;
+  try {
+    for (let k = 0; k < 1000 && state.selected === id; k++) {
+      const r = await fetch(`/v1/jobs/${id}/wait?timeout=20`, { cache: "no-store" });
+      if (!r.ok) break;
+      const job = await r.json();
+      const i = state.jobs.findIndex((j) => j.id === id);
+      if (i >= 0) state.jobs[i] = job; else state.jobs.unshift(job);
+      renderJobs();
+      if (state.selected === id) renderDetail(job);
+      if (!["queued", "running"].includes(job.status)) break;
+    }
+  } finally {
+    if (state.waiting === id) state.waiting = null;
+  }
+}
+
+let detailKey = null;
+async function renderDetail(job) {
+  const key = job.id + ":" + job.status + ":" + (job.status === "running" ? JSON.stringify(job.progress) : "");
+  if (key === detailKey) return;
+  detailKey = key;
+  const d = $("#detail");
+  const head = el("h2", {}, `job ${job.id} `, el("span", { class: "badge " + job.status, text: job.status }));
+  if (job.status !== "succeeded") {
+    const kids = [head];
+    if (job.status === "failed") kids.push(el("p", { class: "status-line error", text: job.error || "failed" }));
+    if (job.status === "queued" || job.status === "running") {
+      kids.push(el("p", {}, el("span", { class: "bar" }, el("span", { style: `width:${(100 * fraction(job)).toFixed(1)}%` })),
+        el("span", { class: "ptext", text: " " + progressText(job) })));
+      kids.push(el("button", { class: "secondary", type: "button", text: "Cancel", onclick: () => cancel(job.id) }));
+      waitFor(job.id);
+    }
+    kids.push(el("pre", { text: JSON.stringify(job.spec, null, 1) }));
+    d.replaceChildren(...kids);
+    return;
+  }
+  let result = state.results[job.id];
+  if (!result) {
+    const r = await fetch(`/v1/jobs/${job.id}/result`);
+    if (!r.ok) { d.replaceChildren(head, el("p", { class: "status-line error", text: `result: ${r.status}` })); return; }
+    result = state.results[job.id] = await r.json();
+  }
+  if (state.selected !== job.id) return;
+  const rows = (obj, keys) => el("tbody", {}, ...keys.filter((k) => obj && obj[k] !== undefined)
+    .map((k) => el("tr", {}, el("th", { text: k }), el("td", { text: fmt(obj[k]) }))));
+  const energy = el("table", { id: "energies" }, el("caption", { text: "energy" }),
+    rows(result.energy, ["stretch", "bend", "elastic", "dipole", "total"]));
+  const solver = el("table", { id: "solver" }, el("caption", { text: "solver" }),
+    rows(result.solver, ["method", "converged", "max_force", "rms_force", "iterations", "wall_ms", "reason"]));
+  const c = result.clusters || {};
+  const clusters = el("table", { id: "cluster-stats" }, el("caption", { text: "clusters" }),
+    el("tbody", {}, ...["tensile", "compressive"].filter((k) => c[k]).map((k) =>
+      el("tr", {}, el("th", { text: k }), el("td", { text: `N ${fmt(c[k].n)}  Rg ${fmt(c[k].rg)}  shape ${fmt(c[k].shape)}` })))));
+  const extra = [];
+  if (result.decay) extra.push(el("p", { text: `decay slope ${fmt(result.decay.slope)} (theory −4)` }));
+  if (result.interaction) extra.push(el("p", { text: `E_int ${fmt(result.interaction.energy)}` }));
+  const pics = el("div", { class: "pictures" });
+  let names = ["strain", "clusters"];
+  try {
+    const r = await fetch(`/v1/jobs/${job.id}/pictures`);
+    if (r.ok) names = (await r.json()).pictures.map((p) => p.name);
+  } catch (e) { /* keep the defaults */ }
+  for (const name of names) {
+    const map = ["strain", "clusters", "interaction"].includes(name);
+    const src = `/v1/jobs/${job.id}/${name}.svg`;
+    pics.append(el("figure", {},
+      el("a", { href: src, target: "_blank" },
+        el("img", { id: `${name}-map-${job.id}`, class: map ? "map" : "plot", src, alt: `${name} picture of job ${job.id}` })),
+      el("figcaption", {}, name + " ", ...(name === "strain" ? [el("a", { href: src + "?zoom=12", target: "_blank", text: "zoom" })] : []))));
+  }
+  if (state.selected !== job.id) return;
+  d.replaceChildren(head, energy, solver, clusters, ...extra, pics);
+}
+
+// ---- actions ----
+async function cancel(id) {
+  const r = await fetch(`/v1/jobs/${id}/cancel`, { method: "POST" });
+  if (!r.ok) alert(`cancel: ${r.status} ${await r.text()}`);
+  state.lastText = null;
+}
+
+function specFromForm(form) {
+  const f = new FormData(form);
+  const num = (k) => Number(String(f.get(k)).trim());
+  const nodes = String(f.get("nodes")).split(/[\s,]+/).filter((s) => s !== "").map(Number);
+  const analysis = { strain_threshold: num("strain_threshold") || 0.003 };
+  if (f.get("decay")) analysis.decay = true;
+  if (f.get("histogram")) analysis.histogram = true;
+  if (f.get("fields")) analysis.fields = true;
+  return {
+    network: { size: num("size"), p: num("p"), seed: num("seed"), kappa_tilde: num("kappa_tilde") },
+    dipoles: [{ nodes, force: num("force"), kind: f.get("kind") }],
+    loading: { steps: num("steps") },
+    solver: { method: f.get("method") },
+    analysis,
+  };
+}
+
+async function onSubmit(ev) {
+  ev.preventDefault();
+  const form = ev.target;
+  const status = $("#submit-status");
+  const button = $("#submit-button");
+  button.disabled = true;
+  status.className = "status-line";
+  status.textContent = "submitting…";
+  try {
+    const r = await fetch("/v1/jobs", {
+      method: "POST",
+      headers: { "Content-Type": "application/json" },
+      body: JSON.stringify(specFromForm(form)),
+    });
+    const body = await r.json();
+    if (r.status !== 202) {
+      const e = body.error || {};
+      throw new Error((e.field ? `${e.field}: ` : "") + (e.message || r.status));
+    }
+    status.textContent = `submitted job ${body.id}`;
+    status.dataset.job = body.id;
+    state.jobs.unshift(body);
+    state.lastText = null;
+    renderJobs();
+    select(body.id);
+  } catch (e) {
+    status.className = "status-line error";
+    status.textContent = "error: " + e.message;
+  } finally {
+    button.disabled = false;
+  }
+}
+
+function init() {
+  const form = $("#submit-form");
+  form.addEventListener("submit", onSubmit);
+  const q = new URLSearchParams(location.search);
+  for (const [k, v] of q) {
+    const input = form.elements.namedItem(k);
+    if (!input || k === "autosubmit" || k === "job") continue;
+    if (input.type === "checkbox") input.checked = !["0", "false", "no"].includes(v);
+    else input.value = v;
+  }
+  if (q.get("job")) select(q.get("job"));
+  poll();
+  if (q.get("autosubmit") === "1") form.requestSubmit($("#submit-button"));
+}
+
+init();
