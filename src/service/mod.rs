@@ -14,7 +14,6 @@ pub mod documents;
 pub mod error;
 pub mod openapi;
 pub mod pictures;
-pub mod pictures;
 pub mod routes;
 pub mod worker;
 

@@ -15,6 +15,5 @@ pub fn router() -> Router<AppState> {
         .merge(interactions::router())
         .merge(meta::router())
         .merge(super::pictures::router())
-        .merge(super::pictures::router())
         .fallback(|| async { ApiError::NotFound("no such route".into()) })
 }
