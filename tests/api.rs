@@ -83,6 +83,33 @@ async fn strains_are_gzipped_and_clusters_served() {
     let compressive = c["compressive"].as_array().expect("compressive set");
     // A contractile dipole pulls its nodes together: both kinds of strain appear.
     assert!(!tensile.is_empty() && !compressive.is_empty(), "{c}");
+    // The sets are consistent with the strain field and the result's counts.
+    let th = c["strain_threshold"].as_f64().unwrap();
+    let eps = strains["eps"].as_array().unwrap();
+    let mut loaded = std::collections::BTreeSet::new();
+    for (b, e) in bonds.iter().zip(eps) {
+        if e.as_f64().unwrap() > th {
+            loaded.insert(b[0].as_u64().unwrap());
+            loaded.insert(b[1].as_u64().unwrap());
+        }
+    }
+    let result: Value = api
+        .get(&format!("/v1/jobs/{id}/result"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(
+        result["clusters"]["tensile"]["n"].as_u64().unwrap() as usize,
+        tensile.len(),
+        "{c}"
+    );
+    assert!(
+        tensile
+            .iter()
+            .all(|n| loaded.contains(&n.as_u64().unwrap())),
+        "tensile nodes touch tensile bonds"
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -14,34 +14,19 @@ pub fn strains_json(outcome: &Outcome) -> String {
     serde_json::to_string(&outcome.strains).expect("strains serialise")
 }
 
-/// Cluster node sets: nodes incident to a bond with `eps > eps_th`
-/// (tensile) or `eps < -eps_th` (compressive), sorted.
-///
-/// Stop-gap until the core's `Outcome` carries its own cluster sets; swap
-/// this body for a serialisation of those when they land.
+/// Cluster node sets, as the core computed them (`Outcome::clusters`):
+/// `{"strain_threshold", "tensile": [...], "compressive": [...]}`, plus the
+/// node classes (`"interaction": {...}`) of a two-dipole scene.
 pub fn clusters_json(spec: &SceneSpec, outcome: &Outcome) -> String {
-    let th = spec.analysis.strain_threshold;
-    let nodes = spec.network.size * spec.network.size;
-    let mut tensile = vec![false; nodes];
-    let mut compressive = vec![false; nodes];
-    for (&[a, b], &eps) in outcome.strains.bonds.iter().zip(&outcome.strains.eps) {
-        let set = if eps > th {
-            &mut tensile
-        } else if eps < -th {
-            &mut compressive
-        } else {
-            continue;
-        };
-        set[a] = true;
-        set[b] = true;
+    let mut doc = json!({
+        "strain_threshold": spec.analysis.strain_threshold,
+        "tensile": outcome.clusters.tensile,
+        "compressive": outcome.clusters.compressive,
+    });
+    if let Some(sets) = &outcome.interaction_sets {
+        doc["interaction"] = serde_json::to_value(sets).expect("node classes serialise");
     }
-    let list = |s: &[bool]| -> Vec<usize> { (0..s.len()).filter(|&i| s[i]).collect() };
-    json!({
-        "strain_threshold": th,
-        "tensile": list(&tensile),
-        "compressive": list(&compressive),
-    })
-    .to_string()
+    doc.to_string()
 }
 
 /// The interaction row of a result, when it has an `interaction` object.

@@ -74,7 +74,9 @@ pub fn router(state: AppState) -> Router {
             .and_then(|v| v.to_str().ok())
             .unwrap_or("-");
         tracing::info_span!("request", method = %req.method(), uri = %req.uri(), request_id = %rid)
-    });
+    })
+    // One line per response (status, latency) at the default level.
+    .on_response(tower_http::trace::DefaultOnResponse::new().level(tracing::Level::INFO));
     // Router::layer turns each layer's response back into an axum Response,
     // so `error_shape` can sit directly outside the timeout and body limit.
     let outer = ServiceBuilder::new()
