@@ -1,0 +1,397 @@
+//! End to end: the real `fibernet serve` binary, its pictures over HTTP, and
+//! the dashboard in headless Chromium.
+//!
+//! The browser test loads `/?autosubmit=1&...`, which fills the dashboard's
+//! form from the query and submits it through the same path as the Submit
+//! button (`form.requestSubmit`); the page then long-polls the job and, when
+//! it has succeeded, shows its strain map. Chromium's `--dump-dom` with a
+//! virtual-time budget returns the DOM after that (pending requests hold
+//! virtual time), and the test asserts the job's strain-map `<img>` is in
+//! it. A screenshot of the finished job's page is saved and its path
+//! printed (`screenshot: PATH`); set `FIBERNET_ARTIFACTS` to choose the
+//! directory. Without a Chromium binary the browser test prints why and
+//! skips, unless `FIBERNET_REQUIRE_BROWSER=1` (set by `.ci/run`).
+
+use std::io::{Read, Write};
+use std::net::TcpStream;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+struct Server {
+    child: Child,
+    port: u16,
+    _dir: tempfile::TempDir,
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn start_server() -> Server {
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let db = format!("sqlite://{}?mode=rwc", dir.path().join("x.db").display());
+    let log = std::fs::File::create(dir.path().join("server.log")).unwrap();
+    let child = Command::new(env!("CARGO_BIN_EXE_fibernet"))
+        .args([
+            "serve",
+            "--addr",
+            &format!("127.0.0.1:{port}"),
+            "--database",
+            &db,
+        ])
+        .stdout(Stdio::null())
+        .stderr(log)
+        .spawn()
+        .expect("start fibernet serve");
+    let server = Server {
+        child,
+        port,
+        _dir: dir,
+    };
+    let t = Instant::now();
+    loop {
+        if let Ok((200, _, _)) = http(port, "GET", "/healthz", None) {
+            return server;
+        }
+        assert!(
+            t.elapsed() < Duration::from_secs(30),
+            "server did not start"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// A minimal HTTP/1.1 client: `(status, headers, body)`.
+fn http(
+    port: u16,
+    method: &str,
+    path: &str,
+    body: Option<&str>,
+) -> std::io::Result<(u16, String, String)> {
+    let mut s = TcpStream::connect(("127.0.0.1", port))?;
+    s.set_read_timeout(Some(Duration::from_secs(60)))?;
+    let body = body.unwrap_or("");
+    write!(
+        s,
+        "{method} {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
+        body.len()
+    )?;
+    let mut raw = Vec::new();
+    s.read_to_end(&mut raw)?;
+    let text = String::from_utf8_lossy(&raw).to_string();
+    let (head, rest) = text.split_once("\r\n\r\n").unwrap_or((&text, ""));
+    let status = head
+        .split_whitespace()
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(0);
+    let body = if head
+        .to_ascii_lowercase()
+        .contains("transfer-encoding: chunked")
+    {
+        dechunk(rest)
+    } else {
+        rest.to_string()
+    };
+    Ok((status, head.to_string(), body))
+}
+
+fn dechunk(mut s: &str) -> String {
+    let mut out = String::new();
+    while let Some((len, rest)) = s.split_once("\r\n") {
+        let n = usize::from_str_radix(len.trim(), 16).unwrap_or(0);
+        if n == 0 || rest.len() < n {
+            break;
+        }
+        out.push_str(&rest[..n]);
+        s = rest[n..].trim_start_matches("\r\n");
+    }
+    out
+}
+
+fn json(s: &str) -> serde_json::Value {
+    serde_json::from_str(s).unwrap_or_else(|e| panic!("not JSON ({e}): {s}"))
+}
+
+fn wait_done(port: u16, id: &str) -> serde_json::Value {
+    let t = Instant::now();
+    loop {
+        let (_, _, b) = http(port, "GET", &format!("/v1/jobs/{id}"), None).unwrap();
+        let job = json(&b);
+        let st = job["status"].as_str().unwrap_or("").to_string();
+        if !matches!(st.as_str(), "queued" | "running") {
+            return job;
+        }
+        assert!(
+            t.elapsed() < Duration::from_secs(120),
+            "job {id} did not finish"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// Prints past the test harness's capture (CI logs show it).
+fn say(msg: &str) {
+    let _ = writeln!(std::io::stderr(), "{msg}");
+}
+
+#[test]
+fn pictures_are_served_for_a_finished_job() {
+    let srv = start_server();
+    let spec = r#"{"network":{"size":16,"seed":3},"dipoles":[{"nodes":[134,138]}],
+        "loading":{"steps":2},"analysis":{"decay":{"R_min":2,"dR":1,"R_max":7},"fields":true}}"#;
+    let (st, _, b) = http(srv.port, "POST", "/v1/jobs", Some(spec)).unwrap();
+    assert_eq!(st, 202, "{b}");
+    let id = json(&b)["id"].as_str().unwrap().to_string();
+    let job = wait_done(srv.port, &id);
+    assert_eq!(job["status"], "succeeded", "{job}");
+
+    // The strain map: SVG, one element per present bond, colour bar.
+    let (st, head, svg) =
+        http(srv.port, "GET", &format!("/v1/jobs/{id}/strain.svg"), None).unwrap();
+    assert_eq!(st, 200, "{svg}");
+    assert!(
+        head.to_ascii_lowercase()
+            .contains("content-type: image/svg+xml"),
+        "{head}"
+    );
+    let doc = roxmltree::Document::parse(&svg).expect("strain.svg is XML");
+    let (_, _, strains) = http(srv.port, "GET", &format!("/v1/jobs/{id}/strains"), None).unwrap();
+    let nbonds = json(&strains)["bonds"].as_array().unwrap().len();
+    let bonds = doc
+        .descendants()
+        .find(|n| n.attribute("id") == Some("bonds"))
+        .expect("bonds group");
+    assert_eq!(bonds.children().filter(|n| n.is_element()).count(), nbonds);
+    assert!(doc
+        .descendants()
+        .any(|n| n.attribute("id") == Some("colourbar")));
+
+    // The listed pictures all render; decay was asked for, histogram not.
+    let (_, _, list) = http(srv.port, "GET", &format!("/v1/jobs/{id}/pictures"), None).unwrap();
+    let names: Vec<String> = json(&list)["pictures"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["name"].as_str().unwrap().to_string())
+        .collect();
+    assert!(
+        names.contains(&"strain".into())
+            && names.contains(&"clusters".into())
+            && names.contains(&"decay".into()),
+        "{names:?}"
+    );
+    assert!(!names.contains(&"histogram".into()), "{names:?}");
+    for n in &names {
+        let (st, _, svg) = http(
+            srv.port,
+            "GET",
+            &format!("/v1/jobs/{id}/{n}.svg?zoom=5"),
+            None,
+        )
+        .unwrap();
+        assert_eq!(st, 200, "{n}: {svg}");
+        roxmltree::Document::parse(&svg).unwrap_or_else(|e| panic!("{n}.svg: {e}"));
+    }
+    let (st, _, b) = http(
+        srv.port,
+        "GET",
+        &format!("/v1/jobs/{id}/histogram.svg"),
+        None,
+    )
+    .unwrap();
+    assert_eq!(st, 404, "{b}");
+    assert_eq!(json(&b)["error"]["code"], "not_found");
+    // Unknown job: 404 in the error shape.
+    let (st, _, b) = http(
+        srv.port,
+        "GET",
+        "/v1/jobs/00000000-0000-0000-0000-000000000000/strain.svg",
+        None,
+    )
+    .unwrap();
+    assert_eq!(st, 404, "{b}");
+    // The dashboard and its assets are served.
+    let (st, head, page) = http(srv.port, "GET", "/", None).unwrap();
+    assert_eq!(st, 200);
+    assert!(head.to_ascii_lowercase().contains("text/html"));
+    assert!(page.contains("submit-form") && page.contains("/dashboard.js"));
+    let (st, _, js) = http(srv.port, "GET", "/dashboard.js", None).unwrap();
+    assert_eq!(st, 200);
+    assert!(js.contains("requestSubmit") && js.contains("/v1/jobs"));
+    // Long-poll of a finished job answers at once.
+    let t = Instant::now();
+    let (st, _, b) = http(
+        srv.port,
+        "GET",
+        &format!("/v1/jobs/{id}/wait?timeout=10"),
+        None,
+    )
+    .unwrap();
+    assert_eq!(st, 200);
+    assert_eq!(json(&b)["status"], "succeeded");
+    assert!(t.elapsed() < Duration::from_secs(5));
+}
+
+fn find_chromium() -> Option<PathBuf> {
+    if let Ok(p) = std::env::var("FIBERNET_CHROMIUM") {
+        return Some(PathBuf::from(p));
+    }
+    let path = std::env::var_os("PATH")?;
+    for dir in std::env::split_paths(&path) {
+        for name in ["chromium", "chromium-browser", "google-chrome", "chrome"] {
+            let p = dir.join(name);
+            if p.is_file() {
+                return Some(p);
+            }
+        }
+    }
+    None
+}
+
+/// Runs headless Chromium with `args`, killing it after `limit`.
+fn chromium(bin: &Path, profile: &Path, args: &[String], limit: Duration) -> (String, String) {
+    let mut cmd = Command::new(bin);
+    cmd.args([
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-dev-shm-usage",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--no-first-run",
+        "--no-default-browser-check",
+        "--hide-scrollbars",
+    ])
+    .arg(format!("--user-data-dir={}", profile.display()))
+    .args(args)
+    .stdout(Stdio::piped())
+    .stderr(Stdio::piped());
+    let mut child = cmd.spawn().expect("start chromium");
+    let mut out = child.stdout.take().unwrap();
+    let mut err = child.stderr.take().unwrap();
+    let to = std::thread::spawn(move || {
+        let mut s = String::new();
+        let _ = out.read_to_string(&mut s);
+        s
+    });
+    let te = std::thread::spawn(move || {
+        let mut s = String::new();
+        let _ = err.read_to_string(&mut s);
+        s
+    });
+    let t = Instant::now();
+    loop {
+        if child.try_wait().unwrap().is_some() {
+            break;
+        }
+        if t.elapsed() > limit {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("chromium ran longer than {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    (to.join().unwrap(), te.join().unwrap())
+}
+
+#[test]
+fn dashboard_submits_a_scene_and_shows_its_strain_map() {
+    let Some(bin) = find_chromium() else {
+        let msg = "SKIPPED browser test: no chromium binary on PATH (install Debian's `chromium`, or set FIBERNET_CHROMIUM)";
+        if std::env::var("FIBERNET_REQUIRE_BROWSER").as_deref() == Ok("1") {
+            panic!("{msg}, but FIBERNET_REQUIRE_BROWSER=1");
+        }
+        say(msg);
+        return;
+    };
+    let srv = start_server();
+    let base = format!("http://127.0.0.1:{}", srv.port);
+    let tmp = tempfile::tempdir().unwrap();
+
+    // 1. Load the dashboard, submit a small scene through the form, and
+    //    read the DOM once the page has settled.
+    let url = format!("{base}/?autosubmit=1&size=16&nodes=134,138&steps=3&force=0.4");
+    let (dom, log) = chromium(
+        &bin,
+        &tmp.path().join("p1"),
+        &[
+            "--virtual-time-budget=30000".into(),
+            "--dump-dom".into(),
+            url,
+        ],
+        Duration::from_secs(180),
+    );
+    // The submitted job's id, from the status line the form writes.
+    let marker = "submitted job ";
+    let at = dom
+        .find(marker)
+        .unwrap_or_else(|| panic!("the form did not submit; DOM:\n{dom}\nchromium:\n{log}"));
+    let id: String = dom[at + marker.len()..]
+        .chars()
+        .take_while(|c| c.is_ascii_hexdigit() || *c == '-')
+        .collect();
+    assert_eq!(id.len(), 36, "job id {id:?}");
+    // The server agrees the job exists and finished.
+    let job = wait_done(srv.port, &id);
+    assert_eq!(job["status"], "succeeded", "{job}");
+    assert_eq!(
+        job["spec"]["network"]["size"], 16,
+        "the form's values were sent"
+    );
+    assert_eq!(job["spec"]["loading"]["steps"], 3);
+    let img = format!(r#"id="strain-map-{id}""#);
+    let src = format!(r#"src="/v1/jobs/{id}/strain.svg""#);
+    let tag = dom
+        .match_indices("<img")
+        .map(|(i, _)| &dom[i..i + dom[i..].find('>').unwrap_or(0)])
+        .find(|t| t.contains(&img))
+        .unwrap_or_else(|| panic!("no strain map <img> for job {id} in the DOM:\n{dom}"));
+    assert!(tag.contains(&src), "{tag}");
+    // Energies and the solver report are shown too.
+    assert!(dom.contains(r#"id="energies""#) && dom.contains(r#"id="solver""#));
+    let row = format!(r#"id="job-{id}""#);
+    assert!(dom.contains(&row), "the job is listed");
+
+    // 2. A screenshot of the finished job's page, kept as an artifact.
+    let dir = std::env::var_os("FIBERNET_ARTIFACTS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_TARGET_TMPDIR")).join("browser"));
+    std::fs::create_dir_all(&dir).unwrap();
+    let shot = dir.join("dashboard.png");
+    let _ = std::fs::remove_file(&shot);
+    chromium(
+        &bin,
+        &tmp.path().join("p2"),
+        &[
+            "--window-size=1600,1300".into(),
+            "--virtual-time-budget=15000".into(),
+            format!("--screenshot={}", shot.display()),
+            format!("{base}/?job={id}"),
+        ],
+        Duration::from_secs(180),
+    );
+    let png =
+        std::fs::read(&shot).unwrap_or_else(|e| panic!("no screenshot at {}: {e}", shot.display()));
+    assert!(png.starts_with(b"\x89PNG\r\n\x1a\n"), "screenshot is a PNG");
+    assert!(
+        png.len() > 20_000,
+        "screenshot is not blank ({} bytes)",
+        png.len()
+    );
+    say(&format!("screenshot: {}", shot.display()));
+}
