@@ -317,10 +317,9 @@ async fn cancel_queued_and_running_jobs() {
     assert_eq!(r.status(), 202);
     let j: Value = r.json().await.unwrap();
     assert_eq!(j["cancel_requested"], true);
-    let t = std::time::Instant::now();
+    // Within an iteration, not at the end of the (many-second) solve.
     api.wait_status(&busy, "cancelled", Duration::from_secs(5))
         .await;
-    assert!(t.elapsed() < Duration::from_secs(5));
 
     // The worker is free again, and the cancelled queued job never ran.
     let next = api.submit(&small_spec()).await;
