@@ -64,6 +64,9 @@ pub struct Measure {
     pub elastic: f64,
     #[serde(deserialize_with = "super::stats::f64_or_nan")]
     pub total: f64,
+    /// Hessian check of the main solve (methods that factorise).
+    #[serde(default)]
+    pub positive_definite: Option<bool>,
     /// Tensile-cluster node count (eps > strain threshold).
     pub tensile_n: usize,
     /// Interaction energy `E_el(1+2) - E_el(1) - E_el(2)` (interaction jobs).
@@ -103,6 +106,12 @@ fn lookup<'v>(v: &'v serde_json::Value, path: &[&str]) -> Option<&'v serde_json:
 
 struct One {
     report: crate::solver::SolveReport,
+    /// Wall time of the whole `scene::run` (ms).
+    run_ms: f64,
+    /// `interaction.converged` of the result (all three solves), when the
+    /// core computed the interaction.
+    int_converged: Option<bool>,
+    stopped_by_budget: bool,
     elastic: f64,
     total: f64,
     tensile_n: usize,
@@ -122,7 +131,9 @@ fn run_one(spec: &SceneSpec, deadline: Instant, budget_s: f64) -> One {
             Flow::Continue
         }
     };
+    let t0 = Instant::now();
     let out = crate::scene::run(spec, &mut obs);
+    let run_ms = t0.elapsed().as_secs_f64() * 1e3;
     let mut report = out.result.solver.clone();
     if stopped_by_budget && !report.converged {
         report.reason = Some(format!(
@@ -143,7 +154,11 @@ fn run_one(spec: &SceneSpec, deadline: Instant, budget_s: f64) -> One {
             )
         });
     let e_int = lookup(&value, &["interaction", "energy"]).and_then(|v| v.as_f64());
+    let int_converged = lookup(&value, &["interaction", "converged"]).and_then(|v| v.as_bool());
     One {
+        run_ms,
+        int_converged,
+        stopped_by_budget,
         elastic: out.result.energy.elastic,
         total: out.result.energy.total,
         report,
@@ -163,6 +178,22 @@ pub fn measure(job: &Job) -> Result<Measure, String> {
     let mut converged = main.report.converged;
     let mut reason = main.report.reason.clone();
     let mut e_int = main.e_int;
+    if spec.interaction && e_int.is_some() {
+        // The core solved all three: the time is the whole scene's, and the
+        // measure converged only if every solve did.
+        solve_ms = main.run_ms;
+        if converged && main.int_converged == Some(false) {
+            converged = false;
+            reason = Some(if main.stopped_by_budget {
+                format!(
+                    "wall budget {} s exceeded in a dipole-alone solve of the interaction",
+                    job.budget_s
+                )
+            } else {
+                "a dipole-alone solve of the interaction did not converge".to_string()
+            });
+        }
+    }
     if spec.interaction && e_int.is_none() {
         // The core does not report E_int (yet): solve each dipole alone.
         let mut e_alone = 0.0;
@@ -199,6 +230,7 @@ pub fn measure(job: &Job) -> Result<Measure, String> {
         rms_force: r.rms_force,
         elastic: main.elastic,
         total: main.total,
+        positive_definite: r.hessian.as_ref().map(|h| h.positive_definite),
         tensile_n: main.tensile_n,
         e_int,
         peak_rss_kb: vm_hwm_kb(),

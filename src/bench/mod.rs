@@ -259,6 +259,7 @@ pub struct Plan {
     pub budget_s: f64,
     pub hard_budget_s: f64,
     pub scaling_budget_s: f64,
+    pub reference_budget_s: f64,
     pub tolerances: Vec<f64>,
     pub scaling_sizes: Vec<usize>,
     pub iteration_cap: usize,
@@ -270,9 +271,10 @@ impl Plan {
         Plan {
             quick,
             repeats: repeats.unwrap_or(if quick { 1 } else { 3 }).max(1),
-            budget_s: if quick { 2.0 } else { 20.0 },
-            hard_budget_s: if quick { 1.0 } else { 6.0 },
-            scaling_budget_s: if quick { 10.0 } else { 300.0 },
+            budget_s: if quick { 2.0 } else { 15.0 },
+            hard_budget_s: if quick { 1.0 } else { 4.0 },
+            scaling_budget_s: if quick { 10.0 } else { 60.0 },
+            reference_budget_s: if quick { 5.0 } else { 15.0 },
             tolerances: if quick {
                 vec![1e-8]
             } else {
@@ -299,6 +301,9 @@ pub struct Row {
     /// False when the row was skipped (a looser tolerance already failed).
     pub ran: bool,
     pub converged: bool,
+    /// Hessian check at the final state (newton, linear).
+    #[serde(default)]
+    pub positive_definite: Option<bool>,
     pub reason: Option<String>,
     pub repeats: usize,
     /// Solver wall time (ms) over the repeats.
@@ -324,8 +329,10 @@ pub struct Row {
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct Reference {
     pub scene: String,
+    pub method: String,
     pub force_tol: f64,
     pub converged: bool,
+    pub positive_definite: Option<bool>,
     pub reason: Option<String>,
     #[serde(deserialize_with = "stats::f64_or_nan")]
     pub max_force: f64,
@@ -384,7 +391,7 @@ pub struct Report {
     pub scaling_fits: Vec<ScaleFit>,
 }
 
-fn with_solver(spec: &Value, solver: &Value) -> Value {
+pub fn with_solver(spec: &Value, solver: &Value) -> Value {
     let mut s = spec.clone();
     s["solver"] = solver.clone();
     s
@@ -417,7 +424,7 @@ fn repeated(spec: Value, budget_s: f64, want_u: bool, plan: &Plan) -> (Measure, 
     (first, times)
 }
 
-fn row_from(
+pub fn row_from(
     scene: &str,
     c: &SolverCase,
     m: &Measure,
@@ -432,6 +439,7 @@ fn row_from(
         force_tol: c.force_tol,
         ran: true,
         converged: m.converged,
+        positive_definite: m.positive_definite,
         reason: m.reason.clone(),
         repeats: times.len(),
         time_ms: spread(times),
@@ -449,7 +457,7 @@ fn row_from(
     }
 }
 
-fn skipped_row(scene: &str, c: &SolverCase, why: String) -> Row {
+pub fn skipped_row(scene: &str, c: &SolverCase, why: String) -> Row {
     Row {
         scene: scene.into(),
         solver: c.label.clone(),
@@ -457,6 +465,7 @@ fn skipped_row(scene: &str, c: &SolverCase, why: String) -> Row {
         force_tol: c.force_tol,
         ran: false,
         converged: false,
+        positive_definite: None,
         reason: Some(why),
         repeats: 0,
         time_ms: None,
@@ -474,34 +483,50 @@ fn skipped_row(scene: &str, c: &SolverCase, why: String) -> Row {
     }
 }
 
-/// The reference of a scene: newton to 1e-12, else the tightest of 1e-11,
-/// 1e-10 that converges (else the 1e-12 attempt, flagged).
+/// The reference of a scene: newton to 1e-12, else newton to 1e-10, else
+/// cg to 1e-10; the first that converges, else the attempt with the
+/// smallest residual (flagged `converged: false`).
 fn reference(scene: &Scene, budget_s: f64) -> (Reference, Measure) {
-    let mut first: Option<(f64, Measure)> = None;
-    for tol in [1e-12, 1e-11, 1e-10] {
+    let attempts = [
+        ("newton", 1e-12, 400),
+        ("newton", 1e-10, 400),
+        ("cg", 1e-10, ITERATION_CAP),
+    ];
+    let mut best: Option<(&str, f64, Measure)> = None;
+    for (method, tol, cap) in attempts {
         let spec = with_solver(
             &scene.spec,
-            &json!({"method": "newton", "force_tol": tol, "max_iterations": 400}),
+            &json!({"method": method, "force_tol": tol, "max_iterations": cap}),
         );
         let m = measure_in_child(&Job {
             spec,
-            budget_s,
+            budget_s: if method == "cg" {
+                2.0 * budget_s
+            } else {
+                budget_s
+            },
             want_u: true,
         });
         if m.converged {
-            first = Some((tol, m));
+            best = Some((method, tol, m));
             break;
         }
-        if first.is_none() {
-            first = Some((tol, m));
+        let better = match &best {
+            None => true,
+            Some((_, _, b)) => !(b.max_force <= m.max_force),
+        };
+        if better {
+            best = Some((method, tol, m));
         }
     }
-    let (tol, m) = first.expect("at least one attempt");
+    let (method, tol, m) = best.expect("at least one attempt");
     (
         Reference {
             scene: scene.name.clone(),
+            method: method.into(),
             force_tol: tol,
             converged: m.converged,
+            positive_definite: m.positive_definite,
             reason: m.reason.clone(),
             max_force: m.max_force,
             elastic: m.elastic,
@@ -539,7 +564,14 @@ fn run_scene(
             }
         }
         let spec = with_solver(&scene.spec, &c.solver);
-        let (m, times) = repeated(spec, budget_s, reference.is_some(), plan);
+        // Newton gets at least the reference budget: its failures should be
+        // its own, not the hard-case budget's.
+        let b = if c.family == "newton" {
+            budget_s.max(plan.reference_budget_s)
+        } else {
+            budget_s
+        };
+        let (m, times) = repeated(spec, b, reference.is_some(), plan);
         let row = row_from(&scene.name, c, &m, &times, reference);
         log(&format!(
             "  {:<16} {:>10.1} ms  conv={} its={} {}",
@@ -641,12 +673,19 @@ pub fn run(plan: &Plan, command: String, log: &mut dyn FnMut(&str)) -> Report {
     let mut references = Vec::new();
     let mut rows = Vec::new();
     let cases = solver_cases(&plan.tolerances, true);
-    for sc in standard_scenes(plan.quick) {
+    // FIBERNET_BENCH_ONLY=substring restricts every section to the scenes
+    // whose name contains it (for re-measuring one scene).
+    let only = std::env::var("FIBERNET_BENCH_ONLY").ok();
+    let keep = |name: &str| only.as_deref().is_none_or(|o| name.contains(o));
+    for sc in standard_scenes(plan.quick)
+        .into_iter()
+        .filter(|s| keep(&s.name))
+    {
         log(&format!("scene {}", sc.name));
-        let (r, m) = reference(&sc, plan.scaling_budget_s);
+        let (r, m) = reference(&sc, plan.reference_budget_s);
         log(&format!(
-            "  reference newton f<={:e}: conv={} |F|={:.2e} E_el={:.12e}",
-            r.force_tol, r.converged, r.max_force, r.elastic
+            "  reference {} f<={:e}: conv={} pd={:?} |F|={:.2e} E_el={:.12e}",
+            r.method, r.force_tol, r.converged, r.positive_definite, r.max_force, r.elastic
         ));
         references.push(r);
         rows.extend(run_scene(&sc, &cases, Some(&m), plan.budget_s, plan, log));
@@ -657,7 +696,10 @@ pub fn run(plan: &Plan, command: String, log: &mut dyn FnMut(&str)) -> Report {
         repeats: 1,
         ..plan.clone()
     };
-    for sc in hard_scenes(plan.quick) {
+    for sc in hard_scenes(plan.quick)
+        .into_iter()
+        .filter(|s| keep(&s.name))
+    {
         log(&format!("hard case {}", sc.name));
         hard.extend(run_scene(
             &sc,
@@ -668,8 +710,12 @@ pub fn run(plan: &Plan, command: String, log: &mut dyn FnMut(&str)) -> Report {
             log,
         ));
     }
-    log("scaling");
-    let (scaling, scaling_fits) = scaling(plan, log);
+    let (scaling, scaling_fits) = if only.is_none() {
+        log("scaling");
+        scaling(plan, log)
+    } else {
+        (Vec::new(), Vec::new())
+    };
     Report {
         machine: Machine {
             nproc: std::thread::available_parallelism()

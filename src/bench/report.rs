@@ -47,6 +47,8 @@ fn time_cell(r: &Row) -> String {
 fn status(r: &Row) -> &'static str {
     if !r.ran {
         "skip"
+    } else if r.converged && r.positive_definite == Some(false) {
+        "yes (saddle?)"
     } else if r.converged {
         "yes"
     } else {
@@ -139,8 +141,13 @@ pub fn markdown(rep: &Report) -> String {
     let p = &rep.plan;
     let _ = writeln!(
         o,
-        "- plan: {} repeats (a first run slower than {} ms or failed is not repeated); cg/fire iteration cap {} per load step; wall budget {} s per run ({} s on hard cases); time = solver wall time (sum of the three solves on E_int scenes); peak MB = VmHWM of the child process running that one measurement\n",
-        p.repeats, p.repeat_below_ms, p.iteration_cap, p.budget_s, p.hard_budget_s
+        "- plan: {} repeats (a first run slower than {} ms or failed is not repeated); cg/fire iteration cap {} per load step; wall budget {} s per run ({} s for cg/fire on hard cases, newton at least {} s); time = solver wall time (E_int scenes: the whole three-solve scene); peak MB = VmHWM of the child process running that one measurement\n",
+        p.repeats,
+        p.repeat_below_ms,
+        p.iteration_cap,
+        p.budget_s,
+        p.hard_budget_s,
+        p.reference_budget_s
     );
     o.push_str("Errors are against a Newton reference of the same scene (tolerance and residual below). `max |F|` is the core's reported residual `max_i |dE/dr_i|` over all loaded nodes including the pinned one. `max |Δu|` is the largest per-node distance between the mean-free displacement fields. `ΔN`: change of the tensile-cluster size (eps > 0.003). `time/fact`: Newton's wall time over the cost of one numeric factorisation (`factor_ms / factorizations`).\n\n");
 
@@ -183,10 +190,14 @@ pub fn markdown(rep: &Report) -> String {
     for r in &rep.references {
         let _ = writeln!(
             o,
-            "### {}\n\nreference: newton force_tol {:e}, converged {}, residual {}, E_el = {:.12e}, N_tensile = {}{}{}\n",
+            "### {}\n\nreference: {} force_tol {:e}, converged {}, Hessian positive definite {}, residual {}, E_el = {:.12e}, N_tensile = {}{}{}\n",
             r.scene,
+            r.method,
             r.force_tol,
             r.converged,
+            r.positive_definite
+                .map(|b| b.to_string())
+                .unwrap_or_else(|| "–".into()),
             num(r.max_force),
             r.elastic,
             r.tensile_n,

@@ -1,0 +1,355 @@
+//! The bench's own logic (statistics, fit, errors, tables, plot) on tiny
+//! scenes, and `fibernet bench --quick` end to end. No timing assertions.
+
+use fibernet::bench::{
+    self, errors, measure, power_fit, report, spread, stats, Job, Measure, Plan, Report, Row,
+};
+use serde_json::{json, Value};
+
+fn tiny(solver: Value) -> Value {
+    json!({
+        "network": {"size": 8, "p": 1.0, "seed": 1},
+        "dipoles": [{"nodes": bench::centre_dipole(8)}],
+        "solver": solver,
+    })
+}
+
+fn run(spec: Value) -> Measure {
+    measure(&Job {
+        spec,
+        budget_s: 60.0,
+        want_u: true,
+    })
+    .expect("valid spec")
+}
+
+#[test]
+fn spread_median_min_max() {
+    let s = spread(&[3.0, 1.0, 2.0]).unwrap();
+    assert_eq!((s.median, s.min, s.max), (2.0, 1.0, 3.0));
+    let s = spread(&[4.0, 1.0, 3.0, 2.0]).unwrap();
+    assert_eq!((s.median, s.min, s.max), (2.5, 1.0, 4.0));
+    let s = spread(&[7.0]).unwrap();
+    assert_eq!((s.median, s.min, s.max), (7.0, 7.0, 7.0));
+    assert!(spread(&[]).is_none());
+    assert!(spread(&[1.0, f64::NAN]).is_none());
+}
+
+#[test]
+fn power_fit_recovers_exponent() {
+    let x = [100.0, 1000.0, 10000.0, 100000.0];
+    let y: Vec<f64> = x.iter().map(|x: &f64| 3.0 * x.powf(1.25)).collect();
+    let f = power_fit(&x, &y).unwrap();
+    assert!((f.exponent - 1.25).abs() < 1e-12, "{f:?}");
+    assert!((f.prefactor - 3.0).abs() < 1e-9, "{f:?}");
+    assert_eq!(f.points, 4);
+    // Non-positive points are ignored; one point is not a fit.
+    let f = power_fit(&[0.0, 10.0, 100.0], &[5.0, 10.0, 100.0]).unwrap();
+    assert!((f.exponent - 1.0).abs() < 1e-12);
+    assert!(power_fit(&[10.0], &[1.0]).is_none());
+    assert!(power_fit(&[10.0, 10.0], &[1.0, 2.0]).is_none());
+}
+
+#[test]
+fn displacement_difference_is_per_node_euclidean() {
+    let u = [0.0, 0.0, 3.0, 4.0, 1.0, 1.0];
+    let r = [0.0, 0.0, 0.0, 0.0, 1.0, 2.0];
+    assert_eq!(stats::max_node_diff(&u, &r), Some(5.0));
+    assert_eq!(stats::max_node_diff(&u, &r[..4]), None);
+    assert!((stats::rel_err(1.1, 1.0) - 0.1).abs() < 1e-12);
+}
+
+#[test]
+fn tensile_cluster_counts_nodes_of_stretched_bonds() {
+    let bonds = [[0, 1], [1, 2], [2, 3], [4, 5]];
+    let eps = [0.01, 0.002, 0.004, -0.01];
+    assert_eq!(bench::tensile_n(6, &bonds, &eps, 0.003), 4); // 0,1 and 2,3
+}
+
+#[test]
+fn failure_classes() {
+    use stats::failure_class as c;
+    assert_eq!(
+        c("load step 1: iteration limit 200 reached with residual 1e-7"),
+        "iteration cap"
+    );
+    assert_eq!(
+        c("wall budget 4 s exceeded after 10 iterations"),
+        "wall budget"
+    );
+    assert_eq!(
+        c("load step 3: line search failed at residual 1e-3"),
+        "line-search failure"
+    );
+    assert_eq!(
+        c("line search stalled at residual 1e-9"),
+        "line-search stall"
+    );
+    assert_eq!(
+        c("load step 2: dipole 0 collapsed (its nodes met): ..."),
+        "collapse"
+    );
+    assert_eq!(c("not run: force_tol 1e-6 failed"), "not run");
+}
+
+#[test]
+fn errors_against_a_reference_on_a_tiny_scene() {
+    let reference = run(tiny(json!({"method": "newton", "force_tol": 1e-12})));
+    assert!(reference.converged, "{:?}", reference.reason);
+    assert_eq!(reference.u.as_ref().unwrap().len(), 2 * 64);
+    assert!(reference.peak_rss_kb.unwrap_or(1) > 0);
+
+    // The reference against itself: no error at all.
+    let e = errors(&reference, &reference);
+    assert_eq!(e.rel_energy, Some(0.0));
+    assert_eq!(e.max_displacement, Some(0.0));
+    assert_eq!(e.delta_n, Some(0));
+    assert_eq!(e.delta_e_int, None);
+
+    // Newton at its default tolerance: tiny error.
+    let newton = run(tiny(json!({"method": "newton"})));
+    let e = errors(&newton, &reference);
+    assert!(e.rel_energy.unwrap() < 1e-8, "{e:?}");
+    assert!(e.max_displacement.unwrap() < 1e-6, "{e:?}");
+
+    // The paper's energy rule stops early: a visible, positive error, and
+    // the error is exactly |E - E_ref| / |E_ref|.
+    let cg = run(tiny(json!({"method": "cg"})));
+    let e = errors(&cg, &reference);
+    let want = (cg.elastic - reference.elastic).abs() / reference.elastic.abs();
+    assert_eq!(e.rel_energy, Some(want));
+    assert!(want > 0.0);
+    let du = stats::max_node_diff(cg.u.as_ref().unwrap(), reference.u.as_ref().unwrap());
+    assert_eq!(e.max_displacement, du);
+
+    // A row carries the errors and the factorisation ratio (newton only).
+    let cases = bench::solver_cases(&[1e-8], true);
+    let row = bench::row_from(
+        "tiny",
+        &cases[0],
+        &newton,
+        &[2.0, 1.0, 3.0],
+        Some(&reference),
+    );
+    assert_eq!(row.time_ms.unwrap().median, 2.0);
+    assert_eq!(row.repeats, 3);
+    assert!(row.factor_ratio.is_some() == (newton.factorizations > 0));
+    let row = bench::row_from("tiny", &cases[1], &cg, &[1.0], Some(&reference));
+    assert!(row.factor_ratio.is_none());
+}
+
+#[test]
+fn interaction_energy_is_measured() {
+    let [a, b] = bench::centre_dipole(16);
+    let spec = json!({
+        "network": {"size": 16, "p": 1.0, "seed": 1},
+        "dipoles": [{"nodes": [a, b]}, {"nodes": [a + 6, b + 6]}],
+        "interaction": true,
+        "solver": {"method": "newton"},
+    });
+    let m = run(spec.clone());
+    assert!(m.converged);
+    let e_int = m.e_int.expect("interaction energy");
+    // Independently: E_int = E_el(1+2) - E_el(1) - E_el(2).
+    let alone = |k: usize| {
+        let mut s = spec.clone();
+        s["interaction"] = json!(false);
+        s["dipoles"] = json!([spec["dipoles"][k].clone()]);
+        run(s).elastic
+    };
+    let want = m.elastic - alone(0) - alone(1);
+    assert!(
+        (e_int - want).abs() <= 1e-9 * want.abs().max(1e-12),
+        "{e_int} vs {want}"
+    );
+}
+
+#[test]
+fn every_bench_scene_is_a_valid_spec() {
+    let mut scenes = bench::standard_scenes(false);
+    scenes.extend(bench::standard_scenes(true));
+    scenes.extend(bench::hard_scenes(false));
+    scenes.extend(bench::hard_scenes(true));
+    let mut cases = bench::solver_cases(&[1e-6, 1e-8, 1e-10], true);
+    cases.extend(bench::hard_solvers());
+    for sc in &scenes {
+        for c in &cases {
+            let spec = bench::with_solver(&sc.spec, &c.solver);
+            fibernet::spec::from_value(spec)
+                .unwrap_or_else(|e| panic!("{} / {}: {e}", sc.name, c.label));
+        }
+    }
+    assert_eq!(bench::standard_scenes(false).len(), 12);
+    assert_eq!(bench::hard_scenes(false).len(), 15 + 6);
+    // The coordination-2 case really leaves both dipole nodes two bonds.
+    let [a, b] = bench::centre_dipole(64);
+    let removed = bench::coordination_two(64, a, b);
+    assert_eq!(removed.len(), 8);
+    for node in [a, b] {
+        let touching = removed.iter().filter(|e| e.contains(&node)).count();
+        assert_eq!(touching, 4);
+    }
+}
+
+fn fake_rows() -> Vec<Row> {
+    let cases = bench::solver_cases(&[1e-6, 1e-8], true);
+    let reference = Measure {
+        elastic: 1.0,
+        tensile_n: 10,
+        converged: true,
+        ..Measure::default()
+    };
+    let mut rows = Vec::new();
+    for (k, c) in cases.iter().enumerate() {
+        for scene in ["A", "B"] {
+            let m = Measure {
+                converged: k != 4,
+                reason: (k == 4).then(|| "load step 1: iteration limit 5 reached".to_string()),
+                elastic: 1.0 + 10f64.powi(-(k as i32) - 2),
+                tensile_n: 10 + k,
+                factorizations: if k == 0 { 2 } else { 0 },
+                factor_ms: 4.0,
+                main_solve_ms: 10.0,
+                max_force: 1e-9,
+                ..Measure::default()
+            };
+            rows.push(bench::row_from(
+                scene,
+                c,
+                &m,
+                &[10.0 * (k + 1) as f64],
+                Some(&reference),
+            ));
+        }
+    }
+    rows.push(bench::skipped_row("A", &cases[3], "not run: test".into()));
+    rows
+}
+
+#[test]
+fn markdown_tables_have_consistent_columns() {
+    let rows = fake_rows();
+    let rep = Report {
+        machine: bench::Machine {
+            nproc: 2,
+            cpu: "test".into(),
+            date: "today".into(),
+            version: "0".into(),
+            git_commit: None,
+            command: "fibernet bench".into(),
+            total_s: 1.0,
+        },
+        plan: Plan::new(true, None),
+        references: ["A", "B"]
+            .iter()
+            .map(|s| bench::Reference {
+                scene: s.to_string(),
+                method: "newton".into(),
+                force_tol: 1e-12,
+                converged: true,
+                positive_definite: Some(true),
+                reason: None,
+                max_force: 1e-15,
+                elastic: 1.0,
+                tensile_n: 10,
+                e_int: None,
+                solve_ms: 1.0,
+            })
+            .collect(),
+        hard: rows.clone(),
+        rows,
+        scaling: vec![],
+        scaling_fits: vec![],
+    };
+    let md = report::markdown(&rep);
+    assert!(md.contains("## Hard cases"));
+    assert!(md.contains("## Scaling of newton"));
+    assert!(md.contains("iteration cap"));
+    // Every table line has as many unescaped cell separators as its header.
+    let mut header: Option<usize> = None;
+    for line in md.lines() {
+        if !line.starts_with('|') {
+            header = None;
+            continue;
+        }
+        let bars = line.replace("\\|", "").matches('|').count();
+        match header {
+            None => header = Some(bars),
+            Some(h) => assert_eq!(bars, h, "ragged table line: {line}"),
+        }
+    }
+    // The JSON round trip (NaN fields of skipped rows included).
+    let text = serde_json::to_string(&rep).unwrap();
+    let back: Report = serde_json::from_str(&text).unwrap();
+    assert_eq!(back.rows.len(), rep.rows.len());
+}
+
+#[test]
+fn svg_has_one_path_per_series() {
+    let rows = fake_rows();
+    let series = report::series(&rows);
+    // The failing family (index 4) has no converged point... unless others
+    // share its family; count from the data.
+    let svg = report::svg(&rows);
+    assert!(svg.starts_with("<svg"));
+    assert!(svg.trim_end().ends_with("</svg>"));
+    assert_eq!(svg.matches("<path").count(), series.len());
+    assert!(series.len() >= 5, "{}", series.len());
+    for (fam, pts) in &series {
+        assert!(svg.contains(&format!("data-series=\"{}\"", fam)));
+        assert!(pts.iter().all(|p| p.2 > 0.0 && p.3 > 0.0));
+    }
+    // No data: still a well-formed, empty plot.
+    let empty = report::svg(&[]);
+    assert!(empty.starts_with("<svg") && !empty.contains("<path"));
+}
+
+#[test]
+fn quick_bench_writes_its_three_outputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("b");
+    let status = std::process::Command::new(env!("CARGO_BIN_EXE_fibernet"))
+        .args(["bench", "--quick", "--out"])
+        .arg(&out)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let json: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("bench.json")).unwrap()).unwrap();
+    let rows = json["rows"].as_array().unwrap();
+    assert!(!rows.is_empty());
+    assert!(!json["hard"].as_array().unwrap().is_empty());
+    assert!(!json["scaling"].as_array().unwrap().is_empty());
+    // Every row ran in a child that reported its own peak memory.
+    assert!(rows
+        .iter()
+        .filter(|r| r["ran"] == json!(true))
+        .all(|r| r["peak_rss_mb"].as_f64().unwrap_or(0.0) > 0.0));
+    let md = std::fs::read_to_string(out.join("bench.md")).unwrap();
+    assert!(md.starts_with("# fibernet bench"));
+    let svg = std::fs::read_to_string(out.join("time_vs_error.svg")).unwrap();
+    assert!(svg.starts_with("<svg"));
+    let mut families: Vec<&str> = Vec::new();
+    for r in rows {
+        let plotted = r["converged"] == json!(true)
+            && r["errors"]["rel_energy"].is_f64()
+            && r["time_ms"]["median"].as_f64().unwrap_or(0.0) > 0.0;
+        let f = r["family"].as_str().unwrap();
+        if plotted && !families.contains(&f) {
+            families.push(f);
+        }
+    }
+    assert!(!families.is_empty());
+    assert_eq!(svg.matches("<path").count(), families.len());
+    // Re-rendering from the JSON gives the same tables.
+    let again = dir.path().join("r");
+    let status = std::process::Command::new(env!("CARGO_BIN_EXE_fibernet"))
+        .args(["bench", "--render"])
+        .arg(out.join("bench.json"))
+        .arg("--out")
+        .arg(&again)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    assert_eq!(std::fs::read_to_string(again.join("bench.md")).unwrap(), md);
+}
