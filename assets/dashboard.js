@@ -52,7 +52,7 @@ function progressText(job) {
 
 function netSummary(spec) {
   const n = (spec && spec.network) || {};
-  return `${n.size ?? "?"}, ${n.p ?? "?"}, ${n.kappa_tilde ?? "?"}`;
+  return `${n.size ?? "?"}, ${fmt(n.p)}, ${n.kappa_tilde === undefined ? "?" : Number(n.kappa_tilde).toExponential(0)}`;
 }
 
 // ---- polling the job list ----
@@ -189,7 +189,7 @@ async function renderDetail(job) {
     el("tbody", {}, ...["tensile", "compressive"].filter((k) => c[k]).map((k) =>
       el("tr", {}, el("th", { text: k }), el("td", { text: `N ${fmt(c[k].n)}  Rg ${fmt(c[k].rg)}  shape ${fmt(c[k].shape)}` })))));
   const extra = [];
-  if (result.decay) extra.push(el("p", { text: `decay slope ${fmt(result.decay.slope)} (theory −4)` }));
+  if (result.decay && result.decay.slope !== undefined) extra.push(el("p", { text: `decay slope ${fmt(result.decay.slope)} (theory −4)` }));
   if (result.interaction) extra.push(el("p", { text: `E_int ${fmt(result.interaction.energy)}` }));
   const pics = el("div", { class: "pictures" });
   let names = ["strain", "clusters"];

@@ -299,6 +299,7 @@ impl JobDocs {
                         "strain clusters |ε| > {}",
                         super::svg::value(self.threshold)
                     ))),
+                    ..Default::default()
                 },
             )),
             "interaction" => {
@@ -316,6 +317,7 @@ impl JobDocs {
                         zoom: q.zoom,
                         width_px: width,
                         title: Some(self.title(&format!("{kind} cluster classes"))),
+                        ..Default::default()
                     },
                 ))
             }
@@ -400,11 +402,19 @@ impl JobDocs {
 pub fn docs_of_outcome(outcome: &crate::scene::Outcome) -> Result<JobDocs, String> {
     let result: Value = serde_json::from_str(&crate::scene::to_json(&outcome.result))
         .map_err(|e| format!("result document: {e}"))?;
+    let mut clusters = serde_json::json!({
+        "tensile": outcome.clusters.tensile,
+        "compressive": outcome.clusters.compressive,
+    });
+    if let Some(sets) = &outcome.interaction_sets {
+        clusters["interaction"] =
+            serde_json::to_value(sets).map_err(|e| format!("node classes: {e}"))?;
+    }
     JobDocs::new(
         result,
         outcome.strains.bonds.clone(),
         outcome.strains.eps.clone(),
         Some(outcome.displacement.clone()),
-        Value::Null,
+        clusters,
     )
 }

@@ -66,6 +66,8 @@ pub struct NodeMapOptions {
     pub zoom: Option<f64>,
     pub width_px: f64,
     pub title: Option<String>,
+    /// Lines of text under the legend.
+    pub notes: Vec<String>,
 }
 
 impl Default for NodeMapOptions {
@@ -74,6 +76,7 @@ impl Default for NodeMapOptions {
             zoom: None,
             width_px: 860.0,
             title: None,
+            notes: Vec::new(),
         }
     }
 }
@@ -571,9 +574,10 @@ pub fn node_map(input: &MapInput, classes: &[NodeClass], opts: &NodeMapOptions) 
     let centre = dipole_centre(&lat, input.dipoles);
     let (mx, top) = (20.0, if opts.title.is_some() { 44.0 } else { 20.0 });
     let view = View::new(lat, opts.zoom, centre, opts.width_px, mx, top);
-    let legend_w = 190.0;
+    let legend_w = 250.0;
     let total_w = mx + view.width_px() + legend_w;
-    let total_h = (top + view.height_px() + 20.0).max(top + 40.0 + 22.0 * classes.len() as f64);
+    let total_h = (top + view.height_px() + 20.0)
+        .max(top + 40.0 + 22.0 * classes.len() as f64 + 16.0 * opts.notes.len() as f64);
     let title = opts.title.clone().unwrap_or_else(|| "node map".to_string());
     let mut doc = Doc::new(total_w, total_h, &title);
     view.clip_def(&mut doc);
@@ -652,6 +656,10 @@ pub fn node_map(input: &MapInput, classes: &[NodeClass], opts: &NodeMapOptions) 
             &format!("{}: {}", class.label, class.nodes.len()),
         );
     }
+    for (k, note) in opts.notes.iter().enumerate() {
+        let y = top + 28.0 + 22.0 * classes.len() as f64 + 16.0 * k as f64;
+        doc.text(lx, y, "start", r#"font-size="11""#, note);
+    }
     doc.raw("</g>\n");
     doc.finish()
 }
@@ -684,16 +692,20 @@ pub fn cluster_map(
     if o.title.is_none() {
         o.title = Some(format!("strain clusters, |ε| > {}", value(threshold)));
     }
+    o.notes
+        .push(format!("tensile cluster: N = {}", t.len() + b.len()));
+    o.notes
+        .push(format!("compressive cluster: N = {}", c.len() + b.len()));
     node_map(
         input,
         &[
             NodeClass {
-                label: format!("tensile only (cluster N = {})", tensile.len()),
+                label: "tensile only".to_string(),
                 colour: TENSILE,
                 nodes: &t,
             },
             NodeClass {
-                label: format!("compressive only (cluster N = {})", compressive.len()),
+                label: "compressive only".to_string(),
                 colour: COMPRESSIVE,
                 nodes: &c,
             },
