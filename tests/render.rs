@@ -380,3 +380,31 @@ fn progress_bar_line() {
     assert!(line.contains("step 6/10"), "{line}");
     assert!(line.contains(" 50%"), "{line}");
 }
+
+#[test]
+fn interaction_heat_map_has_one_cell_per_value() {
+    let xs: Vec<f64> = (4..=12).map(|x| x as f64).collect();
+    let ys: Vec<f64> = (0..=6).map(|y| y as f64).collect();
+    let values: Vec<Vec<Option<f64>>> = ys
+        .iter()
+        .map(|&y| {
+            xs.iter()
+                .map(|&x| {
+                    if x == 8.0 && y == 3.0 {
+                        None
+                    } else {
+                        Some((y * y - x * x) / (x * x + y * y).powi(2))
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    let svg = render::heat_map(&xs, &ys, &values, "E_int map", "d_x", "d_y (rows)", "E_int");
+    let doc = parse(&svg);
+    let cells = by_id(&doc, "cells")
+        .children()
+        .filter(|n| n.has_tag_name("rect"))
+        .count();
+    assert_eq!(cells, xs.len() * ys.len() - 1);
+    by_id(&doc, "colourbar");
+}

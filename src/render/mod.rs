@@ -23,5 +23,6 @@ pub use maps::{
     NodeMapOptions, StrainMapOptions,
 };
 pub use plots::{
-    cluster_size_plot, decay_plot, histogram_plot, interaction_plot, DecayData, HistogramBin,
+    cluster_size_plot, decay_plot, heat_map, histogram_plot, interaction_plot, DecayData,
+    HistogramBin,
 };

@@ -645,3 +645,137 @@ pub fn cluster_size_plot(points: &[(f64, f64, f64)], title: &str) -> String {
     }
     .render()
 }
+
+/// A heat map of a value on a grid (the interaction map of the studies:
+/// `E_int` over dipole separations `d_x`, `d_y`), on the diverging scale
+/// symmetric about zero (attractive `E_int < 0` red, repulsive blue),
+/// saturating at the largest `|value|`. `values[j][i]` belongs to
+/// `(xs[i], ys[j])`; `None` cells are left blank. `<g id="cells">` holds one
+/// `<rect>` per defined cell.
+pub fn heat_map(
+    xs: &[f64],
+    ys: &[f64],
+    values: &[Vec<Option<f64>>],
+    title: &str,
+    xlabel: &str,
+    ylabel: &str,
+    value_label: &str,
+) -> String {
+    use super::colour::diverging;
+    let (pw, ph) = (W - L - R, H - T - B);
+    let nx = xs.len().max(1);
+    let ny = ys.len().max(1);
+    let (cw, ch) = (pw / nx as f64, ph / ny as f64);
+    let max = values
+        .iter()
+        .flatten()
+        .flatten()
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, |m, v| m.max(v.abs()));
+    let scale = if max > 0.0 { max } else { 1.0 };
+    let mut doc = Doc::new(W, H, title);
+    doc.text(L, 26.0, "start", r#"font-size="16""#, title);
+    let _ = writeln!(doc, r#"<g id="cells">"#);
+    for (j, row) in values.iter().enumerate().take(ny) {
+        for (i, v) in row.iter().enumerate().take(nx) {
+            let Some(v) = v.filter(|v| v.is_finite()) else {
+                continue;
+            };
+            // Row 0 at the bottom.
+            let x = L + i as f64 * cw;
+            let y = T + ph - (j + 1) as f64 * ch;
+            let _ = writeln!(
+                doc,
+                r##"<rect x="{}" y="{}" width="{}" height="{}" fill="{}" stroke="#fff" stroke-width="0.5"><title>{}</title></rect>"##,
+                num(x),
+                num(y),
+                num(cw),
+                num(ch),
+                // Negative (attractive) is red: the compression side.
+                diverging(v / scale).hex(),
+                esc(&value(v))
+            );
+        }
+    }
+    doc.raw("</g>\n");
+    let _ = writeln!(
+        doc,
+        r##"<rect x="{L}" y="{T}" width="{}" height="{}" fill="none" stroke="#333"/>"##,
+        num(pw),
+        num(ph)
+    );
+    let every_x = nx.div_ceil(12).max(1);
+    for (i, x) in xs.iter().enumerate().step_by(every_x) {
+        doc.text(
+            L + (i as f64 + 0.5) * cw,
+            T + ph + 16.0,
+            "middle",
+            r#"class="tick""#,
+            &value(*x),
+        );
+    }
+    let every_y = ny.div_ceil(12).max(1);
+    for (j, y) in ys.iter().enumerate().step_by(every_y) {
+        doc.text(
+            L - 6.0,
+            T + ph - (j as f64 + 0.5) * ch + 4.0,
+            "end",
+            r#"class="tick""#,
+            &value(*y),
+        );
+    }
+    doc.text(L + pw / 2.0, H - 12.0, "middle", "", xlabel);
+    let _ = writeln!(
+        doc,
+        r#"<text x="18" y="{}" text-anchor="middle" transform="rotate(-90 18 {})">{}</text>"#,
+        num(T + ph / 2.0),
+        num(T + ph / 2.0),
+        esc(ylabel)
+    );
+    // Colour bar.
+    let (bx, by, bw, bh) = (L + pw + 30.0, T + 20.0, 18.0, 240.0);
+    let _ = writeln!(doc, r#"<g id="colourbar">"#);
+    doc.text(bx, by - 8.0, "start", "", value_label);
+    let n = 48;
+    for k in 0..n {
+        let t = 1.0 - (k as f64 + 0.5) * 2.0 / n as f64;
+        let _ = writeln!(
+            doc,
+            r#"<rect x="{}" y="{}" width="{}" height="{}" fill="{}"/>"#,
+            num(bx),
+            num(by + k as f64 * bh / n as f64),
+            num(bw),
+            num(bh / n as f64 + 0.3),
+            diverging(t).hex()
+        );
+    }
+    for (t, label) in [
+        (1.0, value(scale)),
+        (0.0, "0".to_string()),
+        (-1.0, value(-scale)),
+    ] {
+        doc.text(
+            bx + bw + 6.0,
+            by + bh * (0.5 - 0.5 * t) + 4.0,
+            "start",
+            r#"class="tick""#,
+            &label,
+        );
+    }
+    doc.text(
+        bx,
+        by + bh + 18.0,
+        "start",
+        r#"font-size="11""#,
+        "red: attractive (< 0)",
+    );
+    doc.text(
+        bx,
+        by + bh + 32.0,
+        "start",
+        r#"font-size="11""#,
+        "blue: repulsive (> 0)",
+    );
+    doc.raw("</g>\n");
+    doc.finish()
+}
