@@ -97,8 +97,10 @@ pub fn solve_with(arg: &str, svg: Option<&std::path::Path>) -> i32 {
     };
     println!("{}", crate::scene::to_json(&out.result));
     if let Some(dir) = svg {
-        let written = crate::render::job::docs_of_outcome(&out)
-            .and_then(|d| d.write_all(dir).map_err(|e| format!("{}: {e}", dir.display())));
+        let written = crate::render::job::docs_of_outcome(&out).and_then(|d| {
+            d.write_all(dir)
+                .map_err(|e| format!("{}: {e}", dir.display()))
+        });
         match written {
             Ok(paths) => {
                 for p in paths {
