@@ -115,10 +115,7 @@ fn speedup(newton: &Row, other: Option<&Row>) -> String {
             num(t / tn),
             super::stats::failure_class(o.reason.as_deref().unwrap_or(""))
         ),
-        _ => format!(
-            "not run ({})",
-            super::stats::failure_class(o.reason.as_deref().unwrap_or(""))
-        ),
+        _ => "not run (a looser tolerance already failed)".to_string(),
     }
 }
 
