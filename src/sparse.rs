@@ -29,25 +29,53 @@ pub struct Pattern {
     offset: Vec<usize>,
     /// Position of each column's diagonal entry.
     diag: Vec<u32>,
+    /// Element range of the bending triplets whose end-to-end (j, k)
+    /// coupling this pattern drops (empty for the exact pattern).
+    dropped: std::ops::Range<usize>,
 }
 
 impl Pattern {
-    /// `dof[k]` is the free-dof index of full dof `k`, or `u32::MAX` if fixed.
+    /// The exact Hessian's pattern. `dof[k]` is the free-dof index of full
+    /// dof `k`, or `u32::MAX` if fixed.
     pub fn new(model: &Model, dof: &[u32], n: usize) -> Pattern {
+        Self::build(model, dof, n, false)
+    }
+
+    /// A sparser pattern for preconditioning: bending triplets keep their
+    /// couplings along bonds but drop the end-to-end (j, k) block, which is
+    /// what quadruples the Cholesky fill. [`Pattern::assemble`] compensates
+    /// each dropped block `B` by adding `|B|_F` to both ends' diagonals, so
+    /// the approximation stays positive semidefinite (it is `H` plus the PSD
+    /// matrix `[[|B| I, -B], [-B^T, |B| I]]`).
+    pub fn sparsified(model: &Model, dof: &[u32], n: usize) -> Pattern {
+        Self::build(model, dof, n, true)
+    }
+
+    fn build(model: &Model, dof: &[u32], n: usize, sparsify: bool) -> Pattern {
+        let nb = model.bonds.len();
+        let dropped = if sparsify {
+            nb..nb + model.triplets.len()
+        } else {
+            0..0
+        };
+        // Local dof pairs a triplet (j, i, k) skips: j's dofs 0-1 with k's 4-5.
+        let skip = |e: usize, a: usize, b: usize| {
+            dropped.contains(&e) && ((a < 2 && b >= 4) || (a >= 4 && b < 2))
+        };
         let mut cols: Vec<Vec<u32>> = vec![Vec::new(); n];
         for c in 0..n {
             cols[c].push(c as u32);
         }
         let mut local = Vec::with_capacity(6);
-        for el in model.element_nodes() {
+        for (e, el) in model.element_nodes().enumerate() {
             local.clear();
             for &node in el.as_slice() {
                 local.push(dof[2 * node]);
                 local.push(dof[2 * node + 1]);
             }
-            for &r in &local {
-                for &c in &local {
-                    if r != NONE && c != NONE && r > c {
+            for (a, &r) in local.iter().enumerate() {
+                for (b, &c) in local.iter().enumerate() {
+                    if r != NONE && c != NONE && r > c && !skip(e, a, b) {
                         cols[c as usize].push(r);
                     }
                 }
@@ -65,15 +93,15 @@ impl Pattern {
         let diag = (0..n).map(|c| col_ptr[c]).collect();
         let mut scatter = Vec::new();
         let mut offset = vec![0usize];
-        for el in model.element_nodes() {
+        for (e, el) in model.element_nodes().enumerate() {
             local.clear();
             for &node in el.as_slice() {
                 local.push(dof[2 * node]);
                 local.push(dof[2 * node + 1]);
             }
-            for &r in &local {
-                for &c in &local {
-                    let pos = if r != NONE && c != NONE && r >= c {
+            for (a, &r) in local.iter().enumerate() {
+                for (b, &c) in local.iter().enumerate() {
+                    let pos = if r != NONE && c != NONE && r >= c && !skip(e, a, b) {
                         let (lo, hi) = (
                             col_ptr[c as usize] as usize,
                             col_ptr[c as usize + 1] as usize,
@@ -95,6 +123,7 @@ impl Pattern {
             scatter,
             offset,
             diag,
+            dropped,
         }
     }
 
@@ -110,6 +139,20 @@ impl Pattern {
             for (&p, &v) in pos.iter().zip(h) {
                 if p != NONE {
                     values[p as usize] += v;
+                }
+            }
+            if self.dropped.contains(&e) {
+                // |B|_F of the dropped (j, k) block onto both diagonals.
+                let b2: f64 = (0..2)
+                    .flat_map(|a| (4..6).map(move |b| (a, b)))
+                    .map(|(a, b)| h[6 * a + b] * h[6 * a + b])
+                    .sum();
+                let fro = b2.sqrt();
+                for a in [0, 1, 4, 5] {
+                    let p = pos[6 * a + a];
+                    if p != NONE {
+                        values[p as usize] += fro;
+                    }
                 }
             }
         });
@@ -300,5 +343,103 @@ impl Cholesky {
             Par::Seq,
             MemStack::new(&mut self.solve_buf),
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::energy::Dipole;
+    use crate::lattice::{Lattice, Network};
+
+    /// An 8x8 lattice with every node free, displaced so triplets are bent.
+    fn model() -> (Model, Vec<u32>, Vec<f64>) {
+        let lat = Lattice::new(8);
+        let net = Network::from_present(lat, vec![true; 3 * 64]);
+        let d = vec![Dipole::new(
+            &lat,
+            lat.index(2, 3),
+            lat.index(6, 3),
+            0.4,
+            1.0,
+        )];
+        let m = Model::new(&net, 1.0, 0.05, d, |_| true);
+        let dof: Vec<u32> = (0..128).collect();
+        let u: Vec<f64> = (0..128)
+            .map(|k| 0.03 * ((k * 37 % 11) as f64 - 5.0) / 5.0)
+            .collect();
+        (m, dof, u)
+    }
+
+    #[test]
+    fn sparsified_hessian_dominates_the_exact_one() {
+        let (m, dof, u) = model();
+        let exact = Pattern::new(&m, &dof, 128);
+        let sparse = Pattern::sparsified(&m, &dof, 128);
+        assert!(sparse.nnz() < exact.nnz());
+        let (mut h, mut p) = (vec![0.0; exact.nnz()], vec![0.0; sparse.nnz()]);
+        // At rest every local Hessian is PSD, so P - H must be PSD.
+        let zero = vec![0.0; 128];
+        exact.assemble(&m, &zero, 0.0, &mut h);
+        sparse.assemble(&m, &zero, 0.0, &mut p);
+        let (mut hx, mut px) = (vec![0.0; 128], vec![0.0; 128]);
+        for s in 0..20 {
+            let x: Vec<f64> = (0..128)
+                .map(|k| (((k + 7 * s) * 2654435761usize) % 1000) as f64 / 500.0 - 1.0)
+                .collect();
+            exact.matvec(&h, &x, &mut hx);
+            sparse.matvec(&p, &x, &mut px);
+            let (xhx, xpx): (f64, f64) = (
+                x.iter().zip(&hx).map(|(a, b)| a * b).sum(),
+                x.iter().zip(&px).map(|(a, b)| a * b).sum(),
+            );
+            assert!(xpx >= xhx - 1e-12 * xhx.abs(), "x.Px {xpx} < x.Hx {xhx}");
+        }
+        // Away from rest the exact pattern's matvec equals the element sum.
+        exact.assemble(&m, &u, 1.0, &mut h);
+        let x: Vec<f64> = (0..128).map(|k| (k as f64).sin()).collect();
+        exact.matvec(&h, &x, &mut hx);
+        let mut y = vec![0.0; 128];
+        let els: Vec<_> = m.element_nodes().collect();
+        m.for_each_hessian(&u, 1.0, |e, loc| {
+            let nodes = els[e].as_slice();
+            let nd = 2 * nodes.len();
+            for a in 0..nd {
+                for b in 0..nd {
+                    y[2 * nodes[a / 2] + a % 2] += loc[nd * a + b] * x[2 * nodes[b / 2] + b % 2];
+                }
+            }
+        });
+        let err = hx
+            .iter()
+            .zip(&y)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(err < 1e-12, "assembled matvec differs by {err}");
+    }
+
+    #[test]
+    fn cholesky_solves_the_assembled_system() {
+        let (m, _, u) = model();
+        // Pin node 0 against translation.
+        let dof: Vec<u32> = (0..128u32)
+            .map(|k| if k < 2 { u32::MAX } else { k - 2 })
+            .collect();
+        let pat = Pattern::new(&m, &dof, 126);
+        let mut h = vec![0.0; pat.nnz()];
+        pat.assemble(&m, &u, 0.3, &mut h);
+        let mut chol = Cholesky::new(&pat).unwrap();
+        assert_eq!(chol.factor(&pat, &h, None), Some(FactorKind::Exact));
+        let b: Vec<f64> = (0..126).map(|k| (k as f64 * 0.7).cos()).collect();
+        let mut x = b.clone();
+        chol.solve(&mut x);
+        let mut hx = vec![0.0; 126];
+        pat.matvec(&h, &x, &mut hx);
+        let err = hx
+            .iter()
+            .zip(&b)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(err < 1e-9, "residual {err}");
     }
 }

@@ -58,7 +58,9 @@ fn translating_the_dipole_by_a_lattice_vector_changes_no_energy() {
         run(json!({
             "network": {"size": l, "kappa_tilde": 1e-2},
             "dipoles": [{"nodes": [node(l, i, j), node(l, i + 4, j)], "force": 0.3}],
-            "loading": {"steps": 3}
+            "loading": {"steps": 3},
+            // Energies other than the total are first order in the residual.
+            "solver": {"force_tol": 1e-13}
         }))
     };
     let a = base(3, 5);

@@ -168,7 +168,9 @@ impl StepSolver for Cg<'_> {
                 return out;
             }
             if let Some(ft) = self.s.force_tol {
-                if rmax <= ft {
+                // The pinned node's force is not in the masked gradient;
+                // the tolerance holds for the residual we report.
+                if rmax <= ft && super::full_residual(p, u, t, &mut self.gt) <= ft {
                     return out;
                 }
             }
@@ -246,7 +248,12 @@ impl StepSolver for Cg<'_> {
         }
     }
 
-    fn check_minimum(&mut self, _: &[f64], _: f64, _: &mut Timings) -> (Option<bool>, usize) {
+    fn check_minimum(
+        &mut self,
+        _: &[f64],
+        _: f64,
+        _: &mut Timings,
+    ) -> (Option<super::HessianCheck>, usize) {
         (None, 0)
     }
 }

@@ -42,6 +42,7 @@ pub struct Fire<'a> {
     prm: FireParams,
     v: Vec<f64>,
     f: Vec<f64>,
+    v_scratch: Vec<f64>,
 }
 
 impl<'a> Fire<'a> {
@@ -53,6 +54,7 @@ impl<'a> Fire<'a> {
             prm: FireParams::default(),
             v: vec![0.0; n],
             f: vec![0.0; n],
+            v_scratch: vec![0.0; n],
         }
     }
 }
@@ -96,7 +98,7 @@ impl StepSolver for Fire<'_> {
                 out.end = StepEnd::Failed("non-finite force".into());
                 return out;
             }
-            if rmax <= tol {
+            if rmax <= tol && super::full_residual(p, u, t, &mut self.v_scratch) <= tol {
                 return out;
             }
             if out.iterations >= self.s.max_iterations {
@@ -161,7 +163,12 @@ impl StepSolver for Fire<'_> {
         }
     }
 
-    fn check_minimum(&mut self, _: &[f64], _: f64, _: &mut Timings) -> (Option<bool>, usize) {
+    fn check_minimum(
+        &mut self,
+        _: &[f64],
+        _: f64,
+        _: &mut Timings,
+    ) -> (Option<super::HessianCheck>, usize) {
         (None, 0)
     }
 }

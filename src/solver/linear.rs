@@ -150,7 +150,12 @@ impl StepSolver for Linear<'_> {
         out
     }
 
-    fn check_minimum(&mut self, _: &[f64], _: f64, _: &mut Timings) -> (Option<bool>, usize) {
+    fn check_minimum(
+        &mut self,
+        _: &[f64],
+        _: f64,
+        _: &mut Timings,
+    ) -> (Option<super::HessianCheck>, usize) {
         (None, 0)
     }
 

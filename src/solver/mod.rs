@@ -91,6 +91,13 @@ pub fn residual(g: &[f64], loaded_nodes: usize) -> (f64, f64) {
     (max.sqrt(), (sum / loaded_nodes.max(1) as f64).sqrt())
 }
 
+/// Max residual force over all loaded nodes, pinned ones included
+/// (`scratch` is overwritten with the full gradient).
+pub(crate) fn full_residual(p: &Problem, u: &[f64], t: f64, scratch: &mut [f64]) -> f64 {
+    p.model.gradient(u, t, scratch);
+    residual(scratch, p.loaded_nodes).0
+}
+
 /// Energy terms as reported (SPEC.md §2 names).
 #[derive(Debug, Clone, Copy, Serialize, PartialEq, Default)]
 pub struct EnergyReport {
@@ -136,6 +143,10 @@ pub struct StepLog {
 pub struct HessianCheck {
     /// Plain Cholesky of the reduced Hessian succeeded: a strict minimum.
     pub positive_definite: bool,
+    /// Cholesky of the Hessian shifted by `1e-10 max|H_ii|` succeeded: no
+    /// negative curvature beyond roundoff. True with `positive_definite`
+    /// false means zero modes that carry no load (hinges, floppy parts).
+    pub positive_semidefinite: bool,
 }
 
 /// Size of the factorised system.
@@ -319,13 +330,9 @@ pub fn solve(
         }
     }
     if failure.is_none() {
-        let (check, f) = engine.check_minimum(&u, 1.0, &mut timings);
+        let (check, f) = engine.check_minimum(&u, prev_t, &mut timings);
         totals.1 += f;
-        if let Some(pd) = check {
-            hessian = Some(HessianCheck {
-                positive_definite: pd,
-            });
-        }
+        hessian = check;
     }
     // A non-finite state is never reported: fall back to the last finite one.
     if u.iter().any(|x| !x.is_finite()) {
@@ -338,6 +345,11 @@ pub fn solve(
     let mut g = vec![0.0; u.len()];
     problem.model.gradient(&u, t_final, &mut g);
     let (max_force, rms_force) = residual(&g, problem.loaded_nodes);
+    if hessian.as_ref().is_some_and(|h| !h.positive_semidefinite) {
+        failure = Some(
+            "the Hessian at the final state has negative curvature: a saddle, not a stable equilibrium".into(),
+        );
+    }
     let converged = failure.is_none() && logs.len() == steps && logs.iter().all(|s| s.converged);
     let report = SolveReport {
         method: settings.method.name(),
@@ -390,7 +402,12 @@ pub(crate) trait StepSolver {
     /// Checks that the reduced Hessian at `u` is positive definite
     /// (None when the method has no factorisation to offer). Returns the
     /// check and the factorisations it cost.
-    fn check_minimum(&mut self, u: &[f64], t: f64, timings: &mut Timings) -> (Option<bool>, usize);
+    fn check_minimum(
+        &mut self,
+        u: &[f64],
+        t: f64,
+        timings: &mut Timings,
+    ) -> (Option<HessianCheck>, usize);
 
     /// Size of the linear system, for methods that factorise.
     fn system(&self) -> Option<LinearSystem> {

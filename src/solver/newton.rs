@@ -35,8 +35,13 @@ struct Pcg {
 }
 /// Relative pivot threshold of the modified Cholesky.
 const REG_REL: f64 = 1e-12;
+/// Default for `Newton::refresh`: one sparsified factorisation costs about
+/// as much as this many PCG iterations at L = 64 (measured).
+const REFRESH: usize = 6;
 /// Iterations without halving the residual after which a step is stalled.
 const STALL: usize = 40;
+/// Largest node move of one negative-curvature probe (units r0).
+const MAX_MOVE: f64 = 0.05;
 /// Armijo constant.
 const C1: f64 = 1e-4;
 
@@ -45,13 +50,20 @@ pub struct Newton<'a> {
     tol: f64,
     max_it: usize,
     predictor: bool,
+    /// The exact Hessian: PCG's operator and the final definiteness check.
     pattern: Pattern,
+    values: Vec<f64>,
+    /// The sparsified Hessian the factor is of, while it serves (see
+    /// [`Pattern::sparsified`]); None once the exact pattern took over.
+    pre: Option<(Pattern, Vec<f64>)>,
+    /// Factor of `pre` if present, else of the exact Hessian.
     chol: Option<Cholesky>,
     setup_error: Option<String>,
-    values: Vec<f64>,
     /// The factor was computed at the current iterate (PCG exact).
     fresh: bool,
     refactor_next: bool,
+    /// PCG iterations with a stale factor beyond which it is renewed.
+    refresh: usize,
     /// Diagonal shift of the current factor (0 unless H was indefinite).
     shift: f64,
     shifted: Vec<f64>,
@@ -70,8 +82,15 @@ impl<'a> Newton<'a> {
     pub fn new(p: &'a Problem<'a>, s: &ResolvedSolver, timings: &mut Timings) -> Self {
         let t0 = Instant::now();
         let pattern = Pattern::new(p.model, &p.dof, p.n_free);
+        // With bending, factor the sparsified Hessian: ~4x less fill, and PCG
+        // against the exact one absorbs the difference.
+        let pre = (!p.model.triplets.is_empty()).then(|| {
+            let q = Pattern::sparsified(p.model, &p.dof, p.n_free);
+            let v = vec![0.0; q.nnz()];
+            (q, v)
+        });
         let (chol, setup_error) = if p.n_free > 0 {
-            match Cholesky::new(&pattern) {
+            match Cholesky::new(pre.as_ref().map_or(&pattern, |q| &q.0)) {
                 Ok(c) => (Some(c), None),
                 Err(e) => (None, Some(e)),
             }
@@ -88,12 +107,14 @@ impl<'a> Newton<'a> {
             predictor: s.predictor,
             values: vec![0.0; pattern.nnz()],
             pattern,
+            pre,
             chol,
             setup_error,
             fresh: false,
             refactor_next: true,
             shift: 0.0,
             shifted: Vec::new(),
+            refresh: REFRESH,
             g: vec![0.0; full],
             gr: vec![0.0; n],
             d: vec![0.0; n],
@@ -105,11 +126,28 @@ impl<'a> Newton<'a> {
         }
     }
 
-    /// Assembles H at (u, t) into `values`.
+    /// Assembles H at (u, t) into `values` (and the sparsified one).
     fn assemble(&mut self, u: &[f64], t: f64, timings: &mut Timings) {
         let t0 = Instant::now();
         self.pattern.assemble(self.p.model, u, t, &mut self.values);
+        if let Some((q, v)) = self.pre.as_mut() {
+            q.assemble(self.p.model, u, t, v);
+        }
         timings.assembly_ms += ms(t0);
+    }
+
+    /// Drops the sparsified preconditioner for the exact Hessian's factor
+    /// (when bending carries the structure, near rigidity).
+    fn use_exact(&mut self, timings: &mut Timings) {
+        if self.pre.take().is_some() {
+            let t0 = Instant::now();
+            match Cholesky::new(&self.pattern) {
+                Ok(c) => self.chol = Some(c),
+                Err(e) => self.setup_error = Some(e),
+            }
+            timings.symbolic_ms += ms(t0);
+            self.refactor_next = true;
+        }
     }
 
     /// Factors the assembled `values` plus `shift` on the diagonal. Pivots
@@ -119,16 +157,20 @@ impl<'a> Newton<'a> {
     fn refactor(&mut self, shift: f64, timings: &mut Timings) -> usize {
         let t0 = Instant::now();
         let chol = self.chol.as_mut().expect("factor exists");
-        let scale = self.pattern.max_diag(&self.values).max(1e-300);
+        let (pattern, values) = match &self.pre {
+            Some((q, v)) => (q, v),
+            None => (&self.pattern, &self.values),
+        };
+        let scale = pattern.max_diag(values).max(1e-300);
         let mut count = 1;
         let mut shift = shift;
         loop {
             let ok = if shift > 0.0 {
-                self.shifted.clone_from(&self.values);
-                self.pattern.shift_diag(&mut self.shifted, shift);
-                chol.factor(&self.pattern, &self.shifted, None).is_some()
+                self.shifted.clone_from(values);
+                pattern.shift_diag(&mut self.shifted, shift);
+                chol.factor(pattern, &self.shifted, None).is_some()
             } else {
-                chol.factor(&self.pattern, &self.values, Some(REG_REL * scale))
+                chol.factor(pattern, values, Some(REG_REL * scale))
                     .is_some()
             };
             if ok || count > 16 {
@@ -198,6 +240,68 @@ impl<'a> Newton<'a> {
         }
         timings.solve_ms += ms(t0);
         res
+    }
+
+    /// Line search along the negative-curvature direction `pv` (sign chosen
+    /// for descent, scaled to move no node more than `MAX_MOVE`), trying
+    /// longer steps while the energy keeps falling.
+    fn curvature_step(
+        &mut self,
+        u: &mut [f64],
+        t: f64,
+        e0: &crate::energy::Energies,
+        timings: &mut Timings,
+    ) -> Option<()> {
+        let t0 = Instant::now();
+        let n = self.pattern.n;
+        let gp = dot(&self.gr, &self.pv);
+        let sign = if gp > 0.0 { -1.0 } else { 1.0 };
+        let mut big: f64 = 0.0;
+        for c in self.pv.chunks_exact(2) {
+            big = big.max(c[0].hypot(c[1]));
+        }
+        if !(big > 0.0 && big.is_finite()) {
+            return None;
+        }
+        for k in 0..n {
+            self.d[k] = sign * self.pv[k] * MAX_MOVE / big;
+        }
+        let f0 = e0.objective();
+        let noise = energy_noise(e0);
+        let eval = |this: &mut Self, alpha: f64| -> f64 {
+            this.trial.copy_from_slice(u);
+            this.p.scatter_add(&this.d, alpha, &mut this.trial);
+            let f = this.p.model.energies(&this.trial, t).objective();
+            if f.is_finite() && super::collapsed(this.p.model, &this.trial).is_none() {
+                f
+            } else {
+                f64::INFINITY
+            }
+        };
+        let mut best = (0.0, f0 - noise);
+        let mut alpha = 1.0;
+        // Backtrack until the energy falls, then extend while it keeps falling.
+        for _ in 0..30 {
+            let f = eval(self, alpha);
+            if f < best.1 {
+                best = (alpha, f);
+                break;
+            }
+            alpha *= 0.5;
+        }
+        if best.0 > 0.0 {
+            for _ in 0..8 {
+                let f = eval(self, 2.0 * best.0);
+                if f < best.1 {
+                    best = (2.0 * best.0, f);
+                } else {
+                    break;
+                }
+            }
+            self.p.scatter_add(&self.d, best.0, u);
+        }
+        timings.energy_ms += ms(t0);
+        (best.0 > 0.0).then_some(())
     }
 
     /// `d = -F^-1 g` with the current factor.
@@ -336,8 +440,23 @@ impl StepSolver for Newton<'_> {
                 let fresh = self.fresh;
                 let pcg = self.pcg(eta, timings);
                 out.linear_iterations += pcg.iterations;
+                // A factor that needs many PCG iterations costs more than a
+                // new one (one factorisation ~ `refresh` back-substitutions).
+                if !fresh && pcg.iterations > self.refresh {
+                    self.refactor_next = true;
+                }
                 if pcg.iterations == 0 && !pcg.converged {
                     // Negative curvature along the preconditioned gradient.
+                    // With a fresh factor that direction is (mostly) the
+                    // unstable mode itself — a compressed, 2-coordinated node
+                    // buckling, say: follow it rather than damp it away.
+                    if fresh {
+                        if let Some(()) = self.curvature_step(u, t, &e0, timings) {
+                            self.refactor_next = true;
+                            self.fresh = false;
+                            break;
+                        }
+                    }
                     if fresh {
                         // H itself is indefinite here: shift it until
                         // definite and take that (descent) direction.
@@ -356,6 +475,10 @@ impl StepSolver for Newton<'_> {
                 } else if !pcg.converged && !fresh {
                     // The stale factor is no longer a good preconditioner.
                     self.refactor_next = true;
+                } else if !pcg.converged && self.pre.is_some() {
+                    // Even fresh, the sparsified factor preconditions poorly:
+                    // bending matters here. Factor the exact Hessian.
+                    self.use_exact(timings);
                 }
                 let gd = dot(&self.gr, &self.d);
                 if gd < 0.0 {
@@ -402,7 +525,13 @@ impl StepSolver for Newton<'_> {
         })
     }
 
-    fn check_minimum(&mut self, u: &[f64], t: f64, timings: &mut Timings) -> (Option<bool>, usize) {
+    fn check_minimum(
+        &mut self,
+        u: &[f64],
+        t: f64,
+        timings: &mut Timings,
+    ) -> (Option<super::HessianCheck>, usize) {
+        self.use_exact(timings);
         if self.chol.is_none() {
             return (None, 0);
         }
@@ -410,7 +539,21 @@ impl StepSolver for Newton<'_> {
         let t0 = Instant::now();
         let chol = self.chol.as_mut().expect("factor");
         let pd = chol.factor(&self.pattern, &self.values, None) == Some(FactorKind::Exact);
+        let mut count = 1;
+        let psd = pd || {
+            count += 1;
+            let scale = self.pattern.max_diag(&self.values).max(1e-300);
+            self.shifted.clone_from(&self.values);
+            self.pattern.shift_diag(&mut self.shifted, 1e-10 * scale);
+            chol.factor(&self.pattern, &self.shifted, None).is_some()
+        };
         timings.factor_ms += ms(t0);
-        (Some(pd), 1)
+        (
+            Some(super::HessianCheck {
+                positive_definite: pd,
+                positive_semidefinite: psd,
+            }),
+            count,
+        )
     }
 }
