@@ -134,28 +134,51 @@ impl Pattern {
     /// Assembles the Hessian of `model` at `(u, t)` into `values`.
     pub fn assemble(&self, model: &Model, u: &[f64], t: f64, values: &mut [f64]) {
         values.iter_mut().for_each(|v| *v = 0.0);
+        model.for_each_hessian(u, t, |e, h| self.add_element(e, h, values));
+    }
+
+    /// Assembles into two patterns of the same model at once (each local
+    /// Hessian is computed once).
+    pub fn assemble_two(
+        &self,
+        values: &mut [f64],
+        other: &Pattern,
+        other_values: &mut [f64],
+        model: &Model,
+        u: &[f64],
+        t: f64,
+    ) {
+        values.iter_mut().for_each(|v| *v = 0.0);
+        other_values.iter_mut().for_each(|v| *v = 0.0);
         model.for_each_hessian(u, t, |e, h| {
-            let pos = &self.scatter[self.offset[e]..self.offset[e + 1]];
-            for (&p, &v) in pos.iter().zip(h) {
-                if p != NONE {
-                    values[p as usize] += v;
-                }
-            }
-            if self.dropped.contains(&e) {
-                // |B|_F of the dropped (j, k) block onto both diagonals.
-                let b2: f64 = (0..2)
-                    .flat_map(|a| (4..6).map(move |b| (a, b)))
-                    .map(|(a, b)| h[6 * a + b] * h[6 * a + b])
-                    .sum();
-                let fro = b2.sqrt();
-                for a in [0, 1, 4, 5] {
-                    let p = pos[6 * a + a];
-                    if p != NONE {
-                        values[p as usize] += fro;
-                    }
-                }
-            }
+            self.add_element(e, h, values);
+            other.add_element(e, h, other_values);
         });
+    }
+
+    /// Adds element `e`'s local Hessian `h` into `values`.
+    #[inline]
+    fn add_element(&self, e: usize, h: &[f64], values: &mut [f64]) {
+        let pos = &self.scatter[self.offset[e]..self.offset[e + 1]];
+        for (&p, &v) in pos.iter().zip(h) {
+            if p != NONE {
+                values[p as usize] += v;
+            }
+        }
+        if self.dropped.contains(&e) {
+            // |B|_F of the dropped (j, k) block onto both diagonals.
+            let b2: f64 = (0..2)
+                .flat_map(|a| (4..6).map(move |b| (a, b)))
+                .map(|(a, b)| h[6 * a + b] * h[6 * a + b])
+                .sum();
+            let fro = b2.sqrt();
+            for a in [0, 1, 4, 5] {
+                let p = pos[6 * a + a];
+                if p != NONE {
+                    values[p as usize] += fro;
+                }
+            }
+        }
     }
 
     /// `y = H x` for the symmetric matrix whose lower triangle is `values`.

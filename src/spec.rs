@@ -261,6 +261,12 @@ pub struct SolverSpec {
     /// previous equilibrium. (default: true)
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub predictor: Option<bool>,
+    /// newton: after convergence, certify the state with a Cholesky of the
+    /// exact Hessian (minimum, zero modes, or saddle). It costs one exact
+    /// factorisation, often the largest single item of a short solve.
+    /// (default: true)
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub check_minimum: Option<bool>,
 }
 
 /// Solver settings with every default filled in.
@@ -272,6 +278,7 @@ pub struct ResolvedSolver {
     pub energy_zero: EnergyZero,
     pub max_iterations: usize,
     pub predictor: bool,
+    pub check_minimum: bool,
 }
 
 impl SolverSpec {
@@ -299,6 +306,7 @@ impl SolverSpec {
             energy_zero: self.energy_zero.unwrap_or_default(),
             max_iterations,
             predictor: self.predictor.unwrap_or(true),
+            check_minimum: self.check_minimum.unwrap_or(true),
         }
     }
 }

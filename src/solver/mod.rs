@@ -329,7 +329,7 @@ pub fn solve(
             failure = Some(format!("load step {step}: non-finite energy or force"));
         }
     }
-    if failure.is_none() {
+    if failure.is_none() && settings.check_minimum {
         let (check, f) = engine.check_minimum(&u, prev_t, &mut timings);
         totals.1 += f;
         hessian = check;

@@ -129,9 +129,11 @@ impl<'a> Newton<'a> {
     /// Assembles H at (u, t) into `values` (and the sparsified one).
     fn assemble(&mut self, u: &[f64], t: f64, timings: &mut Timings) {
         let t0 = Instant::now();
-        self.pattern.assemble(self.p.model, u, t, &mut self.values);
-        if let Some((q, v)) = self.pre.as_mut() {
-            q.assemble(self.p.model, u, t, v);
+        match self.pre.as_mut() {
+            Some((q, v)) => self
+                .pattern
+                .assemble_two(&mut self.values, q, v, self.p.model, u, t),
+            None => self.pattern.assemble(self.p.model, u, t, &mut self.values),
         }
         timings.assembly_ms += ms(t0);
     }
