@@ -62,6 +62,8 @@ pub struct Newton<'a> {
     /// The factor was computed at the current iterate (PCG exact).
     fresh: bool,
     refactor_next: bool,
+    /// Last converged states `(t, u)`, oldest first (at most three).
+    history: Vec<(f64, Vec<f64>)>,
     /// PCG iterations with a stale factor beyond which it is renewed.
     refresh: usize,
     /// Diagonal shift of the current factor (0 unless H was indefinite).
@@ -115,6 +117,7 @@ impl<'a> Newton<'a> {
             shift: 0.0,
             shifted: Vec::new(),
             refresh: REFRESH,
+            history: Vec::new(),
             g: vec![0.0; full],
             gr: vec![0.0; n],
             d: vec![0.0; n],
@@ -306,6 +309,45 @@ impl<'a> Newton<'a> {
         (best.0 > 0.0).then_some(())
     }
 
+    /// Keeps the last three converged states for extrapolation.
+    fn remember(&mut self, u: &[f64], t: f64) {
+        if self.history.len() == 3 {
+            self.history.remove(0);
+        }
+        self.history.push((t, u.to_vec()));
+    }
+
+    /// Lagrange extrapolation of the converged path to load `t` (linear
+    /// from two states, the rest state at t = 0 counting as one; quadratic
+    /// from three).
+    fn extrapolate(&self, t: f64) -> Option<Vec<f64>> {
+        let zero = (0.0, vec![0.0; 2 * self.p.model.nodes]);
+        let mut pts: Vec<&(f64, Vec<f64>)> = self.history.iter().collect();
+        if pts.len() < 3 {
+            pts.insert(0, &zero);
+        }
+        if pts.len() < 2 {
+            return None;
+        }
+        let k = pts.len().min(3);
+        let pts = &pts[pts.len() - k..];
+        let w: Vec<f64> = (0..k)
+            .map(|a| {
+                (0..k)
+                    .filter(|&b| b != a)
+                    .map(|b| (t - pts[b].0) / (pts[a].0 - pts[b].0))
+                    .product()
+            })
+            .collect();
+        let mut x = vec![0.0; zero.1.len()];
+        for (wa, (_, ua)) in w.iter().zip(pts) {
+            for (xi, ui) in x.iter_mut().zip(ua) {
+                *xi += wa * ui;
+            }
+        }
+        Some(x)
+    }
+
     /// `d = -F^-1 g` with the current factor.
     fn direct(&mut self, timings: &mut Timings) {
         let t0 = Instant::now();
@@ -372,20 +414,35 @@ impl StepSolver for Newton<'_> {
             return out;
         }
         let model = self.p.model;
-        // Tangent predictor: solve K du/dt = -dg/dt with the factor in hand.
-        if self.predictor && t_prev > 0.0 && self.chol.as_ref().is_some_and(|c| c.valid) {
-            model.gradient_dt(u, &mut self.g);
-            self.p.gather(&self.g, &mut self.gr);
-            let dt = t - t_prev;
-            self.gr.iter_mut().for_each(|x| *x *= dt);
-            self.direct(timings);
-            let before = model.energies(u, t).objective();
-            self.trial.copy_from_slice(u);
-            self.p.scatter_add(&self.d, 1.0, &mut self.trial);
-            let after = model.energies(&self.trial, t).objective();
-            if after.is_finite() && after < before && super::collapsed(model, &self.trial).is_none()
-            {
-                u.copy_from_slice(&self.trial);
+        // Predictors, the lower energy wins: polynomial extrapolation of the
+        // converged path (exact states, error O(dt^3) from three of them), and
+        // the tangent K du/dt = -dg/dt solved with the factor in hand (the
+        // only one available at the second step).
+        if self.predictor && t_prev > 0.0 {
+            let mut best_f = model.energies(u, t).objective();
+            let mut best_u: Option<Vec<f64>> = None;
+            if let Some(x) = self.extrapolate(t) {
+                let f = model.energies(&x, t).objective();
+                if f.is_finite() && f < best_f && super::collapsed(model, &x).is_none() {
+                    best_f = f;
+                    best_u = Some(x);
+                }
+            }
+            if self.chol.as_ref().is_some_and(|c| c.valid) {
+                model.gradient_dt(u, &mut self.g);
+                self.p.gather(&self.g, &mut self.gr);
+                let dt = t - t_prev;
+                self.gr.iter_mut().for_each(|x| *x *= dt);
+                self.direct(timings);
+                self.trial.copy_from_slice(u);
+                self.p.scatter_add(&self.d, 1.0, &mut self.trial);
+                let f = model.energies(&self.trial, t).objective();
+                if f.is_finite() && f < best_f && super::collapsed(model, &self.trial).is_none() {
+                    best_u = Some(self.trial.clone());
+                }
+            }
+            if let Some(x) = best_u {
+                u.copy_from_slice(&x);
             }
             self.fresh = false;
         }
@@ -403,6 +460,7 @@ impl StepSolver for Newton<'_> {
                 return out;
             }
             if rmax <= self.tol {
+                self.remember(u, t);
                 return out;
             }
             // Stall detector: no halving of the residual in STALL iterations
