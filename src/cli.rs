@@ -1,4 +1,4 @@
-//! The `fibernet` command line (CONTRACT.md): `solve`, `serve`, `bench`.
+//! The `fibernet` command line (CONTRACT.md): `solve`, `sweep`, `serve`, `bench`.
 
 use std::io::Read;
 
@@ -22,6 +22,18 @@ pub enum Command {
         /// files into this directory.
         #[arg(long, value_name = "DIR")]
         svg: Option<std::path::PathBuf>,
+    },
+    /// Run a sweep spec (base scene + axes, explicit scenes, interaction
+    /// map) in-process and print the sweep result JSON on stdout.
+    Sweep {
+        /// Sweep spec: a JSON file, or `-` for stdin.
+        spec: String,
+        /// Print the rows as CSV instead of JSON.
+        #[arg(long)]
+        csv: bool,
+        /// With --csv: print the ensembles (mean, std, count over seeds).
+        #[arg(long, requires = "csv")]
+        ensembles: bool,
     },
     /// Run the HTTP job service.
     Serve(crate::service::ServeArgs),
@@ -112,6 +124,52 @@ pub fn solve_with(arg: &str, svg: Option<&std::path::Path>) -> i32 {
                 return 1;
             }
         }
+    }
+    0
+}
+
+/// Reports a sweep's points on stderr as they finish.
+struct SweepLog;
+
+impl crate::study::StudyObserver for SweepLog {
+    fn solve_progress(&mut self, _: &crate::observer::Progress) -> crate::observer::Flow {
+        crate::observer::Flow::Continue
+    }
+    fn point_done(&mut self, p: &crate::study::StudyProgress) {
+        eprintln!(
+            "sweep: {}/{} points, {} solves done, {} reused",
+            p.points_done, p.points, p.cache.solves_done, p.cache.cache_hits
+        );
+    }
+}
+
+/// `fibernet sweep SPEC [--csv [--ensembles]]`: returns the process exit code.
+pub fn sweep(arg: &str, csv: bool, ensembles: bool) -> i32 {
+    let text = match read_spec_text(arg) {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return 2;
+        }
+    };
+    let sweep = match crate::study::parse(&text) {
+        Ok(s) => s,
+        Err(e) => {
+            if e.field.is_empty() {
+                eprintln!("error: {}", e.message);
+            } else {
+                eprintln!("error: field `{}`: {}", e.field, e.message);
+            }
+            return 2;
+        }
+    };
+    let out = crate::study::run(&sweep, &mut SweepLog);
+    if csv && ensembles {
+        print!("{}", crate::study::ensembles_csv(&out));
+    } else if csv {
+        print!("{}", crate::study::to_csv(&out));
+    } else {
+        println!("{}", crate::study::to_json(&out));
     }
     0
 }

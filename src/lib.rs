@@ -26,6 +26,7 @@ pub mod service;
 pub mod solver;
 pub mod sparse;
 pub mod spec;
+pub mod study;
 
 /// The code version recorded with every result.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");

@@ -5,6 +5,11 @@ fn main() {
     let cli = Cli::parse();
     let code = match cli.command {
         Command::Solve { spec, svg } => fibernet::cli::solve_with(&spec, svg.as_deref()),
+        Command::Sweep {
+            spec,
+            csv,
+            ensembles,
+        } => fibernet::cli::sweep(&spec, csv, ensembles),
         Command::Serve(args) => fibernet::service::serve(&args),
         Command::Bench {
             quick,

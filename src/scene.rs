@@ -222,12 +222,51 @@ pub fn strains(net: &Network, u: &[f64]) -> StrainField {
     analysis::strains(net, 1.0, u)
 }
 
+/// Where a scene's sub-solves come from: [`solve_dipoles`] itself
+/// ([`Direct`]), or a study's cache that reuses identical (or, on a full
+/// lattice, translated) solves. Must return what `solve_dipoles` would.
+pub trait SubSolver {
+    fn solve(
+        &mut self,
+        spec: &SceneSpec,
+        net: &Network,
+        pairs: &[[usize; 2]],
+        which: &[usize],
+        obs: &mut dyn Observer,
+        solve_index: usize,
+        solves: usize,
+    ) -> SubSolve;
+}
+
+/// Every sub-solve is solved (what [`run`] uses).
+pub struct Direct;
+
+impl SubSolver for Direct {
+    fn solve(
+        &mut self,
+        spec: &SceneSpec,
+        net: &Network,
+        pairs: &[[usize; 2]],
+        which: &[usize],
+        obs: &mut dyn Observer,
+        solve_index: usize,
+        solves: usize,
+    ) -> SubSolve {
+        solve_dipoles(spec, net, pairs, which, obs, solve_index, solves)
+    }
+}
+
 /// Runs a validated scene.
 pub fn run(spec: &SceneSpec, obs: &mut dyn Observer) -> Outcome {
+    run_with(spec, obs, &mut Direct)
+}
+
+/// Runs a validated scene, taking its sub-solves from `solver`.
+pub fn run_with(spec: &SceneSpec, obs: &mut dyn Observer, solver: &mut dyn SubSolver) -> Outcome {
     let (net, info, pairs) = build_network(spec);
     let all: Vec<usize> = (0..spec.dipoles.len()).collect();
     let solves = if spec.interaction { 3 } else { 1 };
-    let main = solve_dipoles(spec, &net, &pairs, &all, obs, 0, solves);
+    let main = solver.solve(spec, &net, &pairs, &all, obs, 0, solves);
     let deg = net.degrees();
     let (_, ncomp) = net.components();
     let lengths = main.solution_lengths(&net, &pairs);
@@ -301,8 +340,8 @@ pub fn run(spec: &SceneSpec, obs: &mut dyn Observer) -> Outcome {
             lengths: [lengths[0].1, lengths[1].1],
             converged: main.solution.report.converged,
         };
-        let alone = |k: usize, obs: &mut dyn Observer| {
-            let sub = solve_dipoles(spec, &net, &pairs, &[k], obs, k + 1, solves);
+        let mut alone = |k: usize, obs: &mut dyn Observer| {
+            let sub = solver.solve(spec, &net, &pairs, &[k], obs, k + 1, solves);
             let field = analysis::strains(&net, mu, &sub.solution.u);
             let l = sub.solution_lengths(&net, &pairs);
             SolveState {

@@ -136,6 +136,7 @@ impl App {
     pub async fn build(config: Config) -> anyhow::Result<App> {
         let pool = db::connect(&config.database_url).await?;
         let (requeued, cancelled) = db::recover(&pool).await?;
+        routes::sweeps::recover(&pool).await?;
         if requeued + cancelled > 0 {
             tracing::warn!(
                 requeued,

@@ -8,6 +8,7 @@ use super::error::{ErrorBody, ErrorDetail};
 use super::routes::interactions::InteractionList;
 use super::routes::jobs::{Job, JobLinks, JobList, JobProgress, JobStatus, SceneSpecDoc};
 use super::routes::meta::Health;
+use super::routes::sweeps::{PointCounts, SweepCache, SweepJob, SweepLinks, SweepSpecDoc};
 
 #[derive(OpenApi)]
 #[openapi(
@@ -24,16 +25,22 @@ use super::routes::meta::Health;
         super::routes::jobs::clusters,
         super::routes::jobs::cancel,
         super::routes::interactions::list,
+        super::routes::sweeps::submit,
+        super::routes::sweeps::status,
+        super::routes::sweeps::results,
+        super::routes::sweeps::cancel,
         super::routes::meta::healthz,
         super::routes::meta::openapi_json,
     ),
     components(schemas(
         Job, JobLinks, JobList, JobProgress, JobStatus, SceneSpecDoc,
-        ErrorBody, ErrorDetail, Interaction, InteractionList, Health
+        ErrorBody, ErrorDetail, Interaction, InteractionList, Health,
+        SweepJob, SweepLinks, SweepCache, PointCounts, SweepSpecDoc
     )),
     tags(
         (name = "jobs", description = "Scene jobs"),
         (name = "interactions", description = "Two-dipole interaction energies"),
+        (name = "sweeps", description = "Parameter sweeps and studies (one worker runs a sweep whole, sharing sub-solves)"),
         (name = "meta", description = "Liveness and API description"),
     )
 )]

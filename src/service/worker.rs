@@ -87,6 +87,10 @@ pub async fn worker_loop(index: usize, st: Arc<Shared>, mut shutdown: watch::Rec
         match db::claim_next(&st.pool).await {
             Ok(Some(job)) => run_job(&st, job).await,
             Ok(None) => {
+                // No job queued: run a sweep, if one is (jobs go first).
+                if super::routes::sweeps::run_next(&st).await {
+                    continue;
+                }
                 tokio::select! {
                     _ = st.notify.notified() => {}
                     _ = tokio::time::sleep(st.config.poll_interval) => {}

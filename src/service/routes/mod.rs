@@ -3,6 +3,7 @@
 pub mod interactions;
 pub mod jobs;
 pub mod meta;
+pub mod sweeps;
 
 use axum::Router;
 
@@ -13,6 +14,7 @@ pub fn router() -> Router<AppState> {
     Router::new()
         .merge(jobs::router())
         .merge(interactions::router())
+        .merge(sweeps::router())
         .merge(meta::router())
         .merge(super::pictures::router())
         .fallback(|| async { ApiError::NotFound("no such route".into()) })

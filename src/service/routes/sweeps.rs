@@ -1,0 +1,609 @@
+//! The sweep API: a sweep (base scene + axes, explicit scenes, interaction
+//! map) is one queued row, run whole by one worker through
+//! [`crate::study::run`], so identical sub-solves across its points are
+//! solved once. Workers take jobs first and sweeps when no job is queued.
+//!
+//! Point states for the aggregate status: points done are `succeeded`, the
+//! point being solved is `running`, the rest are `queued` (or `cancelled` /
+//! `failed` with the sweep).
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use axum::body::Bytes;
+use axum::extract::{Path, Query, State};
+use axum::http::{header, HeaderMap, StatusCode};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::{Json, Router};
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use sqlx::{Row, SqlitePool};
+use tokio::sync::watch;
+use utoipa::{IntoParams, ToSchema};
+
+use crate::observer::{Flow, Progress};
+use crate::service::db::now;
+use crate::service::error::{ApiError, ErrorBody};
+use crate::service::{AppState, Shared};
+use crate::study::{StudyObserver, StudyProgress};
+
+pub fn router() -> Router<AppState> {
+    Router::new()
+        .route("/v1/sweeps", post(submit))
+        .route("/v1/sweeps/{id}", get(status))
+        .route("/v1/sweeps/{id}/results", get(results))
+        .route("/v1/sweeps/{id}/cancel", post(cancel))
+}
+
+/// Points per state.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, ToSchema)]
+pub struct PointCounts {
+    pub queued: i64,
+    pub running: i64,
+    pub succeeded: i64,
+    pub failed: i64,
+    pub cancelled: i64,
+}
+
+#[derive(Debug, Serialize, ToSchema)]
+pub struct SweepLinks {
+    #[serde(rename = "self")]
+    pub self_: String,
+    pub results: String,
+    pub results_csv: String,
+    pub cancel: String,
+}
+
+/// Sub-solve counts so far.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, ToSchema)]
+pub struct SweepCache {
+    pub solves_requested: usize,
+    pub solves_done: usize,
+    pub cache_hits: usize,
+    pub exact_hits: usize,
+    pub translated_hits: usize,
+}
+
+/// A sweep as clients see it.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct SweepJob {
+    pub id: String,
+    /// `queued`, `running`, `succeeded`, `failed`, `cancelled`.
+    pub status: String,
+    pub spec_hash: String,
+    pub code_version: String,
+    pub created_at: String,
+    pub started_at: Option<String>,
+    pub finished_at: Option<String>,
+    /// Scene points plus map networks.
+    pub points: i64,
+    pub points_done: i64,
+    /// `points_done / points`, 0..1.
+    pub progress: f64,
+    pub counts: PointCounts,
+    pub cache: SweepCache,
+    pub error: Option<String>,
+    pub cancel_requested: bool,
+    pub attempts: i64,
+    pub links: SweepLinks,
+}
+
+struct SweepRow {
+    id: String,
+    spec: String,
+    spec_hash: String,
+    status: String,
+    points: i64,
+    points_done: i64,
+    progress: Option<String>,
+    cancel_requested: bool,
+    attempts: i64,
+    created_at: String,
+    started_at: Option<String>,
+    finished_at: Option<String>,
+    error: Option<String>,
+    code_version: String,
+}
+
+const COLUMNS: &str = "id, spec, spec_hash, status, points, points_done, progress, \
+    cancel_requested, attempts, created_at, started_at, finished_at, error, code_version";
+
+fn from_row(r: &sqlx::sqlite::SqliteRow) -> Result<SweepRow, sqlx::Error> {
+    Ok(SweepRow {
+        id: r.try_get("id")?,
+        spec: r.try_get("spec")?,
+        spec_hash: r.try_get("spec_hash")?,
+        status: r.try_get("status")?,
+        points: r.try_get("points")?,
+        points_done: r.try_get("points_done")?,
+        progress: r.try_get("progress")?,
+        cancel_requested: r.try_get::<i64, _>("cancel_requested")? != 0,
+        attempts: r.try_get("attempts")?,
+        created_at: r.try_get("created_at")?,
+        started_at: r.try_get("started_at")?,
+        finished_at: r.try_get("finished_at")?,
+        error: r.try_get("error")?,
+        code_version: r.try_get("code_version")?,
+    })
+}
+
+impl From<SweepRow> for SweepJob {
+    fn from(r: SweepRow) -> SweepJob {
+        let base = format!("/v1/sweeps/{}", r.id);
+        let rest = r.points - r.points_done;
+        let mut counts = PointCounts {
+            succeeded: r.points_done,
+            ..Default::default()
+        };
+        match r.status.as_str() {
+            "running" if rest > 0 => {
+                counts.running = 1;
+                counts.queued = rest - 1;
+            }
+            "queued" | "running" => counts.queued = rest,
+            "failed" => counts.failed = rest,
+            _ => counts.cancelled = rest,
+        }
+        let cache = r
+            .progress
+            .as_deref()
+            .and_then(|p| serde_json::from_str::<Value>(p).ok())
+            .and_then(|v| serde_json::from_value(v["cache"].clone()).ok())
+            .unwrap_or_default();
+        SweepJob {
+            links: SweepLinks {
+                results: format!("{base}/results"),
+                results_csv: format!("{base}/results?format=csv"),
+                cancel: format!("{base}/cancel"),
+                self_: base,
+            },
+            progress: if r.points > 0 {
+                r.points_done as f64 / r.points as f64
+            } else {
+                1.0
+            },
+            counts,
+            cache,
+            id: r.id,
+            status: r.status,
+            spec_hash: r.spec_hash,
+            code_version: r.code_version,
+            created_at: r.created_at,
+            started_at: r.started_at,
+            finished_at: r.finished_at,
+            points: r.points,
+            points_done: r.points_done,
+            error: r.error,
+            cancel_requested: r.cancel_requested,
+            attempts: r.attempts,
+        }
+    }
+}
+
+fn not_found(id: &str) -> ApiError {
+    ApiError::NotFound(format!("no sweep with id {id}"))
+}
+
+fn sweep_id(raw: &str) -> Result<String, ApiError> {
+    uuid::Uuid::parse_str(raw)
+        .map(|u| u.hyphenated().to_string())
+        .map_err(|_| not_found(raw))
+}
+
+async fn get_row(pool: &SqlitePool, id: &str) -> Result<Option<SweepRow>, sqlx::Error> {
+    let sql = format!("SELECT {COLUMNS} FROM sweeps WHERE id = ?");
+    let row = sqlx::query(&sql).bind(id).fetch_optional(pool).await?;
+    row.as_ref().map(from_row).transpose()
+}
+
+async fn load(st: &AppState, raw: &str) -> Result<SweepRow, ApiError> {
+    let id = sweep_id(raw)?;
+    get_row(&st.pool, &id).await?.ok_or_else(|| not_found(raw))
+}
+
+#[derive(ToSchema)]
+#[schema(example = json!({"base": {"network": {"size": 16}, "dipoles": [{"center": 136}]},
+    "axes": {"seed": [1, 2], "d_x": [4, 6]}}))]
+#[allow(dead_code)] // documentation only; parsing is `study::from_value`
+pub struct SweepSpecDoc {
+    #[schema(value_type = Option<Object>)]
+    base: Value,
+    #[schema(value_type = Option<Object>)]
+    axes: Value,
+    #[schema(value_type = Option<Vec<Object>>)]
+    scenes: Value,
+    #[schema(value_type = Option<Vec<String>>)]
+    observables: Value,
+    #[schema(value_type = Option<bool>)]
+    shared_network: Value,
+    #[schema(value_type = Option<Object>)]
+    map: Value,
+}
+
+#[utoipa::path(post, path = "/v1/sweeps", tag = "sweeps",
+    request_body(content = SweepSpecDoc, content_type = "application/json"),
+    responses(
+        (status = 202, description = "Accepted and queued", body = SweepJob,
+            headers(("Location" = String, description = "URL of the sweep"))),
+        (status = 400, description = "Not JSON", body = ErrorBody),
+        (status = 415, description = "Not `application/json`", body = ErrorBody),
+        (status = 422, description = "Invalid sweep; `error.field` names the field (`axes.p[2]`, `base.network.size`)", body = ErrorBody),
+    ))]
+pub async fn submit(
+    State(st): State<AppState>,
+    headers: HeaderMap,
+    body: Bytes,
+) -> Result<Response, ApiError> {
+    let ct = headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("")
+        .split(';')
+        .next()
+        .unwrap_or("")
+        .trim()
+        .to_ascii_lowercase();
+    if ct != "application/json" && !ct.ends_with("+json") {
+        return Err(ApiError::UnsupportedMediaType(
+            "expected `Content-Type: application/json`".into(),
+        ));
+    }
+    let text = std::str::from_utf8(&body)
+        .map_err(|_| ApiError::Malformed("malformed JSON: body is not UTF-8".into()))?;
+    let sweep = crate::study::parse(text)?;
+    let points = (sweep.points.len() + sweep.map_groups.len()) as i64;
+    let value: Value = serde_json::from_str(text).expect("parsed above");
+    let canonical = value.to_string();
+    let hash = {
+        use sha2::Digest;
+        let d = sha2::Sha256::digest(canonical.as_bytes());
+        d.iter().map(|b| format!("{b:02x}")).collect::<String>()
+    };
+    let id = uuid::Uuid::now_v7().hyphenated().to_string();
+    let sql = format!(
+        "INSERT INTO sweeps (id, spec, spec_hash, status, points, created_at, code_version) \
+         VALUES (?, ?, ?, 'queued', ?, ?, ?) RETURNING {COLUMNS}"
+    );
+    let row = sqlx::query(&sql)
+        .bind(&id)
+        .bind(&canonical)
+        .bind(&hash)
+        .bind(points)
+        .bind(now())
+        .bind(crate::VERSION)
+        .fetch_one(&st.pool)
+        .await?;
+    let row = from_row(&row)?;
+    st.notify.notify_one();
+    tracing::info!(sweep = %id, points, "sweep queued");
+    Ok((
+        StatusCode::ACCEPTED,
+        [(header::LOCATION, format!("/v1/sweeps/{id}"))],
+        Json(SweepJob::from(row)),
+    )
+        .into_response())
+}
+
+#[utoipa::path(get, path = "/v1/sweeps/{id}", tag = "sweeps",
+    params(("id" = String, Path, description = "Sweep id (uuid)")),
+    responses(
+        (status = 200, description = "Aggregate status", body = SweepJob),
+        (status = 404, description = "No such sweep", body = ErrorBody),
+    ))]
+pub async fn status(
+    State(st): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Json<SweepJob>, ApiError> {
+    Ok(Json(load(&st, &id).await?.into()))
+}
+
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct ResultsQuery {
+    /// `json` (default) or `csv` (the rows).
+    pub format: Option<String>,
+    /// With `format=csv`: `rows` (default) or `ensembles`.
+    pub table: Option<String>,
+}
+
+#[utoipa::path(get, path = "/v1/sweeps/{id}/results", tag = "sweeps",
+    params(("id" = String, Path, description = "Sweep id (uuid)"), ResultsQuery),
+    responses(
+        (status = 200, description = "Sweep result (rows, ensembles, cache counts, maps); partial (`complete: false`) when cancelled", body = Object),
+        (status = 404, description = "No such sweep", body = ErrorBody),
+        (status = 409, description = "Not finished (yet)", body = ErrorBody),
+        (status = 422, description = "Bad format", body = ErrorBody),
+    ))]
+pub async fn results(
+    State(st): State<AppState>,
+    Path(raw): Path<String>,
+    Query(q): Query<ResultsQuery>,
+) -> Result<Response, ApiError> {
+    let csv = match q.format.as_deref() {
+        None | Some("json") => false,
+        Some("csv") => true,
+        Some(f) => {
+            return Err(ApiError::Invalid {
+                field: Some("format".into()),
+                message: format!("must be json or csv, got `{f}`"),
+            })
+        }
+    };
+    let row = load(&st, &raw).await?;
+    let text: Option<String> = sqlx::query_scalar("SELECT result FROM sweeps WHERE id = ?")
+        .bind(&row.id)
+        .fetch_one(&st.pool)
+        .await?;
+    let Some(text) = text else {
+        return Err(ApiError::Conflict(format!(
+            "sweep {} is {} and has no results",
+            row.id, row.status
+        )));
+    };
+    if !csv {
+        return Ok(([(header::CONTENT_TYPE, "application/json")], text).into_response());
+    }
+    let result: Value =
+        serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("stored sweep result: {e}"))?;
+    let body = match q.table.as_deref() {
+        None | Some("rows") => crate::study::rows_csv(&result),
+        Some("ensembles") => crate::study::ensembles_csv_of(&result),
+        Some(t) => {
+            return Err(ApiError::Invalid {
+                field: Some("table".into()),
+                message: format!("must be rows or ensembles, got `{t}`"),
+            })
+        }
+    };
+    Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], body).into_response())
+}
+
+#[utoipa::path(post, path = "/v1/sweeps/{id}/cancel", tag = "sweeps",
+    params(("id" = String, Path, description = "Sweep id (uuid)")),
+    responses(
+        (status = 200, description = "Cancelled", body = SweepJob),
+        (status = 202, description = "Running; it stops within an iteration", body = SweepJob),
+        (status = 404, description = "No such sweep", body = ErrorBody),
+        (status = 409, description = "Already succeeded or failed", body = ErrorBody),
+    ))]
+pub async fn cancel(
+    State(st): State<AppState>,
+    Path(raw): Path<String>,
+) -> Result<Response, ApiError> {
+    let id = sweep_id(&raw)?;
+    let sql = format!(
+        "UPDATE sweeps SET status = 'cancelled', cancel_requested = 1, finished_at = ? \
+         WHERE id = ? AND status = 'queued' RETURNING {COLUMNS}"
+    );
+    if let Some(r) = sqlx::query(&sql)
+        .bind(now())
+        .bind(&id)
+        .fetch_optional(&st.pool)
+        .await?
+    {
+        return Ok((StatusCode::OK, Json(SweepJob::from(from_row(&r)?))).into_response());
+    }
+    let sql = format!(
+        "UPDATE sweeps SET cancel_requested = 1 WHERE id = ? AND status = 'running' RETURNING {COLUMNS}"
+    );
+    if let Some(r) = sqlx::query(&sql).bind(&id).fetch_optional(&st.pool).await? {
+        if let Some(flag) = st.running.lock().expect("running map").get(&id) {
+            flag.store(true, Ordering::Relaxed);
+        }
+        return Ok((StatusCode::ACCEPTED, Json(SweepJob::from(from_row(&r)?))).into_response());
+    }
+    let row = load(&st, &raw).await?;
+    match row.status.as_str() {
+        "cancelled" => Ok((StatusCode::OK, Json(SweepJob::from(row))).into_response()),
+        s => Err(ApiError::Conflict(format!("sweep {id} has already {s}"))),
+    }
+}
+
+/// Start-up recovery: sweeps left `running` go back to the queue (they
+/// restart from the first point), unless their cancel was asked for.
+pub async fn recover(pool: &SqlitePool) -> Result<(), sqlx::Error> {
+    sqlx::query(
+        "UPDATE sweeps SET status = 'cancelled', finished_at = ? \
+         WHERE status = 'running' AND cancel_requested = 1",
+    )
+    .bind(now())
+    .execute(pool)
+    .await?;
+    sqlx::query(
+        "UPDATE sweeps SET status = 'queued', started_at = NULL, points_done = 0, progress = NULL \
+         WHERE status = 'running'",
+    )
+    .execute(pool)
+    .await?;
+    Ok(())
+}
+
+struct SweepObserver {
+    cancel: Arc<AtomicBool>,
+    abort: Arc<AtomicBool>,
+    tx: watch::Sender<Option<StudyProgress>>,
+    stop: Option<&'static str>,
+}
+
+impl StudyObserver for SweepObserver {
+    fn solve_progress(&mut self, _: &Progress) -> Flow {
+        if self.cancel.load(Ordering::Relaxed) {
+            self.stop.get_or_insert("cancelled");
+            Flow::Stop
+        } else if self.abort.load(Ordering::Relaxed) {
+            self.stop.get_or_insert("shutdown");
+            Flow::Stop
+        } else {
+            Flow::Continue
+        }
+    }
+    fn point_done(&mut self, p: &StudyProgress) {
+        self.tx.send_replace(Some(*p));
+    }
+}
+
+/// Claims the oldest queued sweep and runs it to the end. Returns whether
+/// there was one (the worker loop calls this when no job is queued).
+pub async fn run_next(st: &Arc<Shared>) -> bool {
+    let sql = format!(
+        "UPDATE sweeps SET status = 'running', started_at = ?, attempts = attempts + 1, \
+         points_done = 0, progress = NULL \
+         WHERE seq = (SELECT seq FROM sweeps WHERE status = 'queued' ORDER BY seq LIMIT 1) \
+           AND status = 'queued' RETURNING {COLUMNS}"
+    );
+    let row = match sqlx::query(&sql).bind(now()).fetch_optional(&st.pool).await {
+        Ok(Some(r)) => match from_row(&r) {
+            Ok(r) => r,
+            Err(e) => {
+                tracing::error!(error = %e, "cannot read a claimed sweep");
+                return false;
+            }
+        },
+        Ok(None) => return false,
+        Err(e) => {
+            tracing::error!(error = %e, "cannot claim a sweep");
+            return false;
+        }
+    };
+    let id = row.id.clone();
+    let cancel = Arc::new(AtomicBool::new(row.cancel_requested));
+    st.running
+        .lock()
+        .expect("running map")
+        .insert(id.clone(), cancel.clone());
+    let cancelled_in_db: bool =
+        sqlx::query_scalar::<_, i64>("SELECT cancel_requested FROM sweeps WHERE id = ?")
+            .bind(&id)
+            .fetch_one(&st.pool)
+            .await
+            .map(|v| v != 0)
+            .unwrap_or(false);
+    if cancelled_in_db {
+        cancel.store(true, Ordering::Relaxed);
+    }
+    tracing::info!(sweep = %id, "sweep started");
+    let end = execute(st, row, cancel).await;
+    st.running.lock().expect("running map").remove(&id);
+    match end {
+        Ok(status) => tracing::info!(sweep = %id, status, "sweep ended"),
+        Err(e) => tracing::error!(sweep = %id, error = %e, "cannot record the end of a sweep"),
+    }
+    true
+}
+
+async fn execute(
+    st: &Arc<Shared>,
+    row: SweepRow,
+    cancel: Arc<AtomicBool>,
+) -> Result<&'static str, sqlx::Error> {
+    let pool = st.pool.clone();
+    let id = row.id.clone();
+    let sweep = match crate::study::parse(&row.spec) {
+        Ok(s) => s,
+        Err(e) => {
+            finish(
+                &pool,
+                &id,
+                "failed",
+                Some(&format!("stored spec no longer valid: {e}")),
+                None,
+            )
+            .await?;
+            return Ok("failed");
+        }
+    };
+    let (tx, mut rx) = watch::channel::<Option<StudyProgress>>(None);
+    let wpool = pool.clone();
+    let wid = id.clone();
+    let writer = tokio::spawn(async move {
+        while rx.changed().await.is_ok() {
+            let p = *rx.borrow_and_update();
+            if let Some(p) = p {
+                let text = serde_json::to_string(&p).expect("progress serialises");
+                let r = sqlx::query(
+                    "UPDATE sweeps SET points_done = ?, progress = ? WHERE id = ? AND status = 'running'",
+                )
+                .bind(p.points_done as i64)
+                .bind(text)
+                .bind(&wid)
+                .execute(&wpool)
+                .await;
+                if let Err(e) = r {
+                    tracing::warn!(sweep = %wid, error = %e, "cannot persist sweep progress");
+                }
+            }
+        }
+    });
+    let obs = SweepObserver {
+        cancel: cancel.clone(),
+        abort: st.abort.clone(),
+        tx,
+        stop: None,
+    };
+    let joined = tokio::task::spawn_blocking(move || {
+        let mut obs = obs;
+        let out = crate::study::run(&sweep, &mut obs);
+        (crate::study::to_json(&out), obs.stop, out.complete)
+    })
+    .await;
+    let _ = writer.await;
+    let (text, stop, complete) = match joined {
+        Ok(v) => v,
+        Err(_) => {
+            finish(
+                &pool,
+                &id,
+                "failed",
+                Some("internal error: the study panicked"),
+                None,
+            )
+            .await?;
+            return Ok("failed");
+        }
+    };
+    if cancel.load(Ordering::Relaxed) || stop == Some("cancelled") {
+        finish(&pool, &id, "cancelled", None, Some(&text)).await?;
+        return Ok("cancelled");
+    }
+    if stop == Some("shutdown") || !complete {
+        sqlx::query(
+            "UPDATE sweeps SET status = 'queued', started_at = NULL, points_done = 0, progress = NULL \
+             WHERE id = ? AND status = 'running'",
+        )
+        .bind(&id)
+        .execute(&pool)
+        .await?;
+        return Ok("queued");
+    }
+    finish(&pool, &id, "succeeded", None, Some(&text)).await?;
+    Ok("succeeded")
+}
+
+async fn finish(
+    pool: &SqlitePool,
+    id: &str,
+    status: &str,
+    error: Option<&str>,
+    result: Option<&str>,
+) -> Result<(), sqlx::Error> {
+    let done: Option<i64> = result
+        .and_then(|t| serde_json::from_str::<Value>(t).ok())
+        .map(|v| {
+            v["rows"].as_array().map_or(0, |a| a.len()) as i64
+                + v["maps"].as_array().map_or(0, |a| a.len()) as i64
+        });
+    sqlx::query(
+        "UPDATE sweeps SET status = ?, finished_at = ?, error = ?, result = ?, \
+         points_done = COALESCE(?, points_done) WHERE id = ? AND status = 'running'",
+    )
+    .bind(status)
+    .bind(now())
+    .bind(error)
+    .bind(result)
+    .bind(done)
+    .bind(id)
+    .execute(pool)
+    .await?;
+    Ok(())
+}

@@ -1,0 +1,444 @@
+//! Studies: sweep expansion, ensembles, the sub-solve cache, the linear
+//! fast path and interaction map, and sweeps through HTTP.
+
+mod common;
+
+use std::time::{Duration, Instant};
+
+use common::*;
+use fibernet::study::{self, Quiet};
+use serde_json::{json, Value};
+
+fn expand(v: Value) -> study::Sweep {
+    study::from_value(v).expect("valid sweep")
+}
+
+fn field_of(v: Value) -> String {
+    study::from_value(v).expect_err("invalid sweep").field
+}
+
+fn base(size: usize, p: f64) -> Value {
+    let c = size * size / 2 + size / 2 - 2;
+    json!({ "network": { "size": size, "p": p }, "dipoles": [ { "center": c } ] })
+}
+
+#[test]
+fn expansion_counts_order_and_errors() {
+    let s = expand(json!({
+        "base": base(16, 0.9),
+        "axes": { "d_x": [4, 6], "seed": [1, 2, 3], "p": [0.8, 0.9] }
+    }));
+    assert_eq!(s.points.len(), 12);
+    assert_eq!(s.axis_order, vec!["p", "seed", "d_x"]);
+    // Documented order: p slowest, then seed, then d_x fastest.
+    let got: Vec<(f64, u64, i64)> = s
+        .points
+        .iter()
+        .map(|p| {
+            (
+                p.axes["p"].as_f64().unwrap(),
+                p.axes["seed"].as_u64().unwrap(),
+                p.axes["d_x"].as_i64().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(got[0], (0.8, 1, 4));
+    assert_eq!(got[1], (0.8, 1, 6));
+    assert_eq!(got[2], (0.8, 2, 4));
+    assert_eq!(got[11], (0.9, 3, 6));
+    for p in &s.points {
+        // Separations imply the interaction and place dipole 1 by offset.
+        assert!(p.spec.interaction);
+        assert_eq!(p.spec.dipoles.len(), 2);
+        let o = p.spec.dipoles[1].offset.as_ref().unwrap();
+        assert_eq!(o.d_x, p.axes["d_x"].as_i64().unwrap());
+        // Every point is a full valid scene, and p/seed were applied.
+        p.spec.validate().unwrap();
+        assert_eq!(p.spec.network.seed, p.axes["seed"].as_u64().unwrap());
+        // Shared network per (p, seed): written out as removed bonds.
+        assert!(p.spec.network.removed_bonds.is_some());
+    }
+    assert_eq!(
+        s.points[0].spec.network.removed_bonds,
+        s.points[1].spec.network.removed_bonds
+    );
+    assert_ne!(
+        s.points[0].spec.network.removed_bonds,
+        s.points[2].spec.network.removed_bonds
+    );
+    // Explicit scenes come after the product.
+    let s = expand(
+        json!({ "base": base(16, 1.0), "axes": { "force": [0.1, 0.2] },
+        "scenes": [ base(16, 1.0) ] }),
+    );
+    assert_eq!(s.points.len(), 3);
+    assert_eq!(s.points[2].axes["scene"], 0);
+    assert_eq!(s.points[1].spec.dipoles[0].force, 0.2);
+
+    assert_eq!(
+        field_of(json!({ "base": base(16, 1.0), "axes": { "colour": [1] } })),
+        "axes.colour"
+    );
+    assert_eq!(
+        field_of(json!({ "base": base(16, 1.0), "axes": { "p": [0.5, 0.6, 1.5] } })),
+        "axes.p[2]"
+    );
+    assert_eq!(
+        field_of(json!({ "base": base(16, 1.0), "axes": { "seed": [1, -2] } })),
+        "axes.seed[1]"
+    );
+    assert_eq!(
+        field_of(json!({ "base": base(16, 1.0), "axes": { "d_x": [2, 30] } })),
+        "axes.d_x[1]"
+    );
+    assert_eq!(
+        field_of(json!({ "base": base(16, 1.0), "axes": { "p": [] } })),
+        "axes.p"
+    );
+    assert_eq!(
+        field_of(json!({ "base": { "network": { "size": 15 }, "dipoles": [] } })),
+        "base.network.size"
+    );
+    assert_eq!(
+        field_of(json!({ "base": base(16, 1.0), "observables": ["e_int", "mass"] })),
+        "observables[1]"
+    );
+    assert_eq!(
+        field_of(json!({ "base": base(16, 1.0), "bogus": 1 })),
+        "bogus"
+    );
+    let nodes = json!({ "network": { "size": 16 }, "dipoles": [ { "nodes": [0, 4] } ] });
+    assert_eq!(
+        field_of(json!({ "base": nodes, "axes": { "orientation": ["x", "y"] } })),
+        "axes.orientation[0]"
+    );
+}
+
+#[test]
+fn ensemble_statistics_by_hand() {
+    let s = expand(json!({
+        "base": base(16, 0.85),
+        "axes": { "force": [0.1, 0.2], "seed": [1, 2, 3] },
+        "observables": ["energy_elastic", "n_tensile"]
+    }));
+    let r = study::run(&s, &mut Quiet);
+    assert_eq!(r.rows.len(), 6);
+    assert_eq!(r.ensembles.len(), 2);
+    for (g, e) in r.ensembles.iter().enumerate() {
+        assert_eq!(e.seeds, vec![1, 2, 3]);
+        assert_eq!(e.axes["force"], json!([0.1, 0.2][g]));
+        for o in ["energy_elastic", "n_tensile"] {
+            let x: Vec<f64> = (0..3)
+                .map(|k| r.rows[3 * g + k].values[o].unwrap())
+                .collect();
+            let mean = (x[0] + x[1] + x[2]) / 3.0;
+            let var = ((x[0] - mean).powi(2) + (x[1] - mean).powi(2) + (x[2] - mean).powi(2)) / 2.0;
+            let st = e.values[o].unwrap();
+            assert_eq!(st.count, 3);
+            assert!((st.mean - mean).abs() <= 1e-12 * mean.abs().max(1.0), "{o}");
+            assert!(
+                (st.std.unwrap() - var.sqrt()).abs() <= 1e-12 * var.sqrt().max(1.0),
+                "{o}"
+            );
+        }
+    }
+    // Different seeds are different networks.
+    assert_ne!(
+        r.rows[0].values["energy_elastic"],
+        r.rows[1].values["energy_elastic"]
+    );
+    let csv = study::ensembles_csv(&r);
+    assert_eq!(csv.lines().count(), 3);
+    assert!(
+        csv.starts_with("force,seeds,energy_elastic_mean,energy_elastic_std,energy_elastic_count")
+    );
+}
+
+#[test]
+fn cache_counts_diluted_and_undiluted() {
+    let n = 3;
+    // Diluted: dipole 1 alone shared, every pair and dipole 2 alone new.
+    let s = expand(
+        json!({ "base": base(24, 0.85), "axes": { "d_x": [6, 7, 8] },
+        "observables": ["e_int"] }),
+    );
+    let r = study::run(&s, &mut Quiet);
+    assert_eq!(r.cache.solves_requested, 3 * n);
+    assert_eq!(r.cache.solves_done, (n + 1) + n);
+    assert_eq!(r.cache.cache_hits, n - 1);
+    assert_eq!(r.cache.translated_hits, 0);
+    for row in &r.rows[1..] {
+        let alone = row.solves.iter().find(|x| x.dipoles == [0]).unwrap();
+        assert_eq!((alone.source, alone.from_point), ("cache", 0));
+    }
+    // Each point equals its lone scene (same network, written out).
+    for (row, p) in r.rows.iter().zip(&s.points) {
+        let lone = fibernet::scene::run(&p.spec, &mut fibernet::observer::NoObserver);
+        assert_eq!(
+            row.values["e_int"],
+            Some(lone.result.interaction.unwrap().energy)
+        );
+    }
+    // p = 1: dipole 2 alone is dipole 1 alone translated: one single solve.
+    let s = expand(json!({ "base": base(24, 1.0), "axes": { "d_x": [6, 7, 8] },
+        "observables": ["e_int"] }));
+    let r = study::run(&s, &mut Quiet);
+    assert_eq!(r.cache.solves_requested, 3 * n);
+    assert_eq!(r.cache.solves_done, n + 1);
+    assert_eq!(r.cache.translated_hits, n);
+    assert_eq!(r.cache.exact_hits, n - 1);
+    let second = r.rows[0].solves.iter().find(|x| x.dipoles == [1]).unwrap();
+    assert_eq!((second.source, second.from_point), ("translated", 0));
+    for (row, p) in r.rows.iter().zip(&s.points) {
+        let lone = fibernet::scene::run(&p.spec, &mut fibernet::observer::NoObserver);
+        let e = lone.result.interaction.unwrap();
+        let got = row.values["e_int"].unwrap();
+        assert!(
+            (got - e.energy).abs() <= 1e-9 * e.elastic.first,
+            "{got} vs {}",
+            e.energy
+        );
+    }
+}
+
+/// Relative `|E_int(linear) - E_int(newton)| / |E_int(newton)|` at (d_x, 0).
+fn linear_error(f: f64, d_x: i64) -> f64 {
+    let mut b = base(32, 1.0);
+    b["dipoles"][0]["force"] = json!(f);
+    let mut lin = b.clone();
+    lin["solver"] = json!({ "method": "linear" });
+    let axes = json!({ "d_x": [d_x] });
+    let run = |b: &Value| {
+        study::run(
+            &expand(json!({ "base": b, "axes": axes, "observables": ["e_int"] })),
+            &mut Quiet,
+        )
+        .rows[0]
+            .values["e_int"]
+            .unwrap()
+    };
+    let (x, y) = (run(&b), run(&lin));
+    assert!(x < 0.0 && y < 0.0, "x-separated x dipoles attract: {x} {y}");
+    ((x - y) / x).abs()
+}
+
+#[test]
+fn linear_matches_nonlinear_at_small_force() {
+    // The difference is the physical first-order nonlinearity: it is
+    // proportional to f (0.13% at f = 0.004, d_x = 8 on L = 32), not a
+    // solver error; below 0.1% from f = 0.003 down.
+    let e4 = linear_error(0.004, 8);
+    let e2 = linear_error(0.002, 8);
+    assert!(e4 < 2e-3, "{e4}");
+    assert!(e2 < 1e-3, "{e2}");
+    let ratio = e4 / e2;
+    assert!((1.9..2.1).contains(&ratio), "not O(f): {e4} {e2}");
+}
+
+#[test]
+fn interaction_map_equals_linear_sweeps_on_both_axes() {
+    let mut b = base(32, 1.0);
+    b["solver"] = json!({ "method": "linear" });
+    let m = study::run(
+        &expand(json!({ "base": b, "map": { "radius": 10 } })),
+        &mut Quiet,
+    );
+    assert!(m.rows.is_empty());
+    let map = &m.maps[0];
+    assert_eq!(map.factorizations, 1);
+    // Every offset within the radius, except the origin.
+    assert!(map.entries.len() > 300, "{}", map.entries.len());
+    let wx =
+        expand(json!({ "base": b, "axes": { "d_x": [5, 6, 8, 10] }, "observables": ["e_int"] }));
+    let wy =
+        expand(json!({ "base": b, "axes": { "d_y": [4, 6, 8, 10] }, "observables": ["e_int"] }));
+    let (sx, sy) = (study::run(&wx, &mut Quiet), study::run(&wy, &mut Quiet));
+    for (r, p) in sx
+        .rows
+        .iter()
+        .chain(&sy.rows)
+        .zip(wx.points.iter().chain(&wy.points))
+    {
+        let o = p.spec.dipoles[1].offset.as_ref().unwrap();
+        let e = map
+            .entries
+            .iter()
+            .find(|e| e.d_x == o.d_x && e.d_y == o.d_y)
+            .unwrap();
+        let (a, b) = (e.e_int.unwrap(), r.values["e_int"].unwrap());
+        assert!(
+            ((a - b) / b).abs() < 1e-8,
+            "({}, {}): map {a} sweep {b}",
+            o.d_x,
+            o.d_y
+        );
+    }
+    // Symmetry of the map: (d_x, 0) and (-d_x, 0) are the same interaction.
+    let at = |x: i64, y: i64| {
+        map.entries
+            .iter()
+            .find(|e| e.d_x == x && e.d_y == y)
+            .unwrap()
+            .e_int
+            .unwrap()
+    };
+    assert!((at(6, 0) - at(-6, 0)).abs() <= 1e-9 * at(6, 0).abs());
+    // Map plus nonlinear rows in one study: the linear error is reported.
+    let mut nb = base(32, 1.0);
+    nb["dipoles"][0]["force"] = json!(0.002);
+    let both = study::run(
+        &expand(
+            json!({ "base": nb, "axes": { "d_x": [8] }, "map": { "radius": 9 },
+        "observables": ["e_int"] }),
+        ),
+        &mut Quiet,
+    );
+    assert_eq!(both.linear_vs_nonlinear.len(), 1);
+    let c = &both.linear_vs_nonlinear[0];
+    assert_eq!((c.d_x, c.d_y, c.method), (8, 0, "newton"));
+    assert!(c.relative_difference < 1e-3, "{c:?}");
+}
+
+async fn post_sweep(api: &Api, body: &Value) -> reqwest::Response {
+    api.client
+        .post(format!("{}/v1/sweeps", api.base))
+        .header("content-type", "application/json")
+        .body(body.to_string())
+        .send()
+        .await
+        .unwrap()
+}
+
+#[tokio::test]
+async fn sweep_over_http_end_to_end() {
+    let app = spawn_app().await;
+    let api = Api::from(&app);
+    // Invalid axes: 422 naming the axis.
+    let r = post_sweep(
+        &api,
+        &json!({ "base": base(16, 1.0), "axes": { "colour": ["red"] } }),
+    )
+    .await;
+    let st = r.status().as_u16();
+    assert_error(
+        st,
+        &r.json().await.unwrap(),
+        422,
+        "validation_failed",
+        Some("axes.colour"),
+    );
+    let r = post_sweep(
+        &api,
+        &json!({ "base": base(16, 1.0), "axes": { "p": [1, 0.5, 2] } }),
+    )
+    .await;
+    let st = r.status().as_u16();
+    assert_error(
+        st,
+        &r.json().await.unwrap(),
+        422,
+        "validation_failed",
+        Some("axes.p[2]"),
+    );
+
+    let spec = json!({ "base": base(16, 0.9), "axes": { "seed": [1, 2], "d_x": [4, 6] },
+        "observables": ["e_int", "delta_n_tensile", "delta_d"] });
+    let r = post_sweep(&api, &spec).await;
+    assert_eq!(r.status(), 202);
+    let v: Value = r.json().await.unwrap();
+    let id = v["id"].as_str().unwrap().to_string();
+    assert_eq!(v["points"], 4);
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let done = loop {
+        let s: Value = api
+            .get(&format!("/v1/sweeps/{id}"))
+            .await
+            .json()
+            .await
+            .unwrap();
+        let c = &s["counts"];
+        let sum: i64 = ["queued", "running", "succeeded", "failed", "cancelled"]
+            .iter()
+            .map(|k| c[k].as_i64().unwrap())
+            .sum();
+        assert_eq!(sum, 4, "{s}");
+        if s["status"] == "succeeded" {
+            break s;
+        }
+        assert!(Instant::now() < deadline, "{s}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
+    assert_eq!(done["counts"]["succeeded"], 4);
+    assert_eq!(done["progress"], 1.0);
+    assert_eq!(done["cache"]["solves_requested"], 12);
+    assert_eq!(done["cache"]["solves_done"], 10);
+    let res: Value = api
+        .get(&format!("/v1/sweeps/{id}/results"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(res["rows"].as_array().unwrap().len(), 4);
+    assert_eq!(res["ensembles"].as_array().unwrap().len(), 2);
+    assert_eq!(res["cache"]["cache_hits"], 2);
+    // Same numbers as the library (and hence `fibernet sweep`).
+    let local = study::run(&study::from_value(spec.clone()).unwrap(), &mut Quiet);
+    for (a, b) in res["rows"].as_array().unwrap().iter().zip(&local.rows) {
+        let (x, y) = (
+            a["values"]["e_int"].as_f64().unwrap(),
+            b.values["e_int"].unwrap(),
+        );
+        assert!((x - y).abs() <= 1e-14 * y.abs(), "{x} vs {y}");
+    }
+    let r = api
+        .get(&format!("/v1/sweeps/{id}/results?format=csv"))
+        .await;
+    assert!(r.headers()["content-type"]
+        .to_str()
+        .unwrap()
+        .starts_with("text/csv"));
+    let csv = r.text().await.unwrap();
+    assert_eq!(csv.lines().count(), 5);
+    assert!(csv.starts_with("index,seed,d_x,converged,e_int,delta_n_tensile,delta_d"));
+    let ens = api
+        .get(&format!(
+            "/v1/sweeps/{id}/results?format=csv&table=ensembles"
+        ))
+        .await
+        .text()
+        .await
+        .unwrap();
+    assert_eq!(ens.lines().count(), 3);
+
+    // Cancel a whole sweep.
+    let big =
+        json!({ "base": base(32, 0.9), "axes": { "seed": [1, 2, 3, 4], "d_x": [6, 8, 10, 12] } });
+    let r = post_sweep(&api, &big).await;
+    let id: String = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .into();
+    let c = api.post(&format!("/v1/sweeps/{id}/cancel")).await;
+    assert!(c.status() == 200 || c.status() == 202);
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let s: Value = api
+            .get(&format!("/v1/sweeps/{id}"))
+            .await
+            .json()
+            .await
+            .unwrap();
+        if s["status"] == "cancelled" {
+            assert!(s["counts"]["cancelled"].as_i64().unwrap() > 0);
+            break;
+        }
+        assert!(Instant::now() < deadline, "{s}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    assert_eq!(
+        api.get("/v1/sweeps/00000000-0000-0000-0000-000000000000")
+            .await
+            .status(),
+        404
+    );
+}
