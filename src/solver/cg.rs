@@ -147,13 +147,7 @@ impl StepSolver for Cg<'_> {
         tr: &mut Tracker,
         _timings: &mut Timings,
     ) -> StepOut {
-        let mut out = StepOut {
-            end: StepEnd::Converged,
-            iterations: 0,
-            factorizations: 0,
-            linear_iterations: 0,
-            rel_energy_change: 0.0,
-        };
+        let mut out = StepOut::default();
         let p = self.p;
         p.model.gradient(u, t, &mut self.g);
         p.mask(&mut self.g);

@@ -68,13 +68,7 @@ impl StepSolver for Fire<'_> {
         tr: &mut Tracker,
         _timings: &mut Timings,
     ) -> StepOut {
-        let mut out = StepOut {
-            end: StepEnd::Converged,
-            iterations: 0,
-            factorizations: 0,
-            linear_iterations: 0,
-            rel_energy_change: 0.0,
-        };
+        let mut out = StepOut::default();
         let (p, prm) = (self.p, self.prm);
         let tol = self.s.force_tol.unwrap_or(1e-10);
         let mut dt = prm.dt_start;

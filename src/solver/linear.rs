@@ -125,13 +125,7 @@ impl StepSolver for Linear<'_> {
         tr: &mut Tracker,
         timings: &mut Timings,
     ) -> StepOut {
-        let mut out = StepOut {
-            end: StepEnd::Converged,
-            iterations: 0,
-            factorizations: 0,
-            linear_iterations: 0,
-            rel_energy_change: 0.0,
-        };
+        let mut out = StepOut::default();
         if self.u1.is_none() {
             out.factorizations = self.solve_unit(timings);
         }

@@ -379,13 +379,25 @@ pub(crate) fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
 
-/// What one load step reports back.
+/// What one load step reports back (default: converged, nothing spent).
 pub(crate) struct StepOut {
     pub end: StepEnd,
     pub iterations: usize,
     pub factorizations: usize,
     pub linear_iterations: usize,
     pub rel_energy_change: f64,
+}
+
+impl Default for StepOut {
+    fn default() -> Self {
+        StepOut {
+            end: StepEnd::Converged,
+            iterations: 0,
+            factorizations: 0,
+            linear_iterations: 0,
+            rel_energy_change: 0.0,
+        }
+    }
 }
 
 /// One solver's way of taking a load step from `t_prev` to `t`.

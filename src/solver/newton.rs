@@ -402,13 +402,7 @@ impl StepSolver for Newton<'_> {
         tr: &mut Tracker,
         timings: &mut Timings,
     ) -> StepOut {
-        let mut out = StepOut {
-            end: StepEnd::Converged,
-            iterations: 0,
-            factorizations: 0,
-            linear_iterations: 0,
-            rel_energy_change: 0.0,
-        };
+        let mut out = StepOut::default();
         if let Some(e) = &self.setup_error {
             out.end = StepEnd::Failed(e.clone());
             return out;
