@@ -434,7 +434,14 @@ fn examples_are_valid_specs() {
         let path = entry.unwrap().path();
         if path.extension().is_some_and(|e| e == "json") {
             let text = std::fs::read_to_string(&path).unwrap();
-            spec::parse(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            // Figure studies are sweeps (a `base` scene plus axes).
+            let value: Value = serde_json::from_str(&text).unwrap();
+            let checked = if value.get("base").is_some() {
+                fibernet::study::parse(&text).map(|_| ())
+            } else {
+                spec::parse(&text).map(|_| ())
+            };
+            checked.unwrap_or_else(|e| panic!("{}: {e}", path.display()));
             seen += 1;
         }
     }
