@@ -78,26 +78,31 @@ pub fn solve(arg: &str) -> i32 {
     solve_with(arg, None)
 }
 
-/// `fibernet solve [--svg DIR]`: returns the process exit code. Shows a
-/// progress bar on stderr when stderr is a terminal.
-pub fn solve_with(arg: &str, svg: Option<&std::path::Path>) -> i32 {
-    let text = match read_spec_text(arg) {
-        Ok(t) => t,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return 2;
-        }
-    };
-    let spec = match crate::spec::parse(&text) {
-        Ok(s) => s,
-        Err(e) => {
+/// Reads a spec argument and parses it; on failure prints the one-line
+/// error (naming the field) on stderr and returns None (exit code 2).
+fn read_parsed<T>(
+    arg: &str,
+    parse: impl Fn(&str) -> Result<T, crate::spec::SpecError>,
+) -> Option<T> {
+    let text = read_spec_text(arg)
+        .map_err(|e| eprintln!("error: {e}"))
+        .ok()?;
+    parse(&text)
+        .map_err(|e| {
             if e.field.is_empty() {
                 eprintln!("error: {}", e.message);
             } else {
                 eprintln!("error: field `{}`: {}", e.field, e.message);
             }
-            return 2;
-        }
+        })
+        .ok()
+}
+
+/// `fibernet solve [--svg DIR]`: returns the process exit code. Shows a
+/// progress bar on stderr when stderr is a terminal.
+pub fn solve_with(arg: &str, svg: Option<&std::path::Path>) -> i32 {
+    let Some(spec) = read_parsed(arg, crate::spec::parse) else {
+        return 2;
     };
     let out = match crate::render::progress::TermProgress::if_terminal() {
         Some(mut bar) => {
@@ -145,23 +150,8 @@ impl crate::study::StudyObserver for SweepLog {
 
 /// `fibernet sweep SPEC [--csv [--ensembles]]`: returns the process exit code.
 pub fn sweep(arg: &str, csv: bool, ensembles: bool) -> i32 {
-    let text = match read_spec_text(arg) {
-        Ok(t) => t,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return 2;
-        }
-    };
-    let sweep = match crate::study::parse(&text) {
-        Ok(s) => s,
-        Err(e) => {
-            if e.field.is_empty() {
-                eprintln!("error: {}", e.message);
-            } else {
-                eprintln!("error: field `{}`: {}", e.field, e.message);
-            }
-            return 2;
-        }
+    let Some(sweep) = read_parsed(arg, crate::study::parse) else {
+        return 2;
     };
     let out = crate::study::run(&sweep, &mut SweepLog);
     if csv && ensembles {

@@ -87,24 +87,11 @@ impl From<SpecError> for ApiError {
             ApiError::Malformed(e.message)
         } else {
             ApiError::Invalid {
-                field: (!e.field.is_empty()).then(|| dedupe_last_segment(&e.field)),
+                field: (!e.field.is_empty()).then(|| e.field.clone()),
                 message: e.message,
             }
         }
     }
-}
-
-/// `spec::from_value` names a nested unknown field twice
-/// (`network.bogus.bogus`: serde_path_to_error's path already ends in it);
-/// no spec field repeats its parent's name, so folding is safe and becomes a
-/// no-op once the core is fixed.
-fn dedupe_last_segment(field: &str) -> String {
-    if let Some((head, last)) = field.rsplit_once('.') {
-        if head.rsplit('.').next() == Some(last) {
-            return head.to_string();
-        }
-    }
-    field.to_string()
 }
 
 /// The error document for a status and message (also used by the

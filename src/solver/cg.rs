@@ -169,10 +169,7 @@ impl StepSolver for Cg<'_> {
                 }
             }
             if out.iterations >= self.s.max_iterations {
-                out.end = StepEnd::Failed(format!(
-                    "iteration limit {} reached with residual {rmax:.3e}",
-                    self.s.max_iterations
-                ));
+                out.end = StepEnd::iteration_limit(self.s.max_iterations, rmax);
                 return out;
             }
             let g_old = self.g.clone();

@@ -96,10 +96,7 @@ impl StepSolver for Fire<'_> {
                 return out;
             }
             if out.iterations >= self.s.max_iterations {
-                out.end = StepEnd::Failed(format!(
-                    "iteration limit {} reached with residual {rmax:.3e}",
-                    self.s.max_iterations
-                ));
+                out.end = StepEnd::iteration_limit(self.s.max_iterations, rmax);
                 return out;
             }
             if out.iterations % 64 == 0 {

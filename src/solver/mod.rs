@@ -235,6 +235,14 @@ pub(crate) enum StepEnd {
     Failed(String),
 }
 
+impl StepEnd {
+    pub fn iteration_limit(max: usize, residual: f64) -> StepEnd {
+        StepEnd::Failed(format!(
+            "iteration limit {max} reached with residual {residual:.3e}"
+        ))
+    }
+}
+
 /// Shorter dipoles than this fraction of their rest length count as
 /// collapsed: the network did not resist the load.
 pub const COLLAPSE_FRACTION: f64 = 1e-3;

@@ -469,10 +469,7 @@ impl StepSolver for Newton<'_> {
                 return out;
             }
             if out.iterations >= self.max_it {
-                out.end = StepEnd::Failed(format!(
-                    "iteration limit {} reached with residual {rmax:.3e}",
-                    self.max_it
-                ));
+                out.end = StepEnd::iteration_limit(self.max_it, rmax);
                 return out;
             }
             if let Some(why) = super::collapsed(model, u) {
