@@ -22,6 +22,10 @@ pub enum Command {
         /// files into this directory.
         #[arg(long, value_name = "DIR")]
         svg: Option<std::path::PathBuf>,
+        /// With --svg: also write each picture as PNG (`NAME.png` beside
+        /// `NAME.svg`; rasterised in-process with an embedded font).
+        #[arg(long, requires = "svg")]
+        png: bool,
     },
     /// Run a sweep spec (base scene + axes, explicit scenes, interaction
     /// map) in-process and print the sweep result JSON on stdout.
@@ -75,7 +79,7 @@ pub fn read_spec_text(arg: &str) -> Result<String, String> {
 
 /// `fibernet solve`: returns the process exit code.
 pub fn solve(arg: &str) -> i32 {
-    solve_with(arg, None)
+    solve_with(arg, None, false)
 }
 
 /// Reads a spec argument and parses it; on failure prints the one-line
@@ -98,9 +102,9 @@ fn read_parsed<T>(
         .ok()
 }
 
-/// `fibernet solve [--svg DIR]`: returns the process exit code. Shows a
-/// progress bar on stderr when stderr is a terminal.
-pub fn solve_with(arg: &str, svg: Option<&std::path::Path>) -> i32 {
+/// `fibernet solve [--svg DIR [--png]]`: returns the process exit code.
+/// Shows a progress bar on stderr when stderr is a terminal.
+pub fn solve_with(arg: &str, svg: Option<&std::path::Path>, png: bool) -> i32 {
     let Some(spec) = read_parsed(arg, crate::spec::parse) else {
         return 2;
     };
@@ -114,10 +118,7 @@ pub fn solve_with(arg: &str, svg: Option<&std::path::Path>) -> i32 {
     };
     println!("{}", crate::scene::to_json(&out.result));
     if let Some(dir) = svg {
-        let written = crate::render::job::docs_of_outcome(&out).and_then(|d| {
-            d.write_all(dir)
-                .map_err(|e| format!("{}: {e}", dir.display()))
-        });
+        let written = crate::render::job::docs_of_outcome(&out).and_then(|d| d.write_all(dir, png));
         match written {
             Ok(paths) => {
                 for p in paths {

@@ -4,7 +4,7 @@ use fibernet::cli::{Cli, Command};
 fn main() {
     let cli = Cli::parse();
     let code = match cli.command {
-        Command::Solve { spec, svg } => fibernet::cli::solve_with(&spec, svg.as_deref()),
+        Command::Solve { spec, svg, png } => fibernet::cli::solve_with(&spec, svg.as_deref(), png),
         Command::Sweep {
             spec,
             csv,

@@ -1,6 +1,10 @@
 //! Pictures: SVG output parses as XML, holds one line/path per present
 //! bond and the colour bar, periodic bonds never cross the picture, the
 //! colour scale is symmetric, and the plots and node maps are well formed.
+//! PNG: the rasterisation has the SVG's size times the scale, its bonds'
+//! colours where the bonds are, and its text drawn with the embedded font.
+
+mod png;
 
 use fibernet::lattice::{Lattice, SQRT3_2};
 use fibernet::render::{self, colour, maps, plots, DipoleMark, MapInput, StrainMapOptions};
@@ -407,4 +411,142 @@ fn interaction_heat_map_has_one_cell_per_value() {
         .count();
     assert_eq!(cells, xs.len() * ys.len() - 1);
     by_id(&doc, "colourbar");
+}
+
+/// The test strain map of `strain_map_has_one_element_per_bond_and_a_colour_bar`.
+fn test_strain_map() -> String {
+    let lat = Lattice::new(16);
+    let bonds = full_bonds(&lat);
+    let dip = [DipoleMark {
+        nodes: [lat.index(6, 8), lat.index(10, 8)],
+        force: 0.4,
+        sign: 1.0,
+    }];
+    let eps = fake_eps(&lat, &bonds, [8.0, 8.0 * SQRT3_2]);
+    let input = MapInput {
+        lattice: lat,
+        bonds: &bonds,
+        displacement: None,
+        dipoles: &dip,
+    };
+    render::strain_map(
+        &input,
+        &eps,
+        &StrainMapOptions {
+            title: Some("strain map as PNG".into()),
+            ..Default::default()
+        },
+    )
+}
+
+/// The SVG with every `<text>` element removed.
+fn without_text(svg: &str) -> String {
+    let mut out = String::new();
+    let mut rest = svg;
+    while let Some(i) = rest.find("<text") {
+        out.push_str(&rest[..i]);
+        let j = rest[i..].find("</text>").expect("closed text") + i + "</text>".len();
+        rest = &rest[j..];
+    }
+    out.push_str(rest);
+    out
+}
+
+fn hex(c: &str) -> [u8; 3] {
+    let v = u32::from_str_radix(c.trim_start_matches('#'), 16).unwrap();
+    [(v >> 16) as u8, (v >> 8) as u8, v as u8]
+}
+
+#[test]
+fn png_has_the_svg_size_the_bond_colours_and_the_text() {
+    let svg = test_strain_map();
+    let doc = parse(&svg);
+    let root = doc.root_element();
+    let (w, h) = (num(root, "width"), num(root, "height"));
+    for scale in [1.0, 2.0, 0.5] {
+        let bytes = render::png::svg_to_png(&svg, scale).expect("rasterises");
+        assert_eq!(
+            png::dimensions(&bytes),
+            ((w * scale).round() as u32, (h * scale).round() as u32),
+            "IHDR at scale {scale}"
+        );
+    }
+    let s = 2.0;
+    let img = png::decode(&render::png::svg_to_png(&svg, s).unwrap());
+    assert_eq!(img.width, (w * s).round() as u32);
+
+    // Every bold bond's midpoint has (close to) its stroke colour.
+    let bold: Vec<_> = by_id(&doc, "bonds")
+        .children()
+        .filter(|n| n.has_tag_name("line") && n.attribute("class") == Some("bold"))
+        .collect();
+    assert!(bold.len() > 20, "{} bold bonds", bold.len());
+    let matching = bold
+        .iter()
+        .filter(|n| {
+            let c = hex(n.attribute("stroke").unwrap());
+            let x = 0.5 * (num(**n, "x1") + num(**n, "x2")) * s;
+            let y = 0.5 * (num(**n, "y1") + num(**n, "y2")) * s;
+            let p = img.pixel(x as u32, y as u32);
+            (0..3).all(|k| (p[k] as i32 - c[k] as i32).abs() < 40)
+        })
+        .count();
+    assert!(
+        matching * 10 >= bold.len() * 8,
+        "{matching} of {} bold bonds drawn in their colour",
+        bold.len()
+    );
+    // Away from the network and the bar, the background is white.
+    assert!(png::is_white(img.pixel(img.width - 3, img.height - 3)));
+
+    // Text: dark pixels at each colour-bar tick label and the title, and
+    // none there once the text is removed (so they are glyphs).
+    let bare = png::decode(&render::png::svg_to_png(&without_text(&svg), s).unwrap());
+    let mut boxes: Vec<[f64; 4]> = by_id(&doc, "colourbar")
+        .descendants()
+        .filter(|n| n.attribute("class") == Some("tick"))
+        .map(|n| {
+            let (x, y) = (num(n, "x"), num(n, "y"));
+            [
+                x,
+                y - 10.0,
+                x + 7.0 * n.text().unwrap().len() as f64,
+                y + 2.0,
+            ]
+        })
+        .collect();
+    assert!(boxes.len() >= 3, "{} ticks", boxes.len());
+    boxes.push([20.0, 12.0, 200.0, 30.0]); // the title
+    for b in &boxes {
+        let [x0, y0, x1, y1] = b.map(|v| v * s);
+        let with = img.count(x0, y0, x1, y1, png::is_dark);
+        let without = bare.count(x0, y0, x1, y1, png::is_dark);
+        assert!(with >= 15, "text at {b:?}: {with} dark pixels");
+        assert_eq!(without, 0, "nothing dark at {b:?} without the text");
+    }
+    assert_eq!(render::png::font_faces(), 1, "only the embedded font");
+}
+
+#[test]
+fn plots_rasterise_with_their_labels() {
+    let pts = [
+        (4.0, -0.01, 0.002),
+        (8.0, -0.0025, 0.0005),
+        (16.0, 0.0006, 0.0001),
+    ];
+    let svg = render::interaction_plot(&pts, "E_int against separation");
+    let bytes = render::png::svg_to_png(&svg, 1.0).unwrap();
+    assert_eq!(png::dimensions(&bytes), (720, 480));
+    let img = png::decode(&bytes);
+    let bare = png::decode(&render::png::svg_to_png(&without_text(&svg), 1.0).unwrap());
+    // Title (x = 80, baseline 26, 16 px) and the x-axis label (centred, 12 from the bottom).
+    for [x0, y0, x1, y1] in [[80.0, 10.0, 300.0, 30.0], [200.0, 455.0, 420.0, 472.0]] {
+        assert!(img.count(x0, y0, x1, y1, png::is_dark) >= 30);
+        assert_eq!(bare.count(x0, y0, x1, y1, png::is_dark), 0);
+    }
+    // Bad input is an error, not a panic.
+    assert!(render::png::svg_to_png("<svg", 1.0).is_err());
+    // A huge request is drawn at a capped size.
+    let (w, h) = png::dimensions(&render::png::svg_to_png(&svg, 1e6).unwrap());
+    assert_eq!((w, h), (2880, 1920), "scale clamped to 4");
 }

@@ -48,6 +48,8 @@ pub struct PictureQuery {
     /// `false`: draw the reference network even when the displacement is
     /// known.
     pub deformed: Option<bool>,
+    /// PNG only: pixels per SVG unit (default 1, see [`super::png`]).
+    pub scale: Option<f64>,
 }
 
 impl PictureQuery {
@@ -62,6 +64,7 @@ impl PictureQuery {
                 "clip" => out.clip = f,
                 "quantile" => out.quantile = f.filter(|q| *q <= 1.0),
                 "width" => out.width = f.map(|w| w.clamp(200.0, 4000.0)),
+                "scale" => out.scale = f,
                 "kind" => out.kind = Some(v.to_string()),
                 "deformed" => out.deformed = Some(!matches!(v, "0" | "false" | "no")),
                 _ => {}
@@ -370,16 +373,33 @@ impl JobDocs {
         }
     }
 
-    /// Writes every available picture as `DIR/NAME.svg`; returns the paths.
-    pub fn write_all(&self, dir: &std::path::Path) -> std::io::Result<Vec<std::path::PathBuf>> {
-        std::fs::create_dir_all(dir)?;
+    /// Writes every available picture as `DIR/NAME.svg` (and, with `png`,
+    /// `DIR/NAME.png` beside it); returns the paths.
+    pub fn write_all(
+        &self,
+        dir: &std::path::Path,
+        png: bool,
+    ) -> Result<Vec<std::path::PathBuf>, String> {
+        let io = |p: &std::path::Path, e: std::io::Error| format!("{}: {e}", p.display());
+        std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
         let mut out = Vec::new();
+        let mut write = |file: &str, svg: String| -> Result<(), String> {
+            let p = dir.join(format!("{file}.svg"));
+            std::fs::write(&p, &svg).map_err(|e| io(&p, e))?;
+            out.push(p);
+            if png {
+                let bytes =
+                    super::png::svg_to_png(&svg, 1.0).map_err(|e| format!("{file}.png: {e}"))?;
+                let p = dir.join(format!("{file}.png"));
+                std::fs::write(&p, bytes).map_err(|e| io(&p, e))?;
+                out.push(p);
+            }
+            Ok(())
+        };
         let q = PictureQuery::default();
         for name in self.available() {
             if let Some(svg) = self.picture(name, &q) {
-                let p = dir.join(format!("{name}.svg"));
-                std::fs::write(&p, svg)?;
-                out.push(p);
+                write(name, svg)?;
             }
             if name == "strain" {
                 let z = PictureQuery {
@@ -387,9 +407,7 @@ impl JobDocs {
                     ..Default::default()
                 };
                 if let Some(svg) = self.picture(name, &z) {
-                    let p = dir.join("strain_zoom.svg");
-                    std::fs::write(&p, svg)?;
-                    out.push(p);
+                    write("strain_zoom", svg)?;
                 }
             }
         }

@@ -1,8 +1,10 @@
 //! Pictures: strain and cluster maps of the network, the paper's plots, and
-//! a terminal progress bar. Everything here is hand-written SVG (no fonts,
-//! no rasteriser, no crates): a picture is a pure function of plain data
-//! (node pairs, strains, displacements, points), so the CLI and the service
-//! draw the same picture from the same numbers.
+//! a terminal progress bar. Every picture is hand-written SVG, a pure
+//! function of plain data (node pairs, strains, displacements, points), so
+//! the CLI and the service draw the same picture from the same numbers.
+//! `job` draws a job's pictures from its stored documents, `sweep` a
+//! sweep's plots from its result document; `png` rasterises any of them
+//! (resvg, with an embedded font: no system fonts).
 //!
 //! Geometry conventions follow SPEC.md §1: node positions are the reference
 //! positions plus the displacement when one is given, every bond vector is
@@ -14,8 +16,10 @@ pub mod colour;
 pub mod job;
 pub mod maps;
 pub mod plots;
+pub mod png;
 pub mod progress;
 pub mod svg;
+pub mod sweep;
 
 pub use colour::{diverging, sequential, Rgb};
 pub use maps::{

@@ -571,22 +571,77 @@ pub fn histogram_plot(bins: &[HistogramBin], title: &str) -> String {
     .render()
 }
 
+/// Colours of the groups of a multi-series plot (one group per value of
+/// the axes a sweep varies besides the plotted one).
+const GROUP_COLOURS: [Rgb; 6] = [
+    BLACK,
+    Rgb(30, 80, 200),
+    Rgb(200, 40, 30),
+    Rgb(20, 140, 60),
+    Rgb(150, 60, 170),
+    Rgb(210, 130, 0),
+];
+
+/// A labelled group of points of a sweep plot.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Group<P> {
+    /// Legend label (the other axes' values); empty for a lone group.
+    pub label: String,
+    pub points: Vec<P>,
+}
+
 /// `|E_int|` against separation `d` with error bars over seeds and the
 /// `d^-2` guide. Points are `(d, mean, std)`; negative means (attractive)
 /// are filled, positive (repulsive) open.
 pub fn interaction_plot(points: &[(f64, f64, f64)], title: &str) -> String {
-    let pts: Vec<Point> = points
+    interaction_plot_groups(
+        &[Group {
+            label: String::new(),
+            points: points.to_vec(),
+        }],
+        title,
+        &[],
+    )
+}
+
+/// [`interaction_plot`] with one series per group (their own colours,
+/// labelled by the group), the `d^-2` guide through the first point, and
+/// extra notes under the legend.
+pub fn interaction_plot_groups(
+    groups: &[Group<(f64, f64, f64)>],
+    title: &str,
+    notes: &[String],
+) -> String {
+    let series: Vec<Series> = groups
         .iter()
-        .map(|&(d, m, s)| Point {
-            x: d,
-            y: m.abs(),
-            err: if s > 0.0 { Some(s) } else { None },
-            colour: None,
-            open: m > 0.0,
+        .enumerate()
+        .map(|(k, g)| Series {
+            label: if g.label.is_empty() {
+                "|E_int| ± std".into()
+            } else {
+                g.label.clone()
+            },
+            colour: GROUP_COLOURS[k % GROUP_COLOURS.len()],
+            points: g
+                .points
+                .iter()
+                .map(|&(d, m, s)| Point {
+                    x: d,
+                    y: m.abs(),
+                    err: if s > 0.0 { Some(s) } else { None },
+                    colour: None,
+                    open: m > 0.0,
+                })
+                .collect(),
+            line: false,
         })
         .collect();
     let mut guides = Vec::new();
-    if let Some(p) = pts.iter().find(|p| p.x > 0.0 && p.y > 0.0) {
+    if let Some(p) = series
+        .iter()
+        .flat_map(|s| &s.points)
+        .find(|p| p.x > 0.0 && p.y > 0.0 && p.x.is_finite() && p.y.is_finite())
+    {
         guides.push(Guide {
             label: "d⁻² (continuum)".into(),
             slope: -2.0,
@@ -596,22 +651,19 @@ pub fn interaction_plot(points: &[(f64, f64, f64)], title: &str) -> String {
             colour: GREY,
         });
     }
+    let mut all_notes = vec![
+        "filled: attractive (E_int < 0)".to_string(),
+        "open: repulsive".to_string(),
+    ];
+    all_notes.extend(notes.iter().cloned());
     LogLog {
         title: title.into(),
         xlabel: "separation d / r0".into(),
         ylabel: "|E_int|".into(),
-        series: vec![Series {
-            label: "|E_int| ± std".into(),
-            colour: BLACK,
-            points: pts,
-            line: false,
-        }],
+        series,
         guides,
         colour_scale: None,
-        notes: vec![
-            "filled: attractive (E_int < 0)".into(),
-            "open: repulsive".into(),
-        ],
+        notes: all_notes,
     }
     .render()
 }
@@ -619,29 +671,95 @@ pub fn interaction_plot(points: &[(f64, f64, f64)], title: &str) -> String {
 /// Cluster size `N` and radius of gyration `Rg` against force. Points are
 /// `(force, N, Rg)`.
 pub fn cluster_size_plot(points: &[(f64, f64, f64)], title: &str) -> String {
-    let n: Vec<Point> = points.iter().map(|&(f, n, _)| Point::new(f, n)).collect();
-    let rg: Vec<Point> = points.iter().map(|&(f, _, r)| Point::new(f, r)).collect();
+    cluster_size_plot_groups(
+        &[Group {
+            label: String::new(),
+            points: points
+                .iter()
+                .map(|&(f, n, r)| ClusterPoint {
+                    force: f,
+                    n,
+                    n_std: None,
+                    rg: r,
+                    rg_std: None,
+                })
+                .collect(),
+        }],
+        title,
+        &[],
+    )
+}
+
+/// One point of the cluster-size plot, with optional spreads over seeds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClusterPoint {
+    pub force: f64,
+    pub n: f64,
+    pub n_std: Option<f64>,
+    pub rg: f64,
+    pub rg_std: Option<f64>,
+}
+
+/// [`cluster_size_plot`] with an `N` and an `Rg` series per group (blue
+/// and red shades), error bars where a spread is given, and extra notes.
+pub fn cluster_size_plot_groups(
+    groups: &[Group<ClusterPoint>],
+    title: &str,
+    notes: &[String],
+) -> String {
+    let shade = |c: Rgb, k: usize, n: usize| {
+        // Darkest first; later groups lighter.
+        let t = if n > 1 {
+            0.6 * k as f64 / (n - 1) as f64
+        } else {
+            0.0
+        };
+        let mix = |a: u8| (a as f64 + t * (235.0 - a as f64)).round() as u8;
+        Rgb(mix(c.0), mix(c.1), mix(c.2))
+    };
+    let err = |e: Option<f64>| e.filter(|e| *e > 0.0 && e.is_finite());
+    let mut series = Vec::new();
+    for (k, g) in groups.iter().enumerate() {
+        let suffix = if g.label.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", g.label)
+        };
+        let mut pts = g.points.clone();
+        pts.sort_by(|a, b| a.force.total_cmp(&b.force));
+        series.push(Series {
+            label: format!("N{suffix}"),
+            colour: shade(BLUE, k, groups.len()),
+            points: pts
+                .iter()
+                .map(|p| Point {
+                    err: err(p.n_std),
+                    ..Point::new(p.force, p.n)
+                })
+                .collect(),
+            line: true,
+        });
+        series.push(Series {
+            label: format!("Rg{suffix}"),
+            colour: shade(RED, k, groups.len()),
+            points: pts
+                .iter()
+                .map(|p| Point {
+                    err: err(p.rg_std),
+                    ..Point::new(p.force, p.rg)
+                })
+                .collect(),
+            line: true,
+        });
+    }
     LogLog {
         title: title.into(),
         xlabel: "force f".into(),
         ylabel: "N (nodes), Rg (r0)".into(),
-        series: vec![
-            Series {
-                label: "N".into(),
-                colour: BLUE,
-                points: n,
-                line: true,
-            },
-            Series {
-                label: "Rg".into(),
-                colour: RED,
-                points: rg,
-                line: true,
-            },
-        ],
+        series,
         guides: vec![],
         colour_scale: None,
-        notes: vec![],
+        notes: notes.to_vec(),
     }
     .render()
 }
