@@ -1,16 +1,18 @@
 // fibernet dashboard: plain JS, no build step, no dependencies.
-// Polls GET /v1/jobs (conditional when the server sends an ETag), shows the
-// selected job's energies, solver report and pictures, submits scenes from
-// the form and cancels jobs.
+// Polls GET /v1/jobs (conditional when the server sends an ETag) and GET
+// /v1/sweeps, shows the selected job's energies, solver report and pictures
+// or the selected sweep's progress and plots (SVG, with PNG links), submits
+// scenes from the form and cancels jobs and sweeps.
 //
-// Query string: ?job=ID selects a job; ?autosubmit=1 fills the form from
+// Query string: ?job=ID selects a job, ?sweep=ID a sweep; ?autosubmit=1 fills the form from
 // the other parameters (size, p, seed, kappa_tilde, nodes, force, steps,
 // method, ...) and submits it through the same path as the Submit button
 // (used by the end-to-end browser test).
 "use strict";
 
 const POLL_MS = 1500;
-const state = { jobs: [], selected: null, etag: null, lastText: null, results: {}, waiting: null };
+const state = { jobs: [], selected: null, etag: null, lastText: null, results: {}, waiting: null,
+  sweeps: [], sweep: null, sweepText: null };
 const $ = (sel) => document.querySelector(sel);
 
 function el(tag, attrs, ...kids) {
@@ -63,22 +65,37 @@ async function poll() {
     const r = await fetch("/v1/jobs?limit=100", { headers, cache: "no-store" });
     $("#conn").textContent = "live";
     $("#conn").classList.remove("bad");
-    if (r.status === 304) return;
-    if (!r.ok) throw new Error(`GET /v1/jobs: ${r.status}`);
-    state.etag = r.headers.get("ETag");
-    const text = await r.text();
-    if (text === state.lastText) return;
-    state.lastText = text;
-    state.jobs = JSON.parse(text).items || [];
-    renderJobs();
-    const sel = state.jobs.find((j) => j.id === state.selected);
-    if (sel) renderDetail(sel);
+    if (r.status !== 304) {
+      if (!r.ok) throw new Error(`GET /v1/jobs: ${r.status}`);
+      state.etag = r.headers.get("ETag");
+      const text = await r.text();
+      if (text !== state.lastText) {
+        state.lastText = text;
+        state.jobs = JSON.parse(text).items || [];
+        renderJobs();
+        const sel = state.jobs.find((j) => j.id === state.selected);
+        if (sel) renderDetail(sel);
+      }
+    }
+    await pollSweeps();
   } catch (e) {
     $("#conn").textContent = "offline: " + e.message;
     $("#conn").classList.add("bad");
   } finally {
     setTimeout(poll, POLL_MS);
   }
+}
+
+async function pollSweeps() {
+  const r = await fetch("/v1/sweeps?limit=50", { cache: "no-store" });
+  if (!r.ok) throw new Error(`GET /v1/sweeps: ${r.status}`);
+  const text = await r.text();
+  if (text === state.sweepText) return;
+  state.sweepText = text;
+  state.sweeps = JSON.parse(text).items || [];
+  renderSweeps();
+  const sel = state.sweeps.find((s) => s.id === state.sweep);
+  if (sel) renderSweep(sel);
 }
 
 function renderJobs() {
@@ -110,14 +127,124 @@ function renderJobs() {
   }
 }
 
+// ---- sweeps ----
+function sweepText(s) {
+  if (s.status === "running" || s.status === "queued") return `${s.points_done}/${s.points} points`;
+  return s.status === "succeeded" ? "done" : "";
+}
+
+function renderSweeps() {
+  const tbody = $("#sweeps tbody");
+  tbody.replaceChildren();
+  $("#sweep-count").textContent = `(${state.sweeps.length})`;
+  for (const s of state.sweeps) {
+    const bar = el("span", { class: "bar" + (s.status === "succeeded" ? " done" : "") },
+      el("span", { style: `width:${(100 * (s.progress || 0)).toFixed(1)}%` }));
+    const actions = el("td");
+    if (s.status === "queued" || s.status === "running") {
+      actions.append(el("button", {
+        class: "secondary cancel", type: "button", text: "Cancel",
+        onclick: (ev) => { ev.stopPropagation(); cancelSweep(s.id); },
+      }));
+    }
+    tbody.append(el("tr", {
+      id: "sweep-" + s.id, "data-status": s.status,
+      class: s.id === state.sweep ? "selected" : "",
+      onclick: () => selectSweep(s.id),
+    },
+      el("td", { class: "id", title: s.id, text: s.id.slice(-8) }),
+      el("td", { text: String(s.points) }),
+      el("td", {}, el("span", { class: "badge " + s.status, text: s.status })),
+      el("td", {}, bar, el("span", { class: "ptext", text: sweepText(s) })),
+      actions));
+  }
+}
+
+function selectSweep(id) {
+  state.sweep = id;
+  state.selected = null;
+  detailKey = null;
+  const u = new URL(location.href);
+  u.searchParams.set("sweep", id);
+  u.searchParams.delete("job");
+  u.searchParams.delete("autosubmit");
+  history.replaceState(null, "", u);
+  for (const tr of document.querySelectorAll("#jobs tbody tr, #sweeps tbody tr")) {
+    tr.classList.toggle("selected", tr.id === "sweep-" + id);
+  }
+  const s = state.sweeps.find((x) => x.id === id);
+  if (s) renderSweep(s);
+  else fetch(`/v1/sweeps/${id}`, { cache: "no-store" }).then((r) => r.ok ? r.json() : null).then((x) => x && renderSweep(x));
+}
+
+let sweepKey = null;
+async function renderSweep(s) {
+  const key = s.id + ":" + s.status + ":" + s.points_done;
+  if (key === sweepKey && state.sweep === s.id) return;
+  sweepKey = key;
+  const d = $("#detail");
+  const head = el("h2", {}, `sweep ${s.id} `, el("span", { class: "badge " + s.status, text: s.status }));
+  const c = s.counts || {}, k = s.cache || {};
+  const info = el("table", { id: "sweep-info" }, el("caption", { text: "sweep" }), el("tbody", {},
+    ...[["points", `${s.points_done}/${s.points}`],
+      ["points by state", ["queued", "running", "succeeded", "failed", "cancelled"].filter((x) => c[x]).map((x) => `${x} ${c[x]}`).join(", ")],
+      ["sub-solves", `${k.solves_done || 0} solved, ${k.cache_hits || 0} reused`],
+      ["error", s.error]].filter((r) => r[1]).map(([a, b]) => el("tr", {}, el("th", { text: a }), el("td", { text: b })))));
+  const links = el("p", {},
+    el("a", { href: s.links.results, target: "_blank", text: "results (JSON)" }), " · ",
+    el("a", { href: s.links.results_csv, target: "_blank", text: "rows (CSV)" }), " · ",
+    el("a", { href: s.links.results_csv + "&table=ensembles", target: "_blank", text: "ensembles (CSV)" }));
+  const kids = [head, info];
+  if (s.status === "queued" || s.status === "running") {
+    kids.push(el("p", {}, el("span", { class: "bar" }, el("span", { style: `width:${(100 * (s.progress || 0)).toFixed(1)}%` })),
+      el("span", { class: "ptext", text: " " + sweepText(s) })));
+    kids.push(el("button", { class: "secondary", type: "button", text: "Cancel", onclick: () => cancelSweep(s.id) }));
+    d.replaceChildren(...kids);
+    return;
+  }
+  if (s.status === "failed") { d.replaceChildren(...kids); return; }
+  kids.push(links);
+  const pics = el("div", { class: "pictures", id: "sweep-pictures" });
+  try {
+    const r = await fetch(`/v1/sweeps/${s.id}/pictures`);
+    if (r.ok) {
+      const list = (await r.json()).pictures;
+      if (!list.length) pics.append(el("p", { class: "hint", text: "This sweep has no plots (no E_int rows, force axis or map)." }));
+      for (const p of list) {
+        const name = p.map === undefined ? p.name : `${p.name} ${p.map}`;
+        const kinds = p.name === "clusters" ? ["tensile", "compressive"] : [null];
+        for (const kind of kinds) {
+          const q = kind ? (p.href.includes("?") ? "&" : "?") + "kind=" + kind : "";
+          pics.append(el("figure", {},
+            el("a", { href: p.href + q, target: "_blank" },
+              el("img", { id: `sweep-${p.name}${p.map === undefined ? "" : "-" + p.map}${kind ? "-" + kind : ""}`,
+                class: "plot", src: p.href + q, alt: `${name} plot of sweep ${s.id}` })),
+            el("figcaption", {}, `${name}${kind ? " (" + kind + ")" : ""} `, el("a", { href: p.png + q, target: "_blank", text: "PNG" }))));
+        }
+      }
+    }
+  } catch (e) { /* no pictures */ }
+  if (state.sweep !== s.id) return;
+  d.replaceChildren(...kids, pics);
+}
+
+async function cancelSweep(id) {
+  const r = await fetch(`/v1/sweeps/${id}/cancel`, { method: "POST" });
+  if (!r.ok) alert(`cancel: ${r.status} ${await r.text()}`);
+  state.sweepText = null;
+}
+
 // ---- the selected job ----
 function select(id) {
   state.selected = id;
+  state.sweep = null;
+  sweepKey = null;
   const u = new URL(location.href);
+  u.searchParams.delete("sweep");
   u.searchParams.set("job", id);
   u.searchParams.delete("autosubmit");
   history.replaceState(null, "", u);
-  for (const tr of document.querySelectorAll("#jobs tbody tr")) {
+  for (const tr of document.querySelectorAll("#jobs tbody tr, #sweeps tbody tr")) {
     tr.classList.toggle("selected", tr.id === "job-" + id);
   }
   const job = state.jobs.find((j) => j.id === id);
@@ -203,7 +330,8 @@ async function renderDetail(job) {
     pics.append(el("figure", {},
       el("a", { href: src, target: "_blank" },
         el("img", { id: `${name}-map-${job.id}`, class: map ? "map" : "plot", src, alt: `${name} picture of job ${job.id}` })),
-      el("figcaption", {}, name + " ", ...(name === "strain" ? [el("a", { href: src + "?zoom=12", target: "_blank", text: "zoom" })] : []))));
+      el("figcaption", {}, name + " ", ...(name === "strain" ? [el("a", { href: src + "?zoom=12", target: "_blank", text: "zoom" }), " "] : []),
+        el("a", { href: `/v1/jobs/${job.id}/${name}.png`, target: "_blank", text: "PNG" }))));
   }
   if (state.selected !== job.id) return;
   d.replaceChildren(head, energy, solver, clusters, ...extra, pics);
@@ -272,11 +400,12 @@ function init() {
   const q = new URLSearchParams(location.search);
   for (const [k, v] of q) {
     const input = form.elements.namedItem(k);
-    if (!input || k === "autosubmit" || k === "job") continue;
+    if (!input || k === "autosubmit" || k === "job" || k === "sweep") continue;
     if (input.type === "checkbox") input.checked = !["0", "false", "no"].includes(v);
     else input.value = v;
   }
   if (q.get("job")) select(q.get("job"));
+  else if (q.get("sweep")) selectSweep(q.get("sweep"));
   poll();
   if (q.get("autosubmit") === "1") form.requestSubmit($("#submit-button"));
 }

@@ -9,8 +9,10 @@
 //! virtual time), and the test asserts the job's strain-map `<img>` is in
 //! it. A screenshot of the finished job's page is saved and its path
 //! printed (`screenshot: PATH`); set `FIBERNET_ARTIFACTS` to choose the
-//! directory. Without a Chromium binary the browser test prints why and
-//! skips, unless `FIBERNET_REQUIRE_BROWSER=1` (set by `.ci/run`).
+//! directory. A second test loads `/?sweep=ID` for a finished sweep and finds
+//! its E_int plot and PNG link (screenshot `dashboard_sweep.png`). Without
+//! a Chromium binary the browser tests print why and skip, unless
+//! `FIBERNET_REQUIRE_BROWSER=1` (set by `.ci/run`).
 
 use std::io::{Read, Write};
 use std::net::TcpStream;
@@ -393,5 +395,88 @@ fn dashboard_submits_a_scene_and_shows_its_strain_map() {
         "screenshot is not blank ({} bytes)",
         png.len()
     );
+    say(&format!("screenshot: {}", shot.display()));
+}
+
+#[test]
+fn dashboard_shows_a_sweeps_plots() {
+    let Some(bin) = find_chromium() else {
+        let msg = "SKIPPED browser sweep test: no chromium binary on PATH";
+        if std::env::var("FIBERNET_REQUIRE_BROWSER").as_deref() == Ok("1") {
+            panic!("{msg}, but FIBERNET_REQUIRE_BROWSER=1");
+        }
+        say(msg);
+        return;
+    };
+    let srv = start_server();
+    let base = format!("http://127.0.0.1:{}", srv.port);
+    let tmp = tempfile::tempdir().unwrap();
+    let spec = r#"{"base": {"network": {"size": 16, "p": 0.9}, "dipoles": [{"center": 134}]},
+                   "axes": {"seed": [1, 2], "d_x": [3, 4, 6]}}"#;
+    let (status, _, body) = http(srv.port, "POST", "/v1/sweeps", Some(spec)).unwrap();
+    assert_eq!(status, 202, "{body}");
+    let id = json(&body)["id"].as_str().unwrap().to_string();
+    let t = Instant::now();
+    loop {
+        let (_, _, b) = http(srv.port, "GET", &format!("/v1/sweeps/{id}"), None).unwrap();
+        let s = json(&b);
+        match s["status"].as_str().unwrap_or("") {
+            "succeeded" => break,
+            "queued" | "running" => {}
+            other => panic!("sweep ended {other}: {s}"),
+        }
+        assert!(
+            t.elapsed() < Duration::from_secs(60),
+            "sweep did not finish"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let (dom, log) = chromium(
+        &bin,
+        &tmp.path().join("p1"),
+        &[
+            "--virtual-time-budget=10000".into(),
+            "--dump-dom".into(),
+            format!("{base}/?sweep={id}"),
+        ],
+        Duration::from_secs(120),
+    );
+    assert!(
+        dom.contains(&format!(r#"id="sweep-{id}""#)),
+        "the sweep is listed; DOM:\n{dom}\nchromium:\n{log}"
+    );
+    let tag = dom
+        .match_indices("<img")
+        .map(|(i, _)| &dom[i..i + dom[i..].find('>').unwrap_or(0)])
+        .find(|t| t.contains(r#"id="sweep-interaction""#))
+        .unwrap_or_else(|| panic!("no E_int plot <img> for sweep {id} in the DOM:\n{dom}"));
+    assert!(
+        tag.contains(&format!(r#"src="/v1/sweeps/{id}/interaction.svg""#)),
+        "{tag}"
+    );
+    assert!(
+        dom.contains(&format!(r#"href="/v1/sweeps/{id}/interaction.png""#)),
+        "PNG link"
+    );
+    let dir = std::env::var_os("FIBERNET_ARTIFACTS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_TARGET_TMPDIR")).join("browser"));
+    std::fs::create_dir_all(&dir).unwrap();
+    let shot = dir.join("dashboard_sweep.png");
+    let _ = std::fs::remove_file(&shot);
+    chromium(
+        &bin,
+        &tmp.path().join("p2"),
+        &[
+            "--window-size=1600,1000".into(),
+            "--virtual-time-budget=10000".into(),
+            format!("--screenshot={}", shot.display()),
+            format!("{base}/?sweep={id}"),
+        ],
+        Duration::from_secs(120),
+    );
+    let png =
+        std::fs::read(&shot).unwrap_or_else(|e| panic!("no screenshot at {}: {e}", shot.display()));
+    assert!(png.starts_with(b"\x89PNG\r\n\x1a\n"), "screenshot is a PNG");
     say(&format!("screenshot: {}", shot.display()));
 }

@@ -5,10 +5,13 @@ use utoipa::OpenApi;
 
 use super::db::Interaction;
 use super::error::{ErrorBody, ErrorDetail};
+use super::pictures::{JobPicture, PictureLink, PictureList, SweepPicture};
 use super::routes::interactions::InteractionList;
 use super::routes::jobs::{Job, JobLinks, JobList, JobProgress, JobStatus, SceneSpecDoc};
 use super::routes::meta::Health;
-use super::routes::sweeps::{PointCounts, SweepCache, SweepJob, SweepLinks, SweepSpecDoc};
+use super::routes::sweeps::{
+    PointCounts, SweepCache, SweepJob, SweepLinks, SweepList, SweepSpecDoc,
+};
 
 #[derive(OpenApi)]
 #[openapi(
@@ -26,21 +29,30 @@ use super::routes::sweeps::{PointCounts, SweepCache, SweepJob, SweepLinks, Sweep
         super::routes::jobs::cancel,
         super::routes::interactions::list,
         super::routes::sweeps::submit,
+        super::routes::sweeps::list,
         super::routes::sweeps::status,
         super::routes::sweeps::results,
         super::routes::sweeps::cancel,
+        super::pictures::list,
+        super::pictures::job_svg_doc,
+        super::pictures::job_png_doc,
+        super::pictures::sweep_list,
+        super::pictures::sweep_svg_doc,
+        super::pictures::sweep_png_doc,
         super::routes::meta::healthz,
         super::routes::meta::openapi_json,
     ),
     components(schemas(
         Job, JobLinks, JobList, JobProgress, JobStatus, SceneSpecDoc,
         ErrorBody, ErrorDetail, Interaction, InteractionList, Health,
-        SweepJob, SweepLinks, SweepCache, PointCounts, SweepSpecDoc
+        SweepJob, SweepLinks, SweepCache, PointCounts, SweepSpecDoc, SweepList,
+        PictureList, PictureLink, JobPicture, SweepPicture
     )),
     tags(
         (name = "jobs", description = "Scene jobs"),
         (name = "interactions", description = "Two-dipole interaction energies"),
         (name = "sweeps", description = "Parameter sweeps and studies (one worker runs a sweep whole, sharing sub-solves)"),
+        (name = "pictures", description = "Pictures of jobs and plots of sweeps, SVG or PNG (`NAME.svg`, `NAME.png`)"),
         (name = "meta", description = "Liveness and API description"),
     )
 )]

@@ -30,7 +30,7 @@ use crate::study::{StudyObserver, StudyProgress};
 
 pub fn router() -> Router<AppState> {
     Router::new()
-        .route("/v1/sweeps", post(submit))
+        .route("/v1/sweeps", post(submit).get(list))
         .route("/v1/sweeps/{id}", get(status))
         .route("/v1/sweeps/{id}/results", get(results))
         .route("/v1/sweeps/{id}/cancel", post(cancel))
@@ -53,6 +53,8 @@ pub struct SweepLinks {
     pub results: String,
     pub results_csv: String,
     pub cancel: String,
+    /// The plots (`/v1/sweeps/{id}/pictures`).
+    pub pictures: String,
 }
 
 /// Sub-solve counts so far.
@@ -156,6 +158,7 @@ impl From<SweepRow> for SweepJob {
                 results: format!("{base}/results"),
                 results_csv: format!("{base}/results?format=csv"),
                 cancel: format!("{base}/cancel"),
+                pictures: format!("{base}/pictures"),
                 self_: base,
             },
             progress: if r.points > 0 {
@@ -200,6 +203,63 @@ async fn get_row(pool: &SqlitePool, id: &str) -> Result<Option<SweepRow>, sqlx::
 async fn load(st: &AppState, raw: &str) -> Result<SweepRow, ApiError> {
     let id = sweep_id(raw)?;
     get_row(&st.pool, &id).await?.ok_or_else(|| not_found(raw))
+}
+
+/// A sweep's stored spec and result (for its pictures).
+pub struct StoredSweep {
+    pub id: String,
+    pub status: String,
+    pub spec: String,
+    /// Present once succeeded (or cancelled, with the partial result).
+    pub result: Option<String>,
+}
+
+/// The stored spec and result of a sweep (404 when unknown).
+pub async fn stored(pool: &SqlitePool, raw: &str) -> Result<StoredSweep, ApiError> {
+    let id = sweep_id(raw)?;
+    let row = sqlx::query("SELECT id, status, spec, result FROM sweeps WHERE id = ?")
+        .bind(&id)
+        .fetch_optional(pool)
+        .await?
+        .ok_or_else(|| not_found(raw))?;
+    Ok(StoredSweep {
+        id: row.try_get("id")?,
+        status: row.try_get("status")?,
+        spec: row.try_get("spec")?,
+        result: row.try_get("result")?,
+    })
+}
+
+/// Sweeps, newest first.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct SweepList {
+    pub items: Vec<SweepJob>,
+}
+
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct SweepListQuery {
+    /// At most this many (1 to 200, default 50).
+    pub limit: Option<i64>,
+}
+
+#[utoipa::path(get, path = "/v1/sweeps", tag = "sweeps", operation_id = "list_sweeps",
+    params(SweepListQuery),
+    responses(
+        (status = 200, description = "The newest sweeps, newest first", body = SweepList),
+    ))]
+pub async fn list(
+    State(st): State<AppState>,
+    Query(q): Query<SweepListQuery>,
+) -> Result<Json<SweepList>, ApiError> {
+    let limit = q.limit.unwrap_or(50).clamp(1, 200);
+    let sql = format!("SELECT {COLUMNS} FROM sweeps ORDER BY seq DESC LIMIT ?");
+    let rows = sqlx::query(&sql).bind(limit).fetch_all(&st.pool).await?;
+    let items = rows
+        .iter()
+        .map(|r| from_row(r).map(SweepJob::from))
+        .collect::<Result<_, _>>()?;
+    Ok(Json(SweepList { items }))
 }
 
 #[derive(ToSchema)]
