@@ -475,3 +475,44 @@ fn bad_specs_name_their_field() {
     let err = spec::parse("{not json").expect_err("malformed");
     assert!(err.malformed);
 }
+
+/// The bench's L = 64 hard cases that used to stall (indefinite Hessians
+/// whose negative pivots the pivot floor hid; collapses read as stalls):
+/// two dipoles sharing a node converge to a certified minimum; f = 2 on the
+/// diluted network and coordination-2 dipole nodes converge or are reported
+/// as the collapses they are.
+#[test]
+fn hard_cases_at_bench_size() {
+    let l = 64;
+    let [a, b] = fibernet::bench::centre_dipole(l);
+    let shared = hard(json!({
+        "network": {"size": l, "p": 0.8, "seed": 1},
+        "dipoles": [{"nodes": [a, b]}, {"nodes": [b, b + 4]}]
+    }));
+    let s = &shared.result.solver;
+    assert!(s.converged, "{:?}", s.reason);
+    assert!(s.hessian.as_ref().is_some_and(|h| h.positive_semidefinite));
+    let strong = hard(json!({
+        "network": {"size": l, "p": 0.8, "seed": 1},
+        "dipoles": [{"nodes": [a, b], "force": 2.0}]
+    }));
+    let s = &strong.result.solver;
+    assert!(
+        s.converged || s.reason.as_deref().is_some_and(|r| r.contains("collapsed")),
+        "{:?}",
+        s.reason
+    );
+    let two = hard(json!({
+        "network": {"size": l, "removed_bonds": fibernet::bench::coordination_two(l, a, b)},
+        "dipoles": [{"nodes": [a, b]}]
+    }));
+    // Each dipole node hangs on two bonds at 60 degrees: it can snap through
+    // to its mirror position, and then the nodes are pulled together
+    // (E_el stays far below the f|l| released). Either answer is clean.
+    let s = &two.result.solver;
+    assert!(
+        s.converged || s.reason.as_deref().is_some_and(|r| r.contains("collapsed")),
+        "{:?}",
+        s.reason
+    );
+}

@@ -248,11 +248,17 @@ impl StepEnd {
 pub const COLLAPSE_FRACTION: f64 = 1e-3;
 
 pub(crate) fn collapsed(model: &Model, u: &[f64]) -> Option<String> {
+    collapsed_within(model, u, 1.0)
+}
+
+/// As [`collapsed`], with the threshold scaled by `margin`: a solver stuck
+/// just outside it (its line search will not cross) has met a collapse.
+pub(crate) fn collapsed_within(model: &Model, u: &[f64], margin: f64) -> Option<String> {
     model
         .dipole_lengths(u)
         .iter()
         .zip(&model.dipoles)
-        .position(|(l, d)| !(l.is_finite() && *l > COLLAPSE_FRACTION * d.len0))
+        .position(|(l, d)| !(l.is_finite() && *l > margin * COLLAPSE_FRACTION * d.len0))
         .map(|k| {
             format!("dipole {k} collapsed (its nodes met): the network cannot resist the load")
         })

@@ -13,7 +13,13 @@
 //! Indefinite or singular Hessians (compressed bonds, floppy modes when
 //! kappa = 0 or p is below rigidity) get a modified Cholesky: pivots below a
 //! threshold are raised to it, which keeps every direction a descent
-//! direction; a diagonal shift is the next fallback, steepest descent the last.
+//! direction. Negative curvature met by PCG under a fresh factor means that
+//! floor hid a negative pivot (the direction would be huge along it): then
+//! `H + shift I` is factored, the shift remembered and decayed by 3 per
+//! iteration (IPOPT's inertia correction), so a buckling region costs about
+//! one factorisation per iteration rather than a shift search each time.
+//! Steepest descent is the last resort. A stall at the dipole-collapse
+//! threshold is reported as the collapse.
 
 use std::time::Instant;
 
@@ -42,6 +48,9 @@ const REFRESH: usize = 6;
 const STALL: usize = 40;
 /// Largest node move of one negative-curvature probe (units r0).
 const MAX_MOVE: f64 = 0.05;
+/// Smallest and first diagonal shifts, relative to the largest diagonal.
+const SHIFT_MIN: f64 = 1e-10;
+const SHIFT_FIRST: f64 = 1e-4;
 /// Armijo constant.
 const C1: f64 = 1e-4;
 
@@ -68,6 +77,10 @@ pub struct Newton<'a> {
     refresh: usize,
     /// Diagonal shift of the current factor (0 unless H was indefinite).
     shift: f64,
+    /// Last shift that made the factor definite, decaying while it is not
+    /// needed (IPOPT's inertia-correction memory): an indefinite region
+    /// costs ~1 factorisation per iteration instead of a fresh shift search.
+    shift_memory: f64,
     shifted: Vec<f64>,
     // Scratch, sized once.
     g: Vec<f64>,
@@ -115,6 +128,7 @@ impl<'a> Newton<'a> {
             fresh: false,
             refactor_next: true,
             shift: 0.0,
+            shift_memory: 0.0,
             shifted: Vec::new(),
             refresh: REFRESH,
             history: Vec::new(),
@@ -181,14 +195,50 @@ impl<'a> Newton<'a> {
             if ok || count > 16 {
                 break;
             }
-            shift = (10.0 * shift).max(1e-8 * scale);
+            // Grow fast from nothing, gently from a remembered shift.
+            let grow = if self.shift_memory > 0.0 { 8.0 } else { 100.0 };
+            shift = (grow * shift).max(SHIFT_MIN * scale);
             count += 1;
         }
         self.shift = shift;
+        if shift > 0.0 {
+            self.shift_memory = shift;
+        }
         timings.factor_ms += ms(t0);
         self.fresh = true;
         self.refactor_next = false;
         count
+    }
+
+    fn shift_scale(&self) -> f64 {
+        let (pattern, values) = match &self.pre {
+            Some((q, v)) => (q, v),
+            None => (&self.pattern, &self.values),
+        };
+        pattern.max_diag(values).max(1e-300)
+    }
+
+    /// The shift for a factorisation in this iteration: the remembered one
+    /// decays by 3 per iteration, to 0 below `SHIFT_MIN`.
+    fn propose_shift(&mut self) -> f64 {
+        let s = self.shift_memory / 3.0;
+        if s < SHIFT_MIN * self.shift_scale() {
+            self.shift_memory = 0.0;
+            0.0
+        } else {
+            s
+        }
+    }
+
+    /// The first shift once H is found indefinite: a third of the last one
+    /// that worked (the refactor grows it if that fails), else `SHIFT_FIRST`.
+    fn propose_first(&self) -> f64 {
+        let scale = self.shift_scale();
+        if self.shift_memory > 0.0 {
+            (self.shift_memory / 3.0).max(SHIFT_MIN * scale)
+        } else {
+            SHIFT_FIRST * scale
+        }
     }
 
     /// Truncated PCG for `H d = -g` (reduced), preconditioned by the factor.
@@ -393,6 +443,13 @@ impl<'a> Newton<'a> {
     }
 }
 
+/// A stall with a dipole at the collapse threshold (the line search will
+/// not cross it) is a collapse: `E_d = f|l|` pulls the nodes together and
+/// the network gives way.
+fn near_collapse(model: &crate::energy::Model, u: &[f64]) -> Option<String> {
+    super::collapsed_within(model, u, 2.0)
+}
+
 impl StepSolver for Newton<'_> {
     fn step(
         &mut self,
@@ -463,9 +520,9 @@ impl StepSolver for Newton<'_> {
             if rmax < 0.5 * best.0 {
                 best = (rmax, out.iterations);
             } else if out.iterations >= best.1 + STALL {
-                out.end = StepEnd::Failed(format!(
-                    "stalled at residual {rmax:.3e} (no progress in {STALL} iterations: ill-conditioned, near-floppy network)"
-                ));
+                out.end = StepEnd::Failed(near_collapse(model, u).unwrap_or_else(|| {
+                    format!("stalled at residual {rmax:.3e} (no progress in {STALL} iterations: ill-conditioned, near-floppy network)")
+                }));
                 return out;
             }
             if out.iterations >= self.max_it {
@@ -481,7 +538,9 @@ impl StepSolver for Newton<'_> {
             // Forcing term: loose far away, tight near the solution, so the
             // outer iteration stays quadratic without oversolving.
             let eta = rmax.clamp(1e-14, 1e-2);
-            let mut shift = 0.0;
+            // The shift to factor with if a factorisation is due: the
+            // remembered one, decaying, while H was recently indefinite.
+            let mut shift = self.propose_shift();
             let mut tries = 0;
             loop {
                 tries += 1;
@@ -496,37 +555,43 @@ impl StepSolver for Newton<'_> {
                 if !fresh && pcg.iterations > self.refresh {
                     self.refactor_next = true;
                 }
-                if pcg.iterations == 0 && !pcg.converged {
-                    // Negative curvature along the preconditioned gradient.
-                    // With a fresh factor that direction is (mostly) the
-                    // unstable mode itself — a compressed, 2-coordinated node
+                if pcg.negative_curvature && fresh && pcg.iterations == 0 {
+                    // Negative curvature along the preconditioned gradient
+                    // under a fresh factor: the direction is (mostly) the
+                    // unstable mode itself, a compressed 2-coordinated node
                     // buckling, say: follow it rather than damp it away.
-                    if fresh {
-                        if let Some(()) = self.curvature_step(u, t, &e0, timings) {
-                            self.refactor_next = true;
-                            self.fresh = false;
-                            break;
-                        }
+                    if let Some(()) = self.curvature_step(u, t, &e0, timings) {
+                        self.refactor_next = true;
+                        self.fresh = false;
+                        break;
                     }
-                    if fresh {
-                        // H itself is indefinite here: shift it until
-                        // definite and take that (descent) direction.
-                        let scale = self.pattern.max_diag(&self.values).max(1e-300);
-                        shift = (4.0 * self.shift).max(1e-6 * scale);
-                    }
+                }
+                if pcg.negative_curvature && fresh && self.shift == 0.0 && tries < 12 {
+                    // H is indefinite and the pivot floor hid it (the
+                    // direction would be huge along the hidden mode): factor
+                    // H + shift, the smallest definite one found.
+                    shift = self.propose_first();
                     self.refactor_next = true;
-                    if tries < 12 {
-                        if fresh {
-                            out.factorizations += self.refactor(shift, timings);
-                            self.direct(timings);
-                        } else {
-                            continue;
-                        }
+                    continue;
+                }
+                if pcg.iterations == 0 && !pcg.converged {
+                    if !fresh && tries < 12 {
+                        self.refactor_next = true;
+                        continue;
                     }
-                } else if !pcg.converged && !fresh {
+                    // A fresh, shifted factor: its own direction descends.
+                    self.direct(timings);
+                }
+                if !pcg.converged && fresh && self.shift > 0.0 && !pcg.negative_curvature {
+                    // H is definite along the whole search but the shifted
+                    // factor preconditions it poorly: the shift is too big.
+                    self.shift_memory /= 30.0;
+                    self.refactor_next = true;
+                }
+                if !pcg.converged && !fresh {
                     // The stale factor is no longer a good preconditioner.
                     self.refactor_next = true;
-                } else if !pcg.converged && self.pre.is_some() {
+                } else if !pcg.converged && self.pre.is_some() && self.shift == 0.0 {
                     // Even fresh, the sparsified factor preconditions poorly:
                     // bending matters here. Factor the exact Hessian.
                     self.use_exact(timings);
@@ -559,9 +624,9 @@ impl StepSolver for Newton<'_> {
                     self.fresh = false;
                     break;
                 }
-                out.end = StepEnd::Failed(format!(
-                    "line search stalled at residual {rmax:.3e} (energy flat to roundoff)"
-                ));
+                out.end = StepEnd::Failed(near_collapse(model, u).unwrap_or_else(|| {
+                    format!("line search stalled at residual {rmax:.3e} (energy flat to roundoff)")
+                }));
                 return out;
             }
             out.iterations += 1;
