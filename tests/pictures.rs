@@ -528,3 +528,51 @@ async fn sweep_picture_errors_are_json() {
     wait_sweep(&api, &id).await;
     assert_eq!(picture_names(&api, &id).await, ["interaction"]);
 }
+
+#[test]
+fn solve_writes_png_beside_svg() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = dir.path().join("spec.json");
+    let mut s = small_spec();
+    s["analysis"] = json!({"decay": true});
+    std::fs::write(&spec, s.to_string()).unwrap();
+    let out_dir = dir.path().join("pics");
+    let out = std::process::Command::new(BIN)
+        .arg("solve")
+        .arg(&spec)
+        .arg("--svg")
+        .arg(&out_dir)
+        .arg("--png")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for name in ["strain", "strain_zoom", "clusters", "decay"] {
+        let svg = std::fs::read_to_string(out_dir.join(format!("{name}.svg"))).unwrap();
+        let png = std::fs::read(out_dir.join(format!("{name}.png")))
+            .unwrap_or_else(|e| panic!("{name}.png: {e}"));
+        let (w, h) = svg_size(&svg);
+        assert_eq!(
+            png::dimensions(&png),
+            (w.round() as u32, h.round() as u32),
+            "{name}"
+        );
+        let img = png::decode(&png);
+        assert!(
+            img.count(0.0, 0.0, w, h, png::is_dark) > 100,
+            "{name} has ink"
+        );
+    }
+    // --png needs --svg.
+    let out = std::process::Command::new(BIN)
+        .arg("solve")
+        .arg(&spec)
+        .arg("--png")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--svg"));
+}
