@@ -280,7 +280,10 @@ impl<'a> Newton<'a> {
                 self.d[k] += alpha * self.pv[k];
                 self.r[k] -= alpha * self.hp[k];
             }
-            if dot(&self.r, &self.r).sqrt() <= eta * bnorm {
+            // Relative to the gradient, or absolutely below a tenth of the
+            // force tolerance: the last Newton step need not be solved to
+            // 1e-10 relative when 1e-2 already lands inside the tolerance.
+            if dot(&self.r, &self.r).sqrt() <= (eta * bnorm).max(0.1 * self.tol) {
                 res.converged = true;
                 break;
             }
