@@ -65,6 +65,9 @@ pub struct SceneResult {
     pub network: NetworkStats,
     pub dipoles: Vec<DipoleReport>,
     pub energy: EnergyReport,
+    /// Energies to O(f^3) (linear method with `solver.order: 3`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub energy_corrected: Option<EnergyReport>,
     pub solver: SolveReport,
     /// Strain clusters of the final state (of the solve with all dipoles).
     pub clusters: ClusterReport,
@@ -117,6 +120,8 @@ pub fn build_network(spec: &SceneSpec) -> (Network, BuildInfo, Vec<[usize; 2]>) 
 pub struct SubSolve {
     pub solution: Solution,
     pub loaded_nodes: usize,
+    /// Third-order energies at full load (linear method, `solver.order: 3`).
+    pub corrected: Option<crate::energy::Energies>,
 }
 
 /// Solves `net` loaded by the dipoles `which` (indices into `spec.dipoles`).
@@ -206,6 +211,13 @@ pub fn solve_dipoles(
             }
         }
     };
+    // Linear order 3: energies to O(f^3) from the same linear state.
+    let corrected = (settings.order == Some(3) && solution.report.converged)
+        .then(|| {
+            crate::analysis::interaction::third_order::correct_linear(&problem, &solution.u)
+                .map(|c| c.corrected)
+        })
+        .flatten();
     mean_free(&mut solution.u);
     for u in &mut solution.step_states {
         mean_free(u);
@@ -213,6 +225,7 @@ pub fn solve_dipoles(
     SubSolve {
         solution,
         loaded_nodes,
+        corrected,
     }
 }
 
@@ -309,6 +322,7 @@ pub fn run_with(spec: &SceneSpec, obs: &mut dyn Observer, solver: &mut dyn SubSo
             })
             .collect(),
         energy: main.solution.energies.into(),
+        energy_corrected: main.corrected.map(Into::into),
         solver: main.solution.report.clone(),
         clusters,
         decay: None,
@@ -336,6 +350,7 @@ pub fn run_with(spec: &SceneSpec, obs: &mut dyn Observer, solver: &mut dyn SubSo
     if spec.interaction && pairs.len() == 2 {
         let both = SolveState {
             elastic: main.solution.energies.elastic(),
+            elastic_corrected: main.corrected.map(|e| e.elastic()),
             sets: sets.clone(),
             lengths: [lengths[0].1, lengths[1].1],
             converged: main.solution.report.converged,
@@ -346,6 +361,7 @@ pub fn run_with(spec: &SceneSpec, obs: &mut dyn Observer, solver: &mut dyn SubSo
             let l = sub.solution_lengths(&net, &pairs);
             SolveState {
                 elastic: sub.solution.energies.elastic(),
+                elastic_corrected: sub.corrected.map(|e| e.elastic()),
                 sets: Sets {
                     tensile: analysis::clusters::cluster_nodes(
                         &net,

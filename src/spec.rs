@@ -267,6 +267,13 @@ pub struct SolverSpec {
     /// (default: true)
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub check_minimum: Option<bool>,
+    /// linear only: `1` reports the linear response (energies exact to
+    /// O(f^2)); `3` also reports energies (`energy_corrected`,
+    /// `interaction.energy_corrected`) to O(f^3) by the 2n+1 theorem, from
+    /// the same linear displacement (one more factorisation and
+    /// back-substitution). (default: 1)
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub order: Option<u8>,
 }
 
 /// Solver settings with every default filled in.
@@ -279,6 +286,9 @@ pub struct ResolvedSolver {
     pub max_iterations: usize,
     pub predictor: bool,
     pub check_minimum: bool,
+    /// Linear method only: 1 or 3 (absent for the others).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub order: Option<u8>,
 }
 
 impl SolverSpec {
@@ -307,6 +317,7 @@ impl SolverSpec {
             max_iterations,
             predictor: self.predictor.unwrap_or(true),
             check_minimum: self.check_minimum.unwrap_or(true),
+            order: (m == Method::Linear).then(|| self.order.unwrap_or(1)),
         }
     }
 }
@@ -635,6 +646,20 @@ impl SceneSpec {
                 return Err(SpecError::new(
                     "solver.energy_tol",
                     "only the cg method has an energy-change rule",
+                ));
+            }
+        }
+        if let Some(o) = s.order {
+            if o != 1 && o != 3 {
+                return Err(SpecError::new(
+                    "solver.order",
+                    format!("must be 1 or 3, got {o}"),
+                ));
+            }
+            if s.method != Method::Linear {
+                return Err(SpecError::new(
+                    "solver.order",
+                    "only the linear method has an order",
                 ));
             }
         }

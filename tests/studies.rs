@@ -201,38 +201,165 @@ fn cache_counts_diluted_and_undiluted() {
     }
 }
 
-/// Relative `|E_int(linear) - E_int(newton)| / |E_int(newton)|` at (d_x, 0).
-fn linear_error(f: f64, d_x: i64) -> f64 {
+/// `(E_int newton, E_int linear, E_int linear third-order)` at `sep` on
+/// L = 32, p = 1 (Newton to a 1e-13 residual).
+fn e_int_three_ways(f: f64, sep: [i64; 2]) -> (f64, f64, f64) {
     let mut b = base(32, 1.0);
     b["dipoles"][0]["force"] = json!(f);
+    b["solver"] = json!({ "method": "newton", "force_tol": 1e-13 });
     let mut lin = b.clone();
-    lin["solver"] = json!({ "method": "linear" });
-    let axes = json!({ "d_x": [d_x] });
+    lin["solver"] = json!({ "method": "linear", "order": 3 });
+    let axes = json!({ "separation": [sep] });
     let run = |b: &Value| {
-        study::run(
-            &expand(json!({ "base": b, "axes": axes, "observables": ["e_int"] })),
+        let r = study::run(
+            &expand(json!({ "base": b, "axes": axes,
+                "observables": ["e_int", "e_int_corrected"] })),
             &mut Quiet,
-        )
-        .rows[0]
-            .values["e_int"]
-            .unwrap()
+        );
+        assert!(r.rows[0].converged);
+        r.rows[0].values.clone()
     };
-    let (x, y) = (run(&b), run(&lin));
-    assert!(x < 0.0 && y < 0.0, "x-separated x dipoles attract: {x} {y}");
-    ((x - y) / x).abs()
+    let (nl, l) = (run(&b), run(&lin));
+    assert_eq!(nl["e_int_corrected"], None, "only linear order 3 corrects");
+    (
+        nl["e_int"].unwrap(),
+        l["e_int"].unwrap(),
+        l["e_int_corrected"].unwrap(),
+    )
 }
 
 #[test]
-fn linear_matches_nonlinear_at_small_force() {
-    // The difference is the physical first-order nonlinearity: it is
-    // proportional to f (0.13% at f = 0.004, d_x = 8 on L = 32), not a
-    // solver error; below 0.1% from f = 0.003 down.
-    let e4 = linear_error(0.004, 8);
-    let e2 = linear_error(0.002, 8);
-    assert!(e4 < 2e-3, "{e4}");
-    assert!(e2 < 1e-3, "{e2}");
-    let ratio = e4 / e2;
-    assert!((1.9..2.1).contains(&ratio), "not O(f): {e4} {e2}");
+fn third_order_linear_e_int_matches_nonlinear_to_second_order() {
+    // `solver.order` is the linear method's: 1 or 3.
+    for (solver, field) in [
+        (
+            json!({ "method": "newton", "order": 3 }),
+            "base.solver.order",
+        ),
+        (
+            json!({ "method": "linear", "order": 2 }),
+            "base.solver.order",
+        ),
+    ] {
+        let mut b = base(16, 1.0);
+        b["solver"] = solver;
+        assert_eq!(field_of(json!({ "base": b })), field);
+    }
+    assert_eq!(
+        field_of(json!({ "base": base(16, 1.0), "map": { "radius": 4, "order": 2 } })),
+        "map.order"
+    );
+    let rel = |a: f64, b: f64| ((a - b) / b).abs();
+    for sep in [[8, 0], [0, 8]] {
+        let (n4, l4, c4) = e_int_three_ways(0.004, sep);
+        let (n8, l8, c8) = e_int_three_ways(0.008, sep);
+        let (p4, p8, q4, q8) = (rel(l4, n4), rel(l8, n8), rel(c4, n4), rel(c8, n8));
+        eprintln!("{sep:?}: plain {p4:.3e} {p8:.3e} corrected {q4:.3e} {q8:.3e}");
+        assert!(
+            q4 < 1e-3,
+            "{sep:?}: corrected E_int off by {q4} at f = 0.004"
+        );
+        assert!(q4 < 0.05 * p4, "{sep:?}: {q4} vs plain {p4}");
+        assert!((1.8..2.2).contains(&(p8 / p4)), "plain not O(f): {p4} {p8}");
+        assert!(
+            (3.5..4.5).contains(&(q8 / q4)),
+            "corrected not O(f^2): {q4} {q8}"
+        );
+    }
+    // The map's third-order entries equal the order-3 scenes, and the
+    // study reports both differences against its nonlinear rows, for map
+    // entries and for linear rows of the same scenes.
+    let mut b = base(32, 1.0);
+    b["dipoles"][0]["force"] = json!(0.004);
+    b["solver"] = json!({ "method": "newton", "force_tol": 1e-13 });
+    let mut lin = b.clone();
+    lin["solver"] = json!({ "method": "linear", "order": 3 });
+    let scene = |sep: [i64; 2], spec: &Value| {
+        let mut s = spec.clone();
+        s["dipoles"]
+            .as_array_mut()
+            .unwrap()
+            .push(json!({ "offset": { "of": 0, "d_x": sep[0], "d_y": sep[1] }, "force": 0.004 }));
+        s["interaction"] = json!(true);
+        s
+    };
+    let r = study::run(
+        &expand(
+            json!({ "base": b, "axes": { "separation": [[8, 0], [0, 8]] },
+            "map": { "radius": 9, "order": 3 },
+            "scenes": [scene([8, 0], &lin), scene([8, 0], &b)],
+            "observables": ["e_int", "e_int_corrected"] }),
+        ),
+        &mut Quiet,
+    );
+    let map = &r.maps[0];
+    assert_eq!((map.order, map.factorizations), (3, 1));
+    let at = |x: i64, y: i64| {
+        let e = map
+            .entries
+            .iter()
+            .find(|e| (e.d_x, e.d_y) == (x, y))
+            .unwrap();
+        (e.e_int.unwrap(), e.e_int_corrected.unwrap())
+    };
+    for sep in [[8, 0], [0, 8]] {
+        let (_, l, c) = e_int_three_ways(0.004, sep);
+        let (ml, mc) = at(sep[0], sep[1]);
+        assert!(rel(ml, l) < 1e-9, "{sep:?}: map {ml} scene {l}");
+        // Central differences along different directions: equal to ~1e-8
+        // of the correction.
+        assert!(
+            (mc - c).abs() < 1e-6 * (c - l).abs(),
+            "{sep:?}: map {mc} scene {c}"
+        );
+    }
+    let checks = &r.linear_vs_nonlinear;
+    let maps: Vec<_> = checks.iter().filter(|c| c.source == "map").collect();
+    // Both axis rows and the explicit newton scene at (8, 0).
+    assert_eq!(maps.len(), 3, "{checks:?}");
+    for c in &maps {
+        let q = c.relative_difference_corrected.unwrap();
+        assert!(q < 1e-4 && q < 0.01 * c.relative_difference, "{c:?}");
+    }
+    let rows: Vec<_> = checks.iter().filter(|c| c.source == "row").collect();
+    // On a diluted network (a back-substitution per offset, no translation)
+    // the map's third-order values equal the order-3 scenes too.
+    let mut d = base(32, 0.9);
+    d["solver"] = json!({ "method": "linear", "order": 3 });
+    let r = study::run(
+        &expand(
+            json!({ "base": d, "axes": { "separation": [[8, 0], [0, 8], [5, 3]] },
+            "map": { "radius": 9 }, "observables": ["e_int", "e_int_corrected"] }),
+        ),
+        &mut Quiet,
+    );
+    assert_eq!(r.maps[0].order, 3);
+    assert!(r.maps[0].solves > 100, "{}", r.maps[0].solves);
+    for row in &r.rows {
+        let sep = row.axes["separation"].as_array().unwrap();
+        let e = r.maps[0]
+            .entries
+            .iter()
+            .find(|e| json!([e.d_x, e.d_y]) == json!(sep))
+            .unwrap();
+        let (l, c) = (
+            row.values["e_int"].unwrap(),
+            row.values["e_int_corrected"].unwrap(),
+        );
+        assert!(rel(e.e_int.unwrap(), l) < 1e-9, "{sep:?}");
+        assert!(
+            (e.e_int_corrected.unwrap() - c).abs() < 1e-6 * (c - l).abs(),
+            "{sep:?}: {e:?} vs {c}"
+        );
+        assert!(rel(c, l) > 1e-4, "{sep:?}: a real correction");
+    }
+    // The linear scene (row 2) against the axis row and the explicit
+    // newton scene (rows 0 and 3: the same scene).
+    assert_eq!(rows.len(), 2, "{checks:?}");
+    for (c, row) in rows.iter().zip([0, 3]) {
+        assert_eq!((c.linear_row, c.row), (Some(2), row));
+        assert!(c.relative_difference_corrected.unwrap() < 1e-5, "{c:?}");
+    }
 }
 
 #[test]

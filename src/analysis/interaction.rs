@@ -10,11 +10,15 @@ use serde::Serialize;
 
 use super::clusters::ClusterSets;
 
+pub mod third_order;
+
 /// What the interaction needs from one solve.
 #[derive(Debug, Clone)]
 pub struct SolveState {
     /// Elastic energy `E_s + E_b`.
     pub elastic: f64,
+    /// Its third-order value (linear method with `solver.order: 3`).
+    pub elastic_corrected: Option<f64>,
     pub sets: ClusterSets,
     /// `|l|` of each dipole at the final state (its rest length when absent
     /// from the solve).
@@ -84,6 +88,14 @@ pub struct InteractionReport {
     /// `E_int`, units mu r0^2.
     pub energy: f64,
     pub elastic: ThreeEnergies,
+    /// `E_int` from the third-order (2n+1) energies of the three linear
+    /// solves (`solver.order: 3`): accurate to O(f^2) relative, where the
+    /// linear `energy` is accurate to O(f). `energy_corrected - energy`
+    /// estimates the linear value's error.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub energy_corrected: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub elastic_corrected: Option<ThreeEnergies>,
     pub delta_n: PerKind<i64>,
     pub delta_n_ratio: Ratios,
     pub clusters: PerKind<ClusterInteraction>,
@@ -167,6 +179,18 @@ pub fn interaction(
         &second.sets.compressive,
         nodes,
     );
+    let corrected = match (
+        both.elastic_corrected,
+        first.elastic_corrected,
+        second.elastic_corrected,
+    ) {
+        (Some(both), Some(first), Some(second)) => Some(ThreeEnergies {
+            both,
+            first,
+            second,
+        }),
+        _ => None,
+    };
     let report = InteractionReport {
         energy: both.elastic - first.elastic - second.elastic,
         elastic: ThreeEnergies {
@@ -174,6 +198,8 @@ pub fn interaction(
             first: first.elastic,
             second: second.elastic,
         },
+        energy_corrected: corrected.as_ref().map(|c| c.both - c.first - c.second),
+        elastic_corrected: corrected,
         delta_n: PerKind {
             tensile: t.delta_n,
             compressive: c.delta_n,

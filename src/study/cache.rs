@@ -53,6 +53,7 @@ struct Entry {
     step_states: Vec<Vec<f64>>,
     solution: Solution,
     loaded_nodes: usize,
+    corrected: Option<crate::energy::Energies>,
     point: usize,
     /// First loaded node of the solve as computed (its frame).
     origin: usize,
@@ -70,21 +71,21 @@ pub struct SolveCache {
 }
 
 /// Maps nodes by the lattice translation taking node `a` to node 0.
-struct Shift {
+pub(crate) struct Shift {
     l: usize,
     ia: i64,
     ja: i64,
 }
 
 impl Shift {
-    fn to_origin(l: usize, a: usize) -> Shift {
+    pub(crate) fn to_origin(l: usize, a: usize) -> Shift {
         Shift {
             l,
             ia: (a % l) as i64,
             ja: (a / l) as i64,
         }
     }
-    fn apply(&self, node: usize) -> usize {
+    pub(crate) fn apply(&self, node: usize) -> usize {
         let l = self.l as i64;
         let (i, j) = ((node % self.l) as i64, (node / self.l) as i64);
         let j2 = (j - self.ja).rem_euclid(l);
@@ -228,6 +229,7 @@ impl SubSolver for SolveCache {
             return SubSolve {
                 solution: copy_solution(&e.solution, u, steps),
                 loaded_nodes: e.loaded_nodes,
+                corrected: e.corrected,
             };
         }
         let sub = solve_dipoles(spec, net, pairs, which, obs, solve_index, solves);
@@ -258,6 +260,7 @@ impl SubSolver for SolveCache {
                     step_states: steps,
                     solution: copy_solution(&sub.solution, Vec::new(), Vec::new()),
                     loaded_nodes: sub.loaded_nodes,
+                    corrected: sub.corrected,
                     point: self.point,
                     origin: pairs[which[0]][0],
                 },

@@ -8,12 +8,26 @@
 //! the dot product `x_1 . F_2` (and `dd = -E_int / (s_1 f_1)`, the change of
 //! dipole 1's length, for free). `F_1.K^+F_2` equals the linear scene's
 //! `E_el(12) - E_el(1) - E_el(2)` to roundoff.
+//!
+//! With `order: 3` each entry also gets `e_int_corrected`, the 2n+1
+//! (third-order) value (see `analysis::interaction::third_order`): with
+//! `u1 = x_1`, `u2 = K^+ F_2` (one more back-substitution per offset) and
+//! `M = W3[u1, ., .]` assembled once (central difference of the Hessian
+//! along `u1`), the cubic part of `E_int = W(12) - W(1) - W(2)` is
+//!
+//! ```text
+//! dE_int = -(W3[u1,u1,u2] + W3[u1,u2,u2]) - 2 u1.G1 u2 - u2.G1 u2 - u1.G2 u1 - 2 u1.G2 u2
+//! ```
+//!
+//! (`Gk`: dipole k's geometric stiffness): `-2 (c3(12) - c3(1) - c3(2))`.
 
 use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
+use super::cache::Shift;
 use super::Point;
+use crate::analysis::interaction::third_order;
 use crate::energy::{Dipole, Model};
 use crate::lattice::Network;
 use crate::placement;
@@ -35,6 +49,9 @@ pub struct MapEntry {
     pub e_int: Option<f64>,
     /// `dd` of dipole 1 (linear).
     pub delta_d: Option<f64>,
+    /// Third-order `E_int` (map `order: 3`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub e_int_corrected: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub note: Option<String>,
 }
@@ -48,6 +65,8 @@ pub struct InteractionMap {
     pub radius: f64,
     /// Whether the test dipole is turned by 90 degrees.
     pub perpendicular: bool,
+    /// 1: linear response; 3: also the third-order `e_int_corrected`.
+    pub order: u8,
     pub dipole: [usize; 2],
     /// `E_el` of dipole 0 alone, `F_1.K^+F_1 / 2`.
     pub e_self: f64,
@@ -71,7 +90,7 @@ fn midpoint(lat: &crate::lattice::Lattice, p: [usize; 2]) -> [f64; 2] {
 /// Computes the map of one group spec: dipole 0 fixed, the test dipole as
 /// the spec's dipole 1 (its force, kind and `perpendicular`), or a copy of
 /// dipole 0.
-pub fn interaction_map(group: &Point, radius: f64) -> InteractionMap {
+pub fn interaction_map(group: &Point, radius: f64, order: u8) -> InteractionMap {
     let t0 = Instant::now();
     let spec = &group.spec;
     let size = spec.network.size;
@@ -124,6 +143,10 @@ pub fn interaction_map(group: &Point, radius: f64) -> InteractionMap {
     chol.solve(&mut x1);
     let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
     let e_self = 0.5 * dot(&f1, &x1);
+    let full = net.bonds.len() == lat.lattice_bonds();
+    let cubic =
+        (order == 3 && !singular).then(|| Cubic::new(&model, &problem, &pattern, &x1, full));
+    let mut solves = 1;
     let rows = (radius / crate::lattice::SQRT3_2).ceil() as i64;
     let cols = radius.ceil() as i64 + 1;
     let mut entries = Vec::new();
@@ -162,6 +185,7 @@ pub fn interaction_map(group: &Point, radius: f64) -> InteractionMap {
                 nodes: p2,
                 e_int: None,
                 delta_d: None,
+                e_int_corrected: None,
                 note: None,
             };
             if p2.iter().any(|n| pair0.contains(n)) {
@@ -175,12 +199,22 @@ pub fn interaction_map(group: &Point, radius: f64) -> InteractionMap {
                 if !keep(p2[0]) && !keep(p2[1]) {
                     entry.e_int = Some(0.0);
                     entry.delta_d = Some(0.0);
+                    entry.e_int_corrected = cubic.as_ref().map(|_| 0.0);
                 }
             } else {
                 let d2 = Dipole::new(&lat, p2[0], p2[1], template.force, template.kind.sign());
-                let e = dot(&x1, &force(&d2));
+                let f2 = force(&d2);
+                let e = dot(&x1, &f2);
                 entry.e_int = Some(e);
                 entry.delta_d = Some(-e / dip0.sf);
+                if let Some(c) = &cubic {
+                    let mut x2 = f2;
+                    if !c.translate(&problem, size, pair0, p2, d2.sf / dip0.sf, &mut x2) {
+                        chol.solve(&mut x2);
+                        solves += 1;
+                    }
+                    entry.e_int_corrected = Some(e + c.delta(&problem, &pattern, &dip0, &d2, &x2));
+                }
             }
             entries.push(entry);
         }
@@ -190,13 +224,149 @@ pub fn interaction_map(group: &Point, radius: f64) -> InteractionMap {
         axes: group.axes.clone(),
         radius,
         perpendicular,
+        order,
         dipole: pair0,
         e_self,
         singular,
         factorizations: 1,
-        solves: 1,
+        solves,
         factor_ms,
         wall_ms: t0.elapsed().as_secs_f64() * 1e3,
         entries,
+    }
+}
+
+/// What the third-order map needs of dipole 0's linear state `u1`.
+struct Cubic {
+    /// `W3[u1, u1, .]` on the free dofs.
+    v: Vec<f64>,
+    /// `W3[u1, ., .]` in the Hessian pattern (lower triangle).
+    m: Vec<f64>,
+    /// `u1` on the free dofs.
+    u1: Vec<f64>,
+    /// `u1` at every dof (full lattice only: test dipoles congruent to
+    /// dipole 0 respond with it translated).
+    u1_full: Option<Vec<f64>>,
+}
+
+/// Value of free-dof vector `x` at a full dof (0 when fixed).
+fn at(problem: &Problem, x: &[f64], k: usize) -> f64 {
+    match problem.dof[k] {
+        u32::MAX => 0.0,
+        d => x[d as usize],
+    }
+}
+
+/// `x.G_d y`: dipole `d`'s geometric stiffness at full load,
+/// `(s f / l0) (I - lhat lhat^T)` on the relative displacements.
+fn dipole_form(problem: &Problem, d: &Dipole, x: &[f64], y: &[f64]) -> f64 {
+    let rel = |v: &[f64]| {
+        [
+            at(problem, v, 2 * d.n) - at(problem, v, 2 * d.m),
+            at(problem, v, 2 * d.n + 1) - at(problem, v, 2 * d.m + 1),
+        ]
+    };
+    let (a, b) = (rel(x), rel(y));
+    let l = [d.l0[0] / d.len0, d.l0[1] / d.len0];
+    let (al, bl) = (a[0] * l[0] + a[1] * l[1], b[0] * l[0] + b[1] * l[1]);
+    d.sf / d.len0 * (a[0] * b[0] + a[1] * b[1] - al * bl)
+}
+
+impl Cubic {
+    fn new(model: &Model, problem: &Problem, pattern: &Pattern, x1: &[f64], full: bool) -> Cubic {
+        let mut u1 = vec![0.0; 2 * model.nodes];
+        for (k, &d) in problem.dof.iter().enumerate() {
+            if d != u32::MAX {
+                u1[k] = x1[d as usize];
+            }
+        }
+        let third = third_order::third_derivative(model, &u1);
+        let mut v = vec![0.0; problem.n_free];
+        for (k, &d) in problem.dof.iter().enumerate() {
+            if d != u32::MAX {
+                v[d as usize] = third.vector[k];
+            }
+        }
+        let umax = u1.iter().fold(0.0f64, |a, x| a.max(x.abs())).max(1e-300);
+        let h = 1e-4 / umax;
+        let mut m = vec![0.0; pattern.nnz()];
+        let mut minus = vec![0.0; pattern.nnz()];
+        let up: Vec<f64> = u1.iter().map(|x| h * x).collect();
+        let dn: Vec<f64> = u1.iter().map(|x| -h * x).collect();
+        // t = 0: elastic only.
+        pattern.assemble(model, &up, 0.0, &mut m);
+        pattern.assemble(model, &dn, 0.0, &mut minus);
+        for (a, b) in m.iter_mut().zip(&minus) {
+            *a = (*a - b) / (2.0 * h);
+        }
+        Cubic {
+            v,
+            m,
+            u1: x1.to_vec(),
+            u1_full: full.then_some(u1),
+        }
+    }
+
+    /// On a full lattice, `x2 = K^+ F_2` for a test dipole `p2` that is
+    /// dipole 0 (`p0`) translated, with force ratio `scale`: `u1` moved
+    /// by the lattice translation, scaled, and shifted to the pinned gauge
+    /// (no back-substitution). False when it does not apply.
+    fn translate(
+        &self,
+        problem: &Problem,
+        l: usize,
+        p0: [usize; 2],
+        p2: [usize; 2],
+        scale: f64,
+        x2: &mut [f64],
+    ) -> bool {
+        let Some(u1) = &self.u1_full else {
+            return false;
+        };
+        let (s0, s2) = (Shift::to_origin(l, p0[0]), Shift::to_origin(l, p2[0]));
+        if s0.apply(p0[1]) != s2.apply(p2[1]) {
+            return false;
+        }
+        let nodes = u1.len() / 2;
+        let mut inv = vec![0; nodes];
+        for m in 0..nodes {
+            inv[s2.apply(m)] = m;
+        }
+        let mut u2 = vec![0.0; u1.len()];
+        for n in 0..nodes {
+            let m = inv[s0.apply(n)];
+            u2[2 * m] = scale * u1[2 * n];
+            u2[2 * m + 1] = scale * u1[2 * n + 1];
+        }
+        let pin = (0..nodes)
+            .find(|&n| problem.dof[2 * n] == u32::MAX)
+            .unwrap_or(0);
+        let c = [u2[2 * pin], u2[2 * pin + 1]];
+        for (k, &d) in problem.dof.iter().enumerate() {
+            if d != u32::MAX {
+                x2[d as usize] = u2[k] - c[k % 2];
+            }
+        }
+        true
+    }
+
+    /// The cubic part of `E_int` for test dipole `d2` with `x2 = K^+ F_2`.
+    fn delta(
+        &self,
+        problem: &Problem,
+        pattern: &Pattern,
+        d1: &Dipole,
+        d2: &Dipole,
+        x2: &[f64],
+    ) -> f64 {
+        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+        let mut mx = vec![0.0; x2.len()];
+        pattern.matvec(&self.m, x2, &mut mx);
+        let (u1, u2) = (&self.u1[..], x2);
+        -(dot(&self.v, u2) + dot(&mx, u2))
+            - 2.0 * dipole_form(problem, d1, u1, u2)
+            - dipole_form(problem, d1, u2, u2)
+            - dipole_form(problem, d2, u1, u1)
+            - 2.0 * dipole_form(problem, d2, u1, u2)
     }
 }

@@ -10,7 +10,7 @@
 //!   "scenes": [ { <scene spec> }, .. ],
 //!   "observables": ["e_int", "n_tensile", ..],
 //!   "shared_network": true,
-//!   "map": { "radius": 12 } }
+//!   "map": { "radius": 12, "order": 3 } }
 //! ```
 //!
 //! Points are the cartesian product of the axes in the fixed order of
@@ -77,6 +77,15 @@ pub const OBSERVABLES: [&str; 17] = [
     "decay_slope",
 ];
 
+/// Observables given only on request: the third-order energies of the
+/// linear method with `solver.order: 3` (null otherwise).
+pub const CORRECTED_OBSERVABLES: [&str; 4] = [
+    "e_int_corrected",
+    "energy_elastic_corrected",
+    "energy_dipole_corrected",
+    "energy_total_corrected",
+];
+
 /// Most points one sweep may expand into.
 pub const MAX_POINTS: usize = 20_000;
 
@@ -86,6 +95,10 @@ pub const MAX_POINTS: usize = 20_000;
 pub struct MapSpec {
     /// Units of r0.
     pub radius: f64,
+    /// 3: also the third-order `e_int_corrected` per offset. (default: the
+    /// base's `solver.order` when given, else 1)
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub order: Option<u8>,
 }
 
 /// One point of a sweep.
@@ -297,11 +310,17 @@ pub fn from_value(value: Value) -> Result<Sweep, SpecError> {
             let mut out = Vec::new();
             for (k, v) in a.iter().enumerate() {
                 match v.as_str() {
-                    Some(s) if OBSERVABLES.contains(&s) => out.push(s.to_string()),
+                    Some(s) if OBSERVABLES.contains(&s) || CORRECTED_OBSERVABLES.contains(&s) => {
+                        out.push(s.to_string())
+                    }
                     _ => {
                         return Err(err(
                             format!("observables[{k}]"),
-                            format!("unknown observable {v}; known: {}", OBSERVABLES.join(", ")),
+                            format!(
+                                "unknown observable {v}; known: {}, {}",
+                                OBSERVABLES.join(", "),
+                                CORRECTED_OBSERVABLES.join(", ")
+                            ),
                         ))
                     }
                 }
@@ -314,13 +333,22 @@ pub fn from_value(value: Value) -> Result<Sweep, SpecError> {
         None => None,
         Some(Value::Object(m)) => {
             for k in m.keys() {
-                if k != "radius" {
+                if k != "radius" && k != "order" {
                     return Err(err(format!("map.{k}"), format!("unknown field `{k}`")));
                 }
             }
+            let order = match m.get("order") {
+                None => None,
+                Some(o) if o.as_u64() == Some(1) || o.as_u64() == Some(3) => {
+                    Some(o.as_u64().expect("checked") as u8)
+                }
+                Some(o) => return Err(err("map.order", format!("must be 1 or 3, got {o}"))),
+            };
             let r = m.get("radius").and_then(Value::as_f64);
             match r {
-                Some(r) if r.is_finite() && r > 0.0 && r <= 256.0 => Some(MapSpec { radius: r }),
+                Some(r) if r.is_finite() && r > 0.0 && r <= 256.0 => {
+                    Some(MapSpec { radius: r, order })
+                }
                 _ => return Err(err("map.radius", "must be a number in (0, 256]")),
             }
         }
@@ -560,18 +588,57 @@ pub struct Ensemble {
     pub values: BTreeMap<String, Option<Stat>>,
 }
 
-/// Linear against nonlinear `E_int` at the same offset on the same network.
+/// Linear against nonlinear `E_int` at the same offset on the same network:
+/// a map entry against a nonlinear row (`source: "map"`), or a linear row
+/// against a nonlinear row of the same scene but for the solver
+/// (`source: "row"`).
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct LinearCheck {
-    pub group: usize,
+    pub source: &'static str,
+    /// Map group (map checks).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub group: Option<usize>,
+    /// The linear row (row checks).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub linear_row: Option<usize>,
     pub d_x: i64,
     pub d_y: i64,
+    /// The nonlinear row.
     pub row: usize,
     pub method: &'static str,
     pub e_int_linear: f64,
     pub e_int_nonlinear: f64,
     /// `|lin - nonlin| / |nonlin|`.
     pub relative_difference: f64,
+    /// The third-order linear value and its difference (order 3 only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub e_int_linear_corrected: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub relative_difference_corrected: Option<f64>,
+}
+
+fn check(
+    linear: (f64, Option<f64>),
+    nonlinear: f64,
+    row: &Row,
+    p: &Point,
+    off: &OffsetSpec,
+) -> LinearCheck {
+    let rel = |e: f64| (e - nonlinear).abs() / nonlinear.abs().max(1e-300);
+    LinearCheck {
+        source: "map",
+        group: None,
+        linear_row: None,
+        d_x: off.d_x,
+        d_y: off.d_y,
+        row: row.index,
+        method: p.spec.solver.method.name(),
+        e_int_linear: linear.0,
+        e_int_nonlinear: nonlinear,
+        relative_difference: rel(linear.0),
+        e_int_linear_corrected: linear.1,
+        relative_difference_corrected: linear.1.map(rel),
+    }
 }
 
 /// The sweep result document.
@@ -613,6 +680,10 @@ fn observable(r: &SceneResult, name: &str) -> Option<f64> {
         "rg_tensile" => r.clusters.tensile.rg,
         "rg_compressive" => r.clusters.compressive.rg,
         "decay_slope" => r.decay.as_ref().and_then(|d| d.slope),
+        "e_int_corrected" => i.and_then(|i| i.energy_corrected),
+        "energy_elastic_corrected" => r.energy_corrected.map(|e| e.elastic),
+        "energy_dipole_corrected" => r.energy_corrected.map(|e| e.dipole),
+        "energy_total_corrected" => r.energy_corrected.map(|e| e.total),
         _ => None,
     }
 }
@@ -707,7 +778,8 @@ pub fn run(sweep: &Sweep, obs: &mut dyn StudyObserver) -> SweepResult {
             if !complete {
                 break;
             }
-            maps.push(map::interaction_map(g, m.radius));
+            let order = m.order.or(g.spec.solver.order).unwrap_or(1);
+            maps.push(map::interaction_map(g, m.radius, order));
             progress.points_done += 1;
             obs.point_done(&progress);
         }
@@ -788,25 +860,52 @@ fn compare(sweep: &Sweep, rows: &[Row], maps: &[map::InteractionMap]) -> Vec<Lin
             if !same_group || off.perpendicular != m.perpendicular {
                 continue;
             }
-            let (Some(e), Some(Some(nl))) = (
-                m.entries
-                    .iter()
-                    .find(|e| e.d_x == off.d_x && e.d_y == off.d_y)
-                    .and_then(|e| e.e_int),
-                r.values.get("e_int"),
-            ) else {
+            let entry = m
+                .entries
+                .iter()
+                .find(|e| e.d_x == off.d_x && e.d_y == off.d_y);
+            let (Some(e), Some(Some(nl))) = (entry, r.values.get("e_int")) else {
                 continue;
             };
-            out.push(LinearCheck {
-                group: m.group,
-                d_x: off.d_x,
-                d_y: off.d_y,
-                row: r.index,
-                method: p.spec.solver.method.name(),
-                e_int_linear: e,
-                e_int_nonlinear: *nl,
-                relative_difference: (e - nl).abs() / nl.abs().max(1e-300),
-            });
+            let Some(lin) = e.e_int else {
+                continue;
+            };
+            let mut c = check((lin, e.e_int_corrected), *nl, r, p, off);
+            c.group = Some(m.group);
+            out.push(c);
+        }
+    }
+    // Linear rows against nonlinear rows of the same scene.
+    let strip = |p: &Point| {
+        let mut s = p.spec.clone();
+        s.solver = Default::default();
+        s
+    };
+    for lr in rows {
+        let lp = &sweep.points[lr.index];
+        let Some(Some(lin)) = lr.values.get("e_int") else {
+            continue;
+        };
+        if lp.spec.solver.method != spec::Method::Linear {
+            continue;
+        }
+        let Some(off) = lp.spec.dipoles.get(1).and_then(|d| d.offset.as_ref()) else {
+            continue;
+        };
+        let bare = strip(lp);
+        for r in rows {
+            let p = &sweep.points[r.index];
+            if p.spec.solver.method == spec::Method::Linear || strip(p) != bare {
+                continue;
+            }
+            let Some(Some(nl)) = r.values.get("e_int") else {
+                continue;
+            };
+            let corr = lr.values.get("e_int_corrected").copied().flatten();
+            let mut c = check((*lin, corr), *nl, r, p, off);
+            c.source = "row";
+            c.linear_row = Some(lr.index);
+            out.push(c);
         }
     }
     out
