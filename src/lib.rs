@@ -19,6 +19,7 @@ pub mod cli;
 pub mod energy;
 pub mod lattice;
 pub mod observer;
+pub mod ordering;
 pub mod placement;
 pub mod render;
 pub mod scene;

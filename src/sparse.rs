@@ -8,12 +8,13 @@
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
 use faer::sparse::linalg::cholesky::{
-    factorize_symbolic_cholesky, LltRef, SymbolicCholesky, SymmetricOrdering,
+    factorize_symbolic_cholesky, LltRef, SymbolicCholesky, SymbolicCholeskyRaw, SymmetricOrdering,
 };
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
 
 use crate::energy::Model;
+use crate::ordering::{self, NodeGraph};
 
 const NONE: u32 = u32::MAX;
 
@@ -32,6 +33,11 @@ pub struct Pattern {
     /// Element range of the bending triplets whose end-to-end (j, k)
     /// coupling this pattern drops (empty for the exact pattern).
     dropped: std::ops::Range<usize>,
+    /// Lattice node of free node `k` (dofs `2k, 2k+1`); empty when the free
+    /// dofs do not come in node pairs.
+    node_of: Vec<u32>,
+    /// Lattice side `L` (the model has `L^2` nodes), 0 if not square.
+    side: usize,
 }
 
 impl Pattern {
@@ -116,6 +122,27 @@ impl Pattern {
             }
             offset.push(scatter.len());
         }
+        // Free dofs come in node pairs (2k, 2k+1) from `Problem::new`; the
+        // node-level orderings rely on it and fall back to dof-level AMD
+        // otherwise.
+        let mut node_of = vec![NONE; n / 2];
+        let mut paired = n % 2 == 0;
+        for node in 0..model.nodes {
+            let (a, b) = (dof[2 * node], dof[2 * node + 1]);
+            if a == NONE && b == NONE {
+                continue;
+            }
+            if a % 2 != 0 || b != a.wrapping_add(1) || (a / 2) as usize >= node_of.len() {
+                paired = false;
+                break;
+            }
+            node_of[(a / 2) as usize] = node as u32;
+        }
+        if !paired || node_of.contains(&NONE) {
+            node_of.clear();
+        }
+        let side = (model.nodes as f64).sqrt().round() as usize;
+        let side = if side * side == model.nodes { side } else { 0 };
         Pattern {
             n,
             col_ptr,
@@ -124,6 +151,49 @@ impl Pattern {
             offset,
             diag,
             dropped,
+            node_of,
+            side,
+        }
+    }
+
+    /// The node graph (both triangles, no diagonal) of a node-paired
+    /// pattern.
+    fn node_graph(&self) -> NodeGraph {
+        let nn = self.n / 2;
+        let mut lists: Vec<Vec<u32>> = vec![Vec::new(); nn];
+        for c in 0..self.n {
+            for k in self.col_ptr[c] as usize..self.col_ptr[c + 1] as usize {
+                let (rn, cn) = (self.row_idx[k] / 2, c as u32 / 2);
+                if rn != cn {
+                    lists[cn as usize].push(rn);
+                    lists[rn as usize].push(cn);
+                }
+            }
+        }
+        let mut ptr = Vec::with_capacity(nn + 1);
+        let mut adj = Vec::new();
+        ptr.push(0u32);
+        for l in &mut lists {
+            l.sort_unstable();
+            l.dedup();
+            adj.extend_from_slice(l);
+            ptr.push(adj.len() as u32);
+        }
+        NodeGraph { ptr, adj }
+    }
+
+    /// The node elimination order of `ordering` (for a node-paired
+    /// pattern), with `Auto` meaning nested dissection where it applies.
+    pub fn node_order(&self, ordering: Ordering) -> Result<Vec<u32>, String> {
+        if self.node_of.is_empty() && self.n > 0 {
+            return Err("free dofs are not node pairs".into());
+        }
+        let g = self.node_graph();
+        match ordering {
+            Ordering::Amd => ordering::amd(&g),
+            Ordering::NestedDissection | Ordering::Auto => {
+                ordering::nested_dissection(&g, &self.node_of, self.side, ordering::LEAF)
+            }
         }
     }
 
@@ -216,44 +286,29 @@ impl Pattern {
     }
 }
 
-/// AMD ordering of the node graph, expanded to dofs (free dofs come in node
-/// pairs `2k, 2k+1`).
-fn node_amd(p: &Pattern) -> Result<(Vec<u32>, Vec<u32>), String> {
-    let nn = p.n / 2;
-    let mut cols: Vec<Vec<u32>> = vec![Vec::new(); nn];
-    for c in 0..p.n {
-        for k in p.col_ptr[c] as usize..p.col_ptr[c + 1] as usize {
-            let (rn, cn) = (p.row_idx[k] / 2, c as u32 / 2);
-            if rn >= cn {
-                cols[cn as usize].push(rn);
-            }
-        }
-    }
-    let mut col_ptr = vec![0u32];
-    let mut row_idx = Vec::new();
-    for col in &mut cols {
-        col.sort_unstable();
-        col.dedup();
-        row_idx.extend_from_slice(col);
-        col_ptr.push(row_idx.len() as u32);
-    }
-    let graph = SymbolicSparseColMatRef::new_checked(nn, nn, &col_ptr, None, &row_idx);
-    let mut perm = vec![0u32; nn];
-    let mut perm_inv = vec![0u32; nn];
-    let mut buf = MemBuffer::new(faer::sparse::linalg::amd::order_scratch::<u32>(
-        nn,
-        row_idx.len(),
-    ));
-    faer::sparse::linalg::amd::order(
-        &mut perm,
-        &mut perm_inv,
-        graph,
-        Default::default(),
-        MemStack::new(&mut buf),
-    )
-    .map_err(|e| format!("AMD ordering failed: {e:?}"))?;
-    let mut fwd = vec![0u32; p.n];
-    let mut inv = vec![0u32; p.n];
+/// Below this many dofs [`Ordering::Auto`] is AMD without trying nested
+/// dissection (L = 32: one numeric factorisation saves ~2 ms of 10, about
+/// what the second ordering and symbolic analysis cost).
+const AUTO_MIN_DOFS: usize = 4096;
+
+/// A fill-reducing ordering of the factor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Ordering {
+    /// Both below, keeping the one with the smaller factor (the default).
+    #[default]
+    Auto,
+    /// Approximate minimum degree on the node graph.
+    Amd,
+    /// Geometric nested dissection of the periodic lattice
+    /// ([`crate::ordering::nested_dissection`]).
+    NestedDissection,
+}
+
+/// A node elimination order expanded to dofs (node `v` owns `2v, 2v+1`):
+/// `(fwd, inv)`.
+fn expand(perm: &[u32], n: usize) -> (Vec<u32>, Vec<u32>) {
+    let mut fwd = vec![0u32; n];
+    let mut inv = vec![0u32; n];
     for (k, &node) in perm.iter().enumerate() {
         for x in 0..2 {
             fwd[2 * k + x] = 2 * node + x as u32;
@@ -262,7 +317,53 @@ fn node_amd(p: &Pattern) -> Result<(Vec<u32>, Vec<u32>), String> {
     for (k, &f) in fwd.iter().enumerate() {
         inv[f as usize] = k as u32;
     }
-    Ok((fwd, inv))
+    (fwd, inv)
+}
+
+/// Symbolic factorisation of `p` with the node order `perm` (dof-level AMD
+/// when None).
+fn symbolic(p: &Pattern, perm: Option<&[u32]>) -> Result<SymbolicCholesky<u32>, String> {
+    let sym = SymbolicSparseColMatRef::new_checked(p.n, p.n, &p.col_ptr, None, &p.row_idx);
+    let res = match perm {
+        Some(perm) => {
+            let (fwd, inv) = expand(perm, p.n);
+            let perm = faer::perm::PermRef::new_checked(&fwd, &inv, p.n);
+            factorize_symbolic_cholesky(
+                sym,
+                Side::Lower,
+                SymmetricOrdering::Custom(perm),
+                Default::default(),
+            )
+        }
+        None => factorize_symbolic_cholesky(
+            sym,
+            Side::Lower,
+            SymmetricOrdering::Amd,
+            Default::default(),
+        ),
+    };
+    res.map_err(|e| format!("symbolic factorisation failed: {e:?}"))
+}
+
+/// See [`Cholesky::factor_flops`].
+fn flops(s: &SymbolicCholesky<u32>) -> f64 {
+    match s.raw() {
+        SymbolicCholeskyRaw::Supernodal(sn) => (0..sn.n_supernodes())
+            .map(|k| {
+                let w = (sn.supernode_end()[k] - sn.supernode_begin()[k]) as f64;
+                let m = sn.supernode(k).pattern().len() as f64;
+                w * w * w / 3.0 + m * w * w + m * m * w
+            })
+            .sum(),
+        SymbolicCholeskyRaw::Simplicial(si) => si
+            .col_ptr()
+            .windows(2)
+            .map(|c| {
+                let c = (c[1] - c[0]) as f64 - 1.0;
+                c * c
+            })
+            .sum(),
+    }
 }
 
 /// A reusable sparse Cholesky factor over one pattern.
@@ -273,6 +374,7 @@ pub struct Cholesky {
     solve_buf: MemBuffer,
     /// True when `l_values` holds a valid factor.
     pub valid: bool,
+    ordering: Ordering,
 }
 
 /// How a numeric factorisation went.
@@ -287,20 +389,47 @@ pub enum FactorKind {
 }
 
 impl Cholesky {
+    /// The factor with the default ordering ([`Ordering::Auto`]).
     pub fn new(p: &Pattern) -> Result<Cholesky, String> {
-        let sym = SymbolicSparseColMatRef::new_checked(p.n, p.n, &p.col_ptr, None, &p.row_idx);
-        // Order nodes, not dofs: AMD on the node graph keeps each node's two
-        // dofs adjacent, which gives denser supernodes and less fill than AMD
-        // on the dof graph.
-        let (fwd, inv) = node_amd(p)?;
-        let perm = faer::perm::PermRef::new_checked(&fwd, &inv, p.n);
-        let symbolic = factorize_symbolic_cholesky(
-            sym,
-            Side::Lower,
-            SymmetricOrdering::Custom(perm),
-            Default::default(),
-        )
-        .map_err(|e| format!("symbolic factorisation failed: {e:?}"))?;
+        Self::with_ordering(p, Ordering::Auto)
+    }
+
+    /// The factor with a given fill-reducing ordering. Orderings act on
+    /// nodes, not dofs: each node's two dofs stay adjacent, which gives
+    /// denser supernodes and less fill than ordering the dof graph. `Auto`
+    /// computes the AMD and the nested-dissection symbolic factorisations
+    /// (cheap next to one numeric factorisation) and keeps the one with
+    /// fewer operations ([`Cholesky::factor_flops`]).
+    pub fn with_ordering(p: &Pattern, ordering: Ordering) -> Result<Cholesky, String> {
+        let (symbolic, chosen) = if p.node_of.is_empty() {
+            (symbolic(p, None)?, Ordering::Amd)
+        } else {
+            match ordering {
+                // Small systems: AMD alone (a second symbolic analysis
+                // costs about what nested dissection saves there).
+                Ordering::Auto if p.n < AUTO_MIN_DOFS => (
+                    symbolic(p, Some(&p.node_order(Ordering::Amd)?))?,
+                    Ordering::Amd,
+                ),
+                Ordering::Auto => {
+                    let amd = symbolic(p, Some(&p.node_order(Ordering::Amd)?))?;
+                    match p.node_order(Ordering::NestedDissection) {
+                        Ok(perm) => {
+                            let nd = symbolic(p, Some(&perm))?;
+                            // Fewer operations (the estimate tracks the
+                            // numeric time; fill differs less).
+                            if flops(&nd) < flops(&amd) {
+                                (nd, Ordering::NestedDissection)
+                            } else {
+                                (amd, Ordering::Amd)
+                            }
+                        }
+                        Err(_) => (amd, Ordering::Amd),
+                    }
+                }
+                o => (symbolic(p, Some(&p.node_order(o)?))?, o),
+            }
+        };
         let factor_buf = MemBuffer::new(
             symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
         );
@@ -312,7 +441,21 @@ impl Cholesky {
             factor_buf,
             solve_buf,
             valid: false,
+            ordering: chosen,
         })
+    }
+
+    /// The ordering in use (never `Auto`).
+    pub fn ordering(&self) -> Ordering {
+        self.ordering
+    }
+
+    /// Floating-point operations of one numeric factorisation (estimate from
+    /// the symbolic structure: per supernode of `w` columns and `m` rows
+    /// below it, `w^3/3 + m w^2 + m^2 w`; per simplicial column with `c`
+    /// entries below the diagonal, `c^2`).
+    pub fn factor_flops(&self) -> f64 {
+        flops(&self.symbolic)
     }
 
     /// Nonzeros of the factor.
@@ -464,5 +607,184 @@ mod tests {
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
         assert!(err < 1e-9, "residual {err}");
+    }
+
+    /// The reduced system of the bench scenes: the centre dipole's loaded
+    /// component of an `l x l` network at occupation `p`, its lowest node
+    /// pinned (as `scene::run` does).
+    fn reduced(l: usize, p: f64) -> (Model, Vec<u32>, usize) {
+        let spec: crate::spec::NetworkSpec =
+            serde_json::from_value(serde_json::json!({"size": l, "p": p, "seed": 1})).unwrap();
+        let c = (l / 2) * l + l / 2;
+        let (net, _) = Network::build(&spec, &[[c, c + 4]]);
+        let (label, _) = net.components();
+        let keep = |v: usize| label[v] == label[c];
+        let lat = net.lattice;
+        let d = vec![Dipole::new(&lat, c, c + 4, 0.1, 1.0)];
+        let m = Model::new(&net, 1.0, 1e-6, d, keep);
+        let pin = (0..lat.nodes()).find(|&v| keep(v)).unwrap();
+        let mut dof = vec![u32::MAX; 2 * lat.nodes()];
+        let mut n = 0u32;
+        for v in 0..lat.nodes() {
+            if keep(v) && v != pin {
+                dof[2 * v] = n;
+                dof[2 * v + 1] = n + 1;
+                n += 2;
+            }
+        }
+        (m, dof, n as usize)
+    }
+
+    #[test]
+    fn orderings_are_permutations_of_full_and_reduced_systems() {
+        for (l, p) in [(16, 1.0), (32, 1.0), (32, 0.7), (32, 0.45), (24, 0.8)] {
+            let (m, dof, n) = reduced(l, p);
+            for sparsified in [false, true] {
+                let pat = Pattern::build(&m, &dof, n, sparsified);
+                for o in [Ordering::Amd, Ordering::NestedDissection] {
+                    let perm = pat.node_order(o).unwrap();
+                    assert!(
+                        crate::ordering::is_permutation(&perm, n / 2),
+                        "L={l} p={p} {o:?}"
+                    );
+                }
+            }
+        }
+        // Every node free on the 8x8 lattice (no pin, small L).
+        let (m, dof, _) = model();
+        let pat = Pattern::new(&m, &dof, 128);
+        let perm = pat.node_order(Ordering::NestedDissection).unwrap();
+        assert!(crate::ordering::is_permutation(&perm, 64));
+    }
+
+    #[test]
+    fn nested_dissection_factor_solves_and_beats_amd_on_l64() {
+        let (m, dof, n) = reduced(64, 1.0);
+        let pat = Pattern::new(&m, &dof, n);
+        let nd = Cholesky::with_ordering(&pat, Ordering::NestedDissection).unwrap();
+        let amd = Cholesky::with_ordering(&pat, Ordering::Amd).unwrap();
+        assert!(
+            nd.factor_nnz() < amd.factor_nnz(),
+            "ND fill {} >= AMD fill {}",
+            nd.factor_nnz(),
+            amd.factor_nnz()
+        );
+        let auto = Cholesky::new(&pat).unwrap();
+        assert_eq!(auto.ordering(), Ordering::NestedDissection);
+        // Solve on a diluted network at rest (PSD: shifted to be definite).
+        let (m, dof, n) = reduced(32, 0.8);
+        let pat = Pattern::new(&m, &dof, n);
+        let mut h = vec![0.0; pat.nnz()];
+        pat.assemble(&m, &vec![0.0; dof.len()], 0.0, &mut h);
+        let shift = 1e-4 * pat.max_diag(&h);
+        pat.shift_diag(&mut h, shift);
+        let mut chol = Cholesky::with_ordering(&pat, Ordering::NestedDissection).unwrap();
+        assert_eq!(chol.ordering(), Ordering::NestedDissection);
+        assert_eq!(chol.factor(&pat, &h, None), Some(FactorKind::Exact));
+        let b: Vec<f64> = (0..n).map(|k| (k as f64 * 0.7).cos()).collect();
+        let mut x = b.clone();
+        chol.solve(&mut x);
+        let mut hx = vec![0.0; n];
+        pat.matvec(&h, &x, &mut hx);
+        let err = hx
+            .iter()
+            .zip(&b)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(err < 1e-9, "residual {err}");
+    }
+
+    /// Fill and one numeric factorisation, AMD against nested dissection
+    /// (`cargo test --release --lib -- --ignored --nocapture ordering_table`;
+    /// `FIBERNET_ORDER_L=32,64` picks the sizes).
+    #[test]
+    #[ignore]
+    fn ordering_table() {
+        let sizes: Vec<usize> = std::env::var("FIBERNET_ORDER_L")
+            .unwrap_or_else(|_| "32,64,128,256".into())
+            .split(',')
+            .map(|s| s.parse().unwrap())
+            .collect();
+        println!("| L | p | pattern | dofs | ordering | order ms | symbolic ms | factor nnz | Gflop | numeric ms |");
+        println!("|---|---|---|---|---|---|---|---|---|---|");
+        for &l in &sizes {
+            for p in [1.0, 0.8] {
+                let (m, dof, n) = reduced(l, p);
+                for sparsified in [false, true] {
+                    let pat = Pattern::build(&m, &dof, n, sparsified);
+                    let mut h = vec![0.0; pat.nnz()];
+                    pat.assemble(&m, &vec![0.0; dof.len()], 0.0, &mut h);
+                    let scale = pat.max_diag(&h);
+                    for o in [Ordering::Amd, Ordering::NestedDissection] {
+                        let t0 = std::time::Instant::now();
+                        let perm = pat.node_order(o).unwrap();
+                        let t_order = t0.elapsed().as_secs_f64() * 1e3;
+                        let t0 = std::time::Instant::now();
+                        let mut chol = Cholesky::with_ordering(&pat, o).unwrap();
+                        let t_sym = t0.elapsed().as_secs_f64() * 1e3 - t_order;
+                        drop(perm);
+                        let reps = if l >= 256 {
+                            1
+                        } else if l >= 128 {
+                            2
+                        } else {
+                            5
+                        };
+                        let mut best = f64::INFINITY;
+                        for _ in 0..reps {
+                            let t0 = std::time::Instant::now();
+                            chol.factor(&pat, &h, Some(1e-12 * scale)).unwrap();
+                            best = best.min(t0.elapsed().as_secs_f64() * 1e3);
+                        }
+                        println!(
+                            "| {l} | {p} | {} | {n} | {o:?} | {t_order:.1} | {t_sym:.1} | {} | {:.2} | {best:.1} |",
+                            if sparsified { "sparsified" } else { "exact" },
+                            chol.factor_nnz(),
+                            chol.factor_flops() * 1e-9
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    /// Leaf size of the nested dissection against fill and flops (symbolic
+    /// only; `cargo test --release --lib -- --ignored --nocapture leaf_table`).
+    #[test]
+    #[ignore]
+    fn leaf_table() {
+        let sizes: Vec<usize> = std::env::var("FIBERNET_ORDER_L")
+            .unwrap_or_else(|_| "64,128,256".into())
+            .split(',')
+            .map(|s| s.parse().unwrap())
+            .collect();
+        println!("| L | p | pattern | ordering | leaf | factor nnz | Gflop |");
+        println!("|---|---|---|---|---|---|---|");
+        for &l in &sizes {
+            for p in [1.0, 0.8] {
+                let (m, dof, n) = reduced(l, p);
+                for sparsified in [false, true] {
+                    let pat = Pattern::build(&m, &dof, n, sparsified);
+                    let name = if sparsified { "sparsified" } else { "exact" };
+                    let g = pat.node_graph();
+                    let s = symbolic(&pat, Some(&ordering::amd(&g).unwrap())).unwrap();
+                    println!(
+                        "| {l} | {p} | {name} | AMD | - | {} | {:.2} |",
+                        s.len_val(),
+                        flops(&s) * 1e-9
+                    );
+                    for leaf in [8, 16, 32, 48, 64, 128, 256] {
+                        let perm =
+                            ordering::nested_dissection(&g, &pat.node_of, pat.side, leaf).unwrap();
+                        let s = symbolic(&pat, Some(&perm)).unwrap();
+                        println!(
+                            "| {l} | {p} | {name} | ND | {leaf} | {} | {:.2} |",
+                            s.len_val(),
+                            flops(&s) * 1e-9
+                        );
+                    }
+                }
+            }
+        }
     }
 }
