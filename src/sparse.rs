@@ -2,14 +2,30 @@
 //!
 //! Symbolic once, numeric many: the pattern (lower triangle, CSC) and each
 //! element's scatter positions are built once per problem; every assembly
-//! only writes values. The symbolic factorisation (AMD ordering, supernodes)
-//! is likewise done once and reused by every numeric factorisation.
+//! only writes values. The symbolic factorisation (fill-reducing ordering,
+//! supernodes) is likewise done once and reused by every numeric
+//! factorisation.
+//!
+//! Ordering ([`Ordering`], [`crate::ordering`]): node-level AMD or a
+//! geometric nested dissection of the periodic lattice; by default both are
+//! analysed and the one with fewer flops kept (nested dissection wins the
+//! exact p = 1 Hessian from L = 32 on, 3.3x fewer flops at L = 256; AMD
+//! often wins small diluted and sparsified systems; table in
+//! [`crate::ordering`]). Measured and not adopted: faer's simplicial
+//! factorisation (3-20x slower than supernodal except the sparsest small
+//! systems, where its automatic choice took it and lost 3x: we force
+//! supernodal) and `Par::rayon(2)` (feature `rayon`, out of tree: 25-45%
+//! *slower* than `Par::Seq` at every L from 32 to 256 on this shared 2-core
+//! machine at load ~3, e.g. L = 256 p = 1 exact 3.50 s against 4.39 s;
+//! parallelism stays across jobs).
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
 use faer::sparse::linalg::cholesky::{
-    factorize_symbolic_cholesky, LltRef, SymbolicCholesky, SymbolicCholeskyRaw, SymmetricOrdering,
+    factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
+    SymbolicCholeskyRaw, SymmetricOrdering,
 };
+use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
 
@@ -324,23 +340,21 @@ fn expand(perm: &[u32], n: usize) -> (Vec<u32>, Vec<u32>) {
 /// when None).
 fn symbolic(p: &Pattern, perm: Option<&[u32]>) -> Result<SymbolicCholesky<u32>, String> {
     let sym = SymbolicSparseColMatRef::new_checked(p.n, p.n, &p.col_ptr, None, &p.row_idx);
+    // Always supernodal: faer's automatic choice picks simplicial for the
+    // sparsest (small, diluted) systems, which then factor ~3x slower
+    // (L = 32, p = 0.8, sparsified: 4.5 ms against 1.3 ms); elsewhere
+    // supernodal is 3-20x faster and is what the choice picks anyway.
+    let params = CholeskySymbolicParams {
+        supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+        ..Default::default()
+    };
     let res = match perm {
         Some(perm) => {
             let (fwd, inv) = expand(perm, p.n);
             let perm = faer::perm::PermRef::new_checked(&fwd, &inv, p.n);
-            factorize_symbolic_cholesky(
-                sym,
-                Side::Lower,
-                SymmetricOrdering::Custom(perm),
-                Default::default(),
-            )
+            factorize_symbolic_cholesky(sym, Side::Lower, SymmetricOrdering::Custom(perm), params)
         }
-        None => factorize_symbolic_cholesky(
-            sym,
-            Side::Lower,
-            SymmetricOrdering::Amd,
-            Default::default(),
-        ),
+        None => factorize_symbolic_cholesky(sym, Side::Lower, SymmetricOrdering::Amd, params),
     };
     res.map_err(|e| format!("symbolic factorisation failed: {e:?}"))
 }
@@ -782,6 +796,115 @@ mod tests {
                             s.len_val(),
                             flops(&s) * 1e-9
                         );
+                    }
+                }
+            }
+        }
+    }
+
+    /// Simplicial against supernodal numeric factorisation, nested
+    /// dissection (`... --ignored --nocapture kind_table`). Also writes each
+    /// system to `$FIBERNET_DUMP/` (when set) as little-endian u32/f64
+    /// arrays for an out-of-tree `Par::rayon` comparison.
+    #[test]
+    #[ignore]
+    fn kind_table() {
+        let sizes: Vec<usize> = std::env::var("FIBERNET_ORDER_L")
+            .unwrap_or_else(|_| "32,64,128".into())
+            .split(',')
+            .map(|s| s.parse().unwrap())
+            .collect();
+        let dump = std::env::var("FIBERNET_DUMP").ok();
+        println!("| L | p | pattern | ordering | kind | factor nnz | numeric ms |");
+        println!("|---|---|---|---|---|---|---|");
+        for &l in &sizes {
+            for p in [1.0, 0.8] {
+                let (m, dof, n) = reduced(l, p);
+                for sparsified in [false, true] {
+                    let pat = Pattern::build(&m, &dof, n, sparsified);
+                    let name = if sparsified { "sparsified" } else { "exact" };
+                    let mut h = vec![0.0; pat.nnz()];
+                    pat.assemble(&m, &vec![0.0; dof.len()], 0.0, &mut h);
+                    let shift = 1e-8 * pat.max_diag(&h);
+                    pat.shift_diag(&mut h, shift);
+                    for o in [Ordering::Amd, Ordering::NestedDissection] {
+                        let perm = pat.node_order(o).unwrap();
+                        if let (Some(dir), Ordering::NestedDissection) = (&dump, o) {
+                            let (fwd, _) = expand(&perm, pat.n);
+                            let mut bytes = Vec::new();
+                            for part in [&pat.col_ptr, &pat.row_idx, &fwd] {
+                                bytes.extend_from_slice(&(part.len() as u64).to_le_bytes());
+                                part.iter()
+                                    .for_each(|x| bytes.extend_from_slice(&x.to_le_bytes()));
+                            }
+                            bytes.extend_from_slice(&(h.len() as u64).to_le_bytes());
+                            h.iter()
+                                .for_each(|x| bytes.extend_from_slice(&x.to_le_bytes()));
+                            std::fs::write(format!("{dir}/L{l}_p{p}_{name}.bin"), bytes).unwrap();
+                        }
+                        for (kind, thr) in [
+                            ("auto", SupernodalThreshold::AUTO),
+                            ("simplicial", SupernodalThreshold::FORCE_SIMPLICIAL),
+                            ("supernodal", SupernodalThreshold::FORCE_SUPERNODAL),
+                        ] {
+                            if kind == "simplicial" && l > 128 {
+                                continue; // 20x slower already at L = 128
+                            }
+                            let sym = SymbolicSparseColMatRef::new_checked(
+                                pat.n,
+                                pat.n,
+                                &pat.col_ptr,
+                                None,
+                                &pat.row_idx,
+                            );
+                            let (fwd, inv) = expand(&perm, pat.n);
+                            let pr = faer::perm::PermRef::new_checked(&fwd, &inv, pat.n);
+                            let params = faer::sparse::linalg::cholesky::CholeskySymbolicParams {
+                                supernodal_flop_ratio_threshold: thr,
+                                ..Default::default()
+                            };
+                            let s = factorize_symbolic_cholesky(
+                                sym,
+                                Side::Lower,
+                                SymmetricOrdering::Custom(pr),
+                                params,
+                            )
+                            .unwrap();
+                            let kind = match (kind, s.raw()) {
+                                ("auto", SymbolicCholeskyRaw::Supernodal(_)) => "auto=supernodal",
+                                ("auto", _) => "auto=simplicial",
+                                (k, _) => k,
+                            };
+                            let mut buf = MemBuffer::new(s.factorize_numeric_llt_scratch::<f64>(
+                                Par::Seq,
+                                Default::default(),
+                            ));
+                            let mut lv = vec![0.0; s.len_val()];
+                            let mat = SparseColMatRef::new(sym, &h);
+                            let reps = if l >= 128 { 2 } else { 7 };
+                            let mut best = f64::INFINITY;
+                            for _ in 0..reps {
+                                let t0 = std::time::Instant::now();
+                                s.factorize_numeric_llt::<f64>(
+                                    &mut lv,
+                                    mat,
+                                    Side::Lower,
+                                    LltRegularization {
+                                        dynamic_regularization_delta: shift,
+                                        dynamic_regularization_epsilon: shift,
+                                    },
+                                    Par::Seq,
+                                    MemStack::new(&mut buf),
+                                    Default::default(),
+                                )
+                                .unwrap();
+                                best = best.min(t0.elapsed().as_secs_f64() * 1e3);
+                            }
+                            println!(
+                                "| {l} | {p} | {name} | {o:?} | {kind} | {} | {best:.2} |",
+                                s.len_val()
+                            );
+                        }
                     }
                 }
             }
