@@ -47,6 +47,13 @@
 //! | 256 | 0.8 | exact | 33.2M | 30.2M | 28.6 | 20.5 | 2140 | 1590 |
 //! | 256 | 0.8 | sparsified | 10.9M | 11.3M | 4.25 | 3.46 | 396 | 354 |
 //!
+//! Towards rigidity AMD wins clearly (Gflop AMD/ND, `leaf_table` with
+//! `FIBERNET_ORDER_P`): L = 256 exact p = 0.7 13.9/12.6, p = 0.6 3.5/6.4,
+//! p = 0.5 0.52/2.4; sparsified p = 0.7 1.9/2.6, p = 0.6 0.66/1.55 — sparse,
+//! tree-like networks have cheap low-degree eliminations that geometric
+//! separators cut through. So no rule by size alone holds, and `Auto`
+//! analyses both.
+//!
 //! Fill alone misleads (ND can have more nonzeros and fewer operations:
 //! denser, larger supernodes); the operation count follows the time, so
 //! [`crate::sparse::Ordering::Auto`] keeps the ordering with fewer flops.

@@ -359,6 +359,101 @@ fn symbolic(p: &Pattern, perm: Option<&[u32]>) -> Result<SymbolicCholesky<u32>, 
     res.map_err(|e| format!("symbolic factorisation failed: {e:?}"))
 }
 
+/// Symbolic analyses shared across solves in this process. Off unless
+/// switched on ([`share_symbolic`]): the service and `fibernet sweep` turn
+/// it on, so every solve of a study on one network (same reduced system)
+/// reuses one ordering and symbolic factorisation; `solve` and `bench`
+/// leave it off, so each measurement pays its own analysis. The key is the
+/// whole pattern plus what the ordering reads (node map, lattice side,
+/// requested ordering), and the analysis is deterministic: a hit changes
+/// no number.
+pub mod shared {
+    use super::{Ordering, Pattern, SymbolicCholesky};
+    use std::sync::atomic::{AtomicBool, AtomicU64, Ordering as Mem};
+    use std::sync::{Arc, Mutex};
+
+    type Analysis = Arc<(SymbolicCholesky<u32>, Ordering)>;
+
+    struct Entry {
+        key: (usize, usize, Ordering, Vec<u32>, Vec<u32>, Vec<u32>),
+        value: Analysis,
+    }
+
+    /// Patterns kept (least recently used dropped first): a study touches
+    /// a few networks at a time, and each costs about its factor's
+    /// structure in memory.
+    const CAPACITY: usize = 16;
+
+    static ON: AtomicBool = AtomicBool::new(false);
+    static HITS: AtomicU64 = AtomicU64::new(0);
+    static MISSES: AtomicU64 = AtomicU64::new(0);
+    static CACHE: Mutex<Vec<Entry>> = Mutex::new(Vec::new());
+
+    /// Turns sharing on or off (off clears the store).
+    pub fn share_symbolic(on: bool) {
+        ON.store(on, Mem::SeqCst);
+        if !on {
+            CACHE.lock().unwrap_or_else(|e| e.into_inner()).clear();
+        }
+    }
+
+    /// `(hits, misses)` since the process started (misses count only
+    /// analyses done while sharing is on).
+    pub fn stats() -> (u64, u64) {
+        (HITS.load(Mem::SeqCst), MISSES.load(Mem::SeqCst))
+    }
+
+    pub(super) fn get_or_insert(
+        p: &Pattern,
+        ordering: Ordering,
+        analyse: impl FnOnce() -> Result<(SymbolicCholesky<u32>, Ordering), String>,
+    ) -> Result<Analysis, String> {
+        if !ON.load(Mem::SeqCst) {
+            return analyse().map(Arc::new);
+        }
+        let matches = |e: &Entry| {
+            e.key.0 == p.n
+                && e.key.1 == p.side
+                && e.key.2 == ordering
+                && e.key.3 == p.col_ptr
+                && e.key.4 == p.row_idx
+                && e.key.5 == p.node_of
+        };
+        {
+            let mut cache = CACHE.lock().unwrap_or_else(|e| e.into_inner());
+            if let Some(i) = cache.iter().position(matches) {
+                let e = cache.remove(i);
+                let value = e.value.clone();
+                cache.push(e);
+                HITS.fetch_add(1, Mem::SeqCst);
+                return Ok(value);
+            }
+        }
+        // Analyse outside the lock: concurrent workers on different
+        // networks must not wait for each other.
+        let value = Arc::new(analyse()?);
+        MISSES.fetch_add(1, Mem::SeqCst);
+        let mut cache = CACHE.lock().unwrap_or_else(|e| e.into_inner());
+        if !cache.iter().any(matches) {
+            if cache.len() == CAPACITY {
+                cache.remove(0);
+            }
+            cache.push(Entry {
+                key: (
+                    p.n,
+                    p.side,
+                    ordering,
+                    p.col_ptr.clone(),
+                    p.row_idx.clone(),
+                    p.node_of.clone(),
+                ),
+                value: value.clone(),
+            });
+        }
+        Ok(value)
+    }
+}
+
 /// See [`Cholesky::factor_flops`].
 fn flops(s: &SymbolicCholesky<u32>) -> f64 {
     match s.raw() {
@@ -382,7 +477,8 @@ fn flops(s: &SymbolicCholesky<u32>) -> f64 {
 
 /// A reusable sparse Cholesky factor over one pattern.
 pub struct Cholesky {
-    symbolic: SymbolicCholesky<u32>,
+    /// Shared with every factor of the same pattern ([`shared`]).
+    symbolic: std::sync::Arc<(SymbolicCholesky<u32>, Ordering)>,
     l_values: Vec<f64>,
     factor_buf: MemBuffer,
     solve_buf: MemBuffer,
@@ -415,7 +511,29 @@ impl Cholesky {
     /// (cheap next to one numeric factorisation) and keeps the one with
     /// fewer operations ([`Cholesky::factor_flops`]).
     pub fn with_ordering(p: &Pattern, ordering: Ordering) -> Result<Cholesky, String> {
-        let (symbolic, chosen) = if p.node_of.is_empty() {
+        let shared = shared::get_or_insert(p, ordering, || Self::analyse(p, ordering))?;
+        let (symbolic, chosen) = (&shared.0, shared.1);
+        let factor_buf = MemBuffer::new(
+            symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
+        );
+        let solve_buf = MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq));
+        let l_values = vec![0.0; symbolic.len_val()];
+        Ok(Cholesky {
+            symbolic: shared.clone(),
+            l_values,
+            factor_buf,
+            solve_buf,
+            valid: false,
+            ordering: chosen,
+        })
+    }
+
+    /// The ordering and symbolic analysis of `p` (see [`Cholesky::with_ordering`]).
+    fn analyse(
+        p: &Pattern,
+        ordering: Ordering,
+    ) -> Result<(SymbolicCholesky<u32>, Ordering), String> {
+        Ok(if p.node_of.is_empty() {
             (symbolic(p, None)?, Ordering::Amd)
         } else {
             match ordering {
@@ -443,19 +561,6 @@ impl Cholesky {
                 }
                 o => (symbolic(p, Some(&p.node_order(o)?))?, o),
             }
-        };
-        let factor_buf = MemBuffer::new(
-            symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
-        );
-        let solve_buf = MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq));
-        let l_values = vec![0.0; symbolic.len_val()];
-        Ok(Cholesky {
-            symbolic,
-            l_values,
-            factor_buf,
-            solve_buf,
-            valid: false,
-            ordering: chosen,
         })
     }
 
@@ -469,12 +574,12 @@ impl Cholesky {
     /// below it, `w^3/3 + m w^2 + m^2 w`; per simplicial column with `c`
     /// entries below the diagonal, `c^2`).
     pub fn factor_flops(&self) -> f64 {
-        flops(&self.symbolic)
+        flops(&self.symbolic.0)
     }
 
     /// Nonzeros of the factor.
     pub fn factor_nnz(&self) -> usize {
-        self.symbolic.len_val()
+        self.symbolic.0.len_val()
     }
 
     /// Numeric factorisation of `values` (lower triangle over `p`). With
@@ -495,7 +600,7 @@ impl Cholesky {
             },
             None => LltRegularization::default(),
         };
-        let res = self.symbolic.factorize_numeric_llt::<f64>(
+        let res = self.symbolic.0.factorize_numeric_llt::<f64>(
             &mut self.l_values,
             mat,
             Side::Lower,
@@ -516,7 +621,7 @@ impl Cholesky {
     pub fn solve(&mut self, rhs: &mut [f64]) {
         debug_assert!(self.valid);
         let n = rhs.len();
-        let llt = LltRef::<'_, u32, f64>::new(&self.symbolic, &self.l_values);
+        let llt = LltRef::<'_, u32, f64>::new(&self.symbolic.0, &self.l_values);
         llt.solve_in_place_with_conj(
             Conj::No,
             MatMut::from_column_major_slice_mut(rhs, n, 1),
@@ -772,10 +877,15 @@ mod tests {
             .split(',')
             .map(|s| s.parse().unwrap())
             .collect();
+        let ps: Vec<f64> = std::env::var("FIBERNET_ORDER_P")
+            .unwrap_or_else(|_| "1,0.8".into())
+            .split(',')
+            .map(|s| s.parse().unwrap())
+            .collect();
         println!("| L | p | pattern | ordering | leaf | factor nnz | Gflop |");
         println!("|---|---|---|---|---|---|---|");
         for &l in &sizes {
-            for p in [1.0, 0.8] {
+            for &p in &ps {
                 let (m, dof, n) = reduced(l, p);
                 for sparsified in [false, true] {
                     let pat = Pattern::build(&m, &dof, n, sparsified);
@@ -787,7 +897,12 @@ mod tests {
                         s.len_val(),
                         flops(&s) * 1e-9
                     );
-                    for leaf in [8, 16, 32, 48, 64, 128, 256] {
+                    let leaves: Vec<usize> = std::env::var("FIBERNET_ORDER_LEAF")
+                        .unwrap_or_else(|_| "8,16,32,48,64,128,256".into())
+                        .split(',')
+                        .map(|s| s.parse().unwrap())
+                        .collect();
+                    for &leaf in &leaves {
                         let perm =
                             ordering::nested_dissection(&g, &pat.node_of, pat.side, leaf).unwrap();
                         let s = symbolic(&pat, Some(&perm)).unwrap();
