@@ -154,6 +154,8 @@ pub fn sweep(arg: &str, csv: bool, ensembles: bool) -> i32 {
     let Some(sweep) = read_parsed(arg, crate::study::parse) else {
         return 2;
     };
+    // Every solve on one network shares its symbolic factorisation.
+    crate::sparse::shared::share_symbolic(true);
     let out = crate::study::run(&sweep, &mut SweepLog);
     if csv && ensembles {
         print!("{}", crate::study::ensembles_csv(&out));

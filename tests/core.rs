@@ -516,3 +516,34 @@ fn hard_cases_at_bench_size() {
         s.reason
     );
 }
+
+/// Shared symbolic analyses (the service and sweeps switch them on) are
+/// reused across solves of one network and change no number: the ordering
+/// and symbolic factorisation are deterministic.
+#[test]
+fn shared_symbolic_factorisations_are_reused_and_change_nothing() {
+    use fibernet::sparse::shared;
+    let l = 16;
+    let spec = |b: usize| {
+        json!({
+            "network": {"size": l, "p": 0.9, "seed": 2},
+            "dipoles": [{"nodes": [node(l, 4, 8), node(l, b, 8)]}]
+        })
+    };
+    let fresh = run(spec(8));
+    shared::share_symbolic(true);
+    let (h0, _) = shared::stats();
+    let first = run(spec(8));
+    let again = run(spec(8));
+    let (h1, _) = shared::stats();
+    shared::share_symbolic(false);
+    // The second solve found both of its patterns (sparsified, exact).
+    assert!(h1 >= h0 + 2, "hits {h0} -> {h1}");
+    for o in [&first, &again] {
+        assert_eq!(o.displacement, fresh.displacement);
+        assert_eq!(
+            o.result.energy.total.to_bits(),
+            fresh.result.energy.total.to_bits()
+        );
+    }
+}

@@ -239,6 +239,8 @@ pub fn init_tracing(format: LogFormat) {
 /// `fibernet serve`: returns the process exit code.
 pub fn serve(args: &ServeArgs) -> i32 {
     init_tracing(args.log_format);
+    // Jobs of a study (and repeated scenes) share symbolic factorisations.
+    crate::sparse::shared::share_symbolic(true);
     let config = match Config::try_from(args) {
         Ok(c) => c,
         Err(e) => {
