@@ -54,6 +54,25 @@ pub struct Pattern {
     node_of: Vec<u32>,
     /// Lattice side `L` (the model has `L^2` nodes), 0 if not square.
     side: usize,
+    /// The pattern without the dipoles' own couplings: what the ordering
+    /// reads, so that it is a function of the network alone and every
+    /// placement of dipoles on one network shares it ([`shared`]).
+    net_col_ptr: Vec<u32>,
+    net_row_idx: Vec<u32>,
+}
+
+/// Sorted, deduplicated columns to CSC arrays.
+fn compress(cols: &mut [Vec<u32>]) -> (Vec<u32>, Vec<u32>) {
+    let mut col_ptr = Vec::with_capacity(cols.len() + 1);
+    let mut row_idx = Vec::new();
+    col_ptr.push(0u32);
+    for col in cols {
+        col.sort_unstable();
+        col.dedup();
+        row_idx.extend_from_slice(col);
+        col_ptr.push(row_idx.len() as u32);
+    }
+    (col_ptr, row_idx)
 }
 
 impl Pattern {
@@ -84,10 +103,13 @@ impl Pattern {
         let skip = |e: usize, a: usize, b: usize| {
             dropped.contains(&e) && ((a < 2 && b >= 4) || (a >= 4 && b < 2))
         };
+        // Dipoles come last in `element_nodes`.
+        let first_dipole = nb + model.triplets.len();
         let mut cols: Vec<Vec<u32>> = vec![Vec::new(); n];
         for c in 0..n {
             cols[c].push(c as u32);
         }
+        let mut net_cols = cols.clone();
         let mut local = Vec::with_capacity(6);
         for (e, el) in model.element_nodes().enumerate() {
             local.clear();
@@ -99,19 +121,15 @@ impl Pattern {
                 for (b, &c) in local.iter().enumerate() {
                     if r != NONE && c != NONE && r > c && !skip(e, a, b) {
                         cols[c as usize].push(r);
+                        if e < first_dipole {
+                            net_cols[c as usize].push(r);
+                        }
                     }
                 }
             }
         }
-        let mut col_ptr = Vec::with_capacity(n + 1);
-        let mut row_idx = Vec::new();
-        col_ptr.push(0u32);
-        for col in &mut cols {
-            col.sort_unstable();
-            col.dedup();
-            row_idx.extend_from_slice(col);
-            col_ptr.push(row_idx.len() as u32);
-        }
+        let (col_ptr, row_idx) = compress(&mut cols);
+        let (net_col_ptr, net_row_idx) = compress(&mut net_cols);
         let diag = (0..n).map(|c| col_ptr[c]).collect();
         let mut scatter = Vec::new();
         let mut offset = vec![0usize];
@@ -169,6 +187,8 @@ impl Pattern {
             dropped,
             node_of,
             side,
+            net_col_ptr,
+            net_row_idx,
         }
     }
 
@@ -178,8 +198,8 @@ impl Pattern {
         let nn = self.n / 2;
         let mut lists: Vec<Vec<u32>> = vec![Vec::new(); nn];
         for c in 0..self.n {
-            for k in self.col_ptr[c] as usize..self.col_ptr[c + 1] as usize {
-                let (rn, cn) = (self.row_idx[k] / 2, c as u32 / 2);
+            for k in self.net_col_ptr[c] as usize..self.net_col_ptr[c + 1] as usize {
+                let (rn, cn) = (self.net_row_idx[k] / 2, c as u32 / 2);
                 if rn != cn {
                     lists[cn as usize].push(rn);
                     lists[rn as usize].push(cn);
@@ -339,7 +359,21 @@ fn expand(perm: &[u32], n: usize) -> (Vec<u32>, Vec<u32>) {
 /// Symbolic factorisation of `p` with the node order `perm` (dof-level AMD
 /// when None).
 fn symbolic(p: &Pattern, perm: Option<&[u32]>) -> Result<SymbolicCholesky<u32>, String> {
-    let sym = SymbolicSparseColMatRef::new_checked(p.n, p.n, &p.col_ptr, None, &p.row_idx);
+    symbolic_of(p.n, &p.col_ptr, &p.row_idx, perm)
+}
+
+/// [`symbolic`] of the network part of `p` (no dipole couplings).
+fn symbolic_net(p: &Pattern, perm: &[u32]) -> Result<SymbolicCholesky<u32>, String> {
+    symbolic_of(p.n, &p.net_col_ptr, &p.net_row_idx, Some(perm))
+}
+
+fn symbolic_of(
+    n: usize,
+    col_ptr: &[u32],
+    row_idx: &[u32],
+    perm: Option<&[u32]>,
+) -> Result<SymbolicCholesky<u32>, String> {
+    let sym = SymbolicSparseColMatRef::new_checked(n, n, col_ptr, None, row_idx);
     // Always supernodal: faer's automatic choice picks simplicial for the
     // sparsest (small, diluted) systems, which then factor ~3x slower
     // (L = 32, p = 0.8, sparsified: 4.5 ms against 1.3 ms); elsewhere
@@ -350,8 +384,8 @@ fn symbolic(p: &Pattern, perm: Option<&[u32]>) -> Result<SymbolicCholesky<u32>, 
     };
     let res = match perm {
         Some(perm) => {
-            let (fwd, inv) = expand(perm, p.n);
-            let perm = faer::perm::PermRef::new_checked(&fwd, &inv, p.n);
+            let (fwd, inv) = expand(perm, n);
+            let perm = faer::perm::PermRef::new_checked(&fwd, &inv, n);
             factorize_symbolic_cholesky(sym, Side::Lower, SymmetricOrdering::Custom(perm), params)
         }
         None => factorize_symbolic_cholesky(sym, Side::Lower, SymmetricOrdering::Amd, params),
@@ -361,12 +395,14 @@ fn symbolic(p: &Pattern, perm: Option<&[u32]>) -> Result<SymbolicCholesky<u32>, 
 
 /// Symbolic analyses shared across solves in this process. Off unless
 /// switched on ([`share_symbolic`]): the service and `fibernet sweep` turn
-/// it on, so every solve of a study on one network (same reduced system)
-/// reuses one ordering and symbolic factorisation; `solve` and `bench`
-/// leave it off, so each measurement pays its own analysis. The key is the
-/// whole pattern plus what the ordering reads (node map, lattice side,
-/// requested ordering), and the analysis is deterministic: a hit changes
-/// no number.
+/// it on; `solve` and `bench` leave it off, so each measurement pays its
+/// own analysis. Two stores: whole analyses keyed by the whole pattern
+/// (repeats, load-independent sweeps: force, kappa, solver settings), and
+/// node orders keyed by the pattern's network part (every dipole placement
+/// on one network, e.g. a study's pair solves), after which one symbolic
+/// analysis remains. Both keys include what the ordering reads (node map,
+/// lattice side, requested ordering), orders are decided on the network
+/// part alone and analyses are deterministic: a hit changes no number.
 pub mod shared {
     use super::{Ordering, Pattern, SymbolicCholesky};
     use std::sync::atomic::{AtomicBool, AtomicU64, Ordering as Mem};
@@ -394,6 +430,7 @@ pub mod shared {
         ON.store(on, Mem::SeqCst);
         if !on {
             CACHE.lock().unwrap_or_else(|e| e.into_inner()).clear();
+            ORDERS.lock().unwrap_or_else(|e| e.into_inner()).clear();
         }
     }
 
@@ -401,6 +438,67 @@ pub mod shared {
     /// analyses done while sharing is on).
     pub fn stats() -> (u64, u64) {
         (HITS.load(Mem::SeqCst), MISSES.load(Mem::SeqCst))
+    }
+
+    /// Node orders, keyed by the network part of a pattern: every placement
+    /// of dipoles on one network (a study's pair solves) shares one.
+    struct OrderEntry {
+        key: (usize, usize, Ordering, Vec<u32>, Vec<u32>, Vec<u32>),
+        value: Arc<(Vec<u32>, Ordering)>,
+    }
+    static ORDER_HITS: AtomicU64 = AtomicU64::new(0);
+    static ORDERS: Mutex<Vec<OrderEntry>> = Mutex::new(Vec::new());
+
+    /// Node-order hits since the process started.
+    pub fn ordering_hits() -> u64 {
+        ORDER_HITS.load(Mem::SeqCst)
+    }
+
+    pub(super) fn ordering_or_insert(
+        p: &Pattern,
+        ordering: Ordering,
+        choose: impl FnOnce() -> Result<(Vec<u32>, Ordering), String>,
+    ) -> Result<Arc<(Vec<u32>, Ordering)>, String> {
+        if !ON.load(Mem::SeqCst) {
+            return choose().map(Arc::new);
+        }
+        let matches = |e: &OrderEntry| {
+            e.key.0 == p.n
+                && e.key.1 == p.side
+                && e.key.2 == ordering
+                && e.key.3 == p.net_col_ptr
+                && e.key.4 == p.net_row_idx
+                && e.key.5 == p.node_of
+        };
+        {
+            let mut cache = ORDERS.lock().unwrap_or_else(|e| e.into_inner());
+            if let Some(i) = cache.iter().position(matches) {
+                let e = cache.remove(i);
+                let value = e.value.clone();
+                cache.push(e);
+                ORDER_HITS.fetch_add(1, Mem::SeqCst);
+                return Ok(value);
+            }
+        }
+        let value = Arc::new(choose()?);
+        let mut cache = ORDERS.lock().unwrap_or_else(|e| e.into_inner());
+        if !cache.iter().any(matches) {
+            if cache.len() == CAPACITY {
+                cache.remove(0);
+            }
+            cache.push(OrderEntry {
+                key: (
+                    p.n,
+                    p.side,
+                    ordering,
+                    p.net_col_ptr.clone(),
+                    p.net_row_idx.clone(),
+                    p.node_of.clone(),
+                ),
+                value: value.clone(),
+            });
+        }
+        Ok(value)
     }
 
     pub(super) fn get_or_insert(
@@ -533,34 +631,33 @@ impl Cholesky {
         p: &Pattern,
         ordering: Ordering,
     ) -> Result<(SymbolicCholesky<u32>, Ordering), String> {
-        Ok(if p.node_of.is_empty() {
-            (symbolic(p, None)?, Ordering::Amd)
-        } else {
-            match ordering {
-                // Small systems: AMD alone (a second symbolic analysis
-                // costs about what nested dissection saves there).
-                Ordering::Auto if p.n < AUTO_MIN_DOFS => (
-                    symbolic(p, Some(&p.node_order(Ordering::Amd)?))?,
-                    Ordering::Amd,
-                ),
-                Ordering::Auto => {
-                    let amd = symbolic(p, Some(&p.node_order(Ordering::Amd)?))?;
-                    match p.node_order(Ordering::NestedDissection) {
-                        Ok(perm) => {
-                            let nd = symbolic(p, Some(&perm))?;
-                            // Fewer operations (the estimate tracks the
-                            // numeric time; fill differs less).
-                            if flops(&nd) < flops(&amd) {
-                                (nd, Ordering::NestedDissection)
-                            } else {
-                                (amd, Ordering::Amd)
-                            }
-                        }
-                        Err(_) => (amd, Ordering::Amd),
+        if p.node_of.is_empty() {
+            return Ok((symbolic(p, None)?, Ordering::Amd));
+        }
+        let order = shared::ordering_or_insert(p, ordering, || Self::choose(p, ordering))?;
+        Ok((symbolic(p, Some(&order.0))?, order.1))
+    }
+
+    /// The node order for `p`, decided on its network part alone (the
+    /// dipoles' couplings add a little fill, never change the choice), so
+    /// that it is the same whether or not it came from the shared store.
+    fn choose(p: &Pattern, ordering: Ordering) -> Result<(Vec<u32>, Ordering), String> {
+        Ok(match ordering {
+            // Small systems: AMD alone (a second symbolic analysis
+            // costs about what nested dissection saves there).
+            Ordering::Auto if p.n < AUTO_MIN_DOFS => (p.node_order(Ordering::Amd)?, Ordering::Amd),
+            Ordering::Auto => {
+                let amd = p.node_order(Ordering::Amd)?;
+                match p.node_order(Ordering::NestedDissection) {
+                    // Fewer operations (the estimate tracks the numeric
+                    // time; fill differs less).
+                    Ok(nd) if flops(&symbolic_net(p, &nd)?) < flops(&symbolic_net(p, &amd)?) => {
+                        (nd, Ordering::NestedDissection)
                     }
+                    _ => (amd, Ordering::Amd),
                 }
-                o => (symbolic(p, Some(&p.node_order(o)?))?, o),
             }
+            o => (p.node_order(o)?, o),
         })
     }
 

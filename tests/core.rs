@@ -518,32 +518,45 @@ fn hard_cases_at_bench_size() {
 }
 
 /// Shared symbolic analyses (the service and sweeps switch them on) are
-/// reused across solves of one network and change no number: the ordering
-/// and symbolic factorisation are deterministic.
+/// reused across solves of one network, node orders even across dipole
+/// placements, and change no number: orders are decided on the network
+/// alone and the analysis is deterministic.
 #[test]
 fn shared_symbolic_factorisations_are_reused_and_change_nothing() {
     use fibernet::sparse::shared;
     let l = 16;
     let spec = |b: usize| {
         json!({
-            "network": {"size": l, "p": 0.9, "seed": 2},
+            "network": {"size": l, "kappa_tilde": 1e-2},
             "dipoles": [{"nodes": [node(l, 4, 8), node(l, b, 8)]}]
         })
     };
-    let fresh = run(spec(8));
+    // (Undiluted: on a diluted network the protected strip around each
+    // dipole makes every placement a network of its own.)
+    let fresh = [run(spec(8)), run(spec(11))];
     shared::share_symbolic(true);
     let (h0, _) = shared::stats();
+    let o0 = shared::ordering_hits();
     let first = run(spec(8));
     let again = run(spec(8));
     let (h1, _) = shared::stats();
+    let o1 = shared::ordering_hits();
+    let moved = run(spec(11));
+    let o2 = shared::ordering_hits();
     shared::share_symbolic(false);
-    // The second solve found both of its patterns (sparsified, exact).
+    // The repeat found both of its patterns (sparsified, exact); the moved
+    // dipole has new patterns but the same network, so both node orders.
     assert!(h1 >= h0 + 2, "hits {h0} -> {h1}");
-    for o in [&first, &again] {
-        assert_eq!(o.displacement, fresh.displacement);
+    assert!(o2 >= o1 + 2, "ordering hits {o0} -> {o1} -> {o2}");
+    for (o, f) in [
+        (&first, &fresh[0]),
+        (&again, &fresh[0]),
+        (&moved, &fresh[1]),
+    ] {
+        assert_eq!(o.displacement, f.displacement);
         assert_eq!(
             o.result.energy.total.to_bits(),
-            fresh.result.energy.total.to_bits()
+            f.result.energy.total.to_bits()
         );
     }
 }
