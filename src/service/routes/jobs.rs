@@ -170,10 +170,10 @@ pub struct SceneSpecDoc {
     /// `{steps}`
     #[schema(value_type = Option<Object>)]
     loading: Value,
-    /// `{method: newton|cg|fire|linear, force_tol, energy_tol, energy_zero, max_iterations, predictor}`
+    /// `{method: newton|cg|fire|linear, force_tol, energy_tol, energy_zero, max_iterations, predictor, check_minimum, order (linear: 1|3)}`
     #[schema(value_type = Option<Object>)]
     solver: Value,
-    /// `{strain_threshold}`
+    /// `{strain_threshold, fields, per_step, decay, histogram}`
     #[schema(value_type = Option<Object>)]
     analysis: Value,
     /// Two-dipole interaction analysis (needs exactly two dipoles).
