@@ -408,50 +408,133 @@ pub mod shared {
     use std::sync::atomic::{AtomicBool, AtomicU64, Ordering as Mem};
     use std::sync::{Arc, Mutex};
 
-    type Analysis = Arc<(SymbolicCholesky<u32>, Ordering)>;
+    /// What a stored value is found by: sizes, the requested ordering, and
+    /// the CSC arrays and node map it was computed from.
+    type Key = (usize, usize, Ordering, Vec<u32>, Vec<u32>, Vec<u32>);
 
-    struct Entry {
-        key: (usize, usize, Ordering, Vec<u32>, Vec<u32>, Vec<u32>),
-        value: Analysis,
-    }
-
-    /// Patterns kept (least recently used dropped first): a study touches
-    /// a few networks at a time, and each costs about its factor's
+    /// Entries kept per store (least recently used dropped first): a study
+    /// touches a few networks at a time, and each costs about its factor's
     /// structure in memory.
     const CAPACITY: usize = 16;
 
-    static ON: AtomicBool = AtomicBool::new(false);
-    static HITS: AtomicU64 = AtomicU64::new(0);
-    static MISSES: AtomicU64 = AtomicU64::new(0);
-    static CACHE: Mutex<Vec<Entry>> = Mutex::new(Vec::new());
+    /// A small LRU map from [`Key`] to shared values, with a hit count.
+    struct Store<V> {
+        entries: Mutex<Vec<(Key, Arc<V>)>>,
+        hits: AtomicU64,
+        misses: AtomicU64,
+    }
 
-    /// Turns sharing on or off (off clears the store).
-    pub fn share_symbolic(on: bool) {
-        ON.store(on, Mem::SeqCst);
-        if !on {
-            CACHE.lock().unwrap_or_else(|e| e.into_inner()).clear();
-            ORDERS.lock().unwrap_or_else(|e| e.into_inner()).clear();
+    impl<V> Store<V> {
+        const fn new() -> Self {
+            Store {
+                entries: Mutex::new(Vec::new()),
+                hits: AtomicU64::new(0),
+                misses: AtomicU64::new(0),
+            }
+        }
+
+        fn clear(&self) {
+            self.entries
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .clear();
+        }
+
+        /// The value for `key`, computed by `make` (outside the lock:
+        /// concurrent workers on different networks must not wait for each
+        /// other) when absent or when sharing is off.
+        fn get_or_insert(
+            &self,
+            key: impl Fn() -> Key,
+            matches: impl Fn(&Key) -> bool,
+            make: impl FnOnce() -> Result<V, String>,
+        ) -> Result<Arc<V>, String> {
+            if !ON.load(Mem::SeqCst) {
+                return make().map(Arc::new);
+            }
+            {
+                let mut entries = self.entries.lock().unwrap_or_else(|e| e.into_inner());
+                if let Some(i) = entries.iter().position(|(k, _)| matches(k)) {
+                    let e = entries.remove(i);
+                    let value = e.1.clone();
+                    entries.push(e);
+                    self.hits.fetch_add(1, Mem::SeqCst);
+                    return Ok(value);
+                }
+            }
+            let value = Arc::new(make()?);
+            self.misses.fetch_add(1, Mem::SeqCst);
+            let mut entries = self.entries.lock().unwrap_or_else(|e| e.into_inner());
+            if !entries.iter().any(|(k, _)| matches(k)) {
+                if entries.len() == CAPACITY {
+                    entries.remove(0);
+                }
+                entries.push((key(), value.clone()));
+            }
+            Ok(value)
         }
     }
 
-    /// `(hits, misses)` since the process started (misses count only
-    /// analyses done while sharing is on).
-    pub fn stats() -> (u64, u64) {
-        (HITS.load(Mem::SeqCst), MISSES.load(Mem::SeqCst))
-    }
-
+    static ON: AtomicBool = AtomicBool::new(false);
+    /// Whole analyses, keyed by the whole pattern.
+    static ANALYSES: Store<(SymbolicCholesky<u32>, Ordering)> = Store::new();
     /// Node orders, keyed by the network part of a pattern: every placement
     /// of dipoles on one network (a study's pair solves) shares one.
-    struct OrderEntry {
-        key: (usize, usize, Ordering, Vec<u32>, Vec<u32>, Vec<u32>),
-        value: Arc<(Vec<u32>, Ordering)>,
+    static ORDERS: Store<(Vec<u32>, Ordering)> = Store::new();
+
+    /// Turns sharing on or off (off clears the stores).
+    pub fn share_symbolic(on: bool) {
+        ON.store(on, Mem::SeqCst);
+        if !on {
+            ANALYSES.clear();
+            ORDERS.clear();
+        }
     }
-    static ORDER_HITS: AtomicU64 = AtomicU64::new(0);
-    static ORDERS: Mutex<Vec<OrderEntry>> = Mutex::new(Vec::new());
+
+    /// Whole-analysis `(hits, misses)` since the process started (misses
+    /// count only analyses done while sharing is on).
+    pub fn stats() -> (u64, u64) {
+        (
+            ANALYSES.hits.load(Mem::SeqCst),
+            ANALYSES.misses.load(Mem::SeqCst),
+        )
+    }
 
     /// Node-order hits since the process started.
     pub fn ordering_hits() -> u64 {
-        ORDER_HITS.load(Mem::SeqCst)
+        ORDERS.hits.load(Mem::SeqCst)
+    }
+
+    fn key_of(p: &Pattern, ordering: Ordering, col_ptr: &[u32], row_idx: &[u32]) -> Key {
+        (
+            p.n,
+            p.side,
+            ordering,
+            col_ptr.to_vec(),
+            row_idx.to_vec(),
+            p.node_of.clone(),
+        )
+    }
+
+    fn same(k: &Key, p: &Pattern, ordering: Ordering, col_ptr: &[u32], row_idx: &[u32]) -> bool {
+        k.0 == p.n
+            && k.1 == p.side
+            && k.2 == ordering
+            && k.3 == col_ptr
+            && k.4 == row_idx
+            && k.5 == p.node_of
+    }
+
+    pub(super) fn get_or_insert(
+        p: &Pattern,
+        ordering: Ordering,
+        analyse: impl FnOnce() -> Result<(SymbolicCholesky<u32>, Ordering), String>,
+    ) -> Result<Arc<(SymbolicCholesky<u32>, Ordering)>, String> {
+        ANALYSES.get_or_insert(
+            || key_of(p, ordering, &p.col_ptr, &p.row_idx),
+            |k| same(k, p, ordering, &p.col_ptr, &p.row_idx),
+            analyse,
+        )
     }
 
     pub(super) fn ordering_or_insert(
@@ -459,96 +542,11 @@ pub mod shared {
         ordering: Ordering,
         choose: impl FnOnce() -> Result<(Vec<u32>, Ordering), String>,
     ) -> Result<Arc<(Vec<u32>, Ordering)>, String> {
-        if !ON.load(Mem::SeqCst) {
-            return choose().map(Arc::new);
-        }
-        let matches = |e: &OrderEntry| {
-            e.key.0 == p.n
-                && e.key.1 == p.side
-                && e.key.2 == ordering
-                && e.key.3 == p.net_col_ptr
-                && e.key.4 == p.net_row_idx
-                && e.key.5 == p.node_of
-        };
-        {
-            let mut cache = ORDERS.lock().unwrap_or_else(|e| e.into_inner());
-            if let Some(i) = cache.iter().position(matches) {
-                let e = cache.remove(i);
-                let value = e.value.clone();
-                cache.push(e);
-                ORDER_HITS.fetch_add(1, Mem::SeqCst);
-                return Ok(value);
-            }
-        }
-        let value = Arc::new(choose()?);
-        let mut cache = ORDERS.lock().unwrap_or_else(|e| e.into_inner());
-        if !cache.iter().any(matches) {
-            if cache.len() == CAPACITY {
-                cache.remove(0);
-            }
-            cache.push(OrderEntry {
-                key: (
-                    p.n,
-                    p.side,
-                    ordering,
-                    p.net_col_ptr.clone(),
-                    p.net_row_idx.clone(),
-                    p.node_of.clone(),
-                ),
-                value: value.clone(),
-            });
-        }
-        Ok(value)
-    }
-
-    pub(super) fn get_or_insert(
-        p: &Pattern,
-        ordering: Ordering,
-        analyse: impl FnOnce() -> Result<(SymbolicCholesky<u32>, Ordering), String>,
-    ) -> Result<Analysis, String> {
-        if !ON.load(Mem::SeqCst) {
-            return analyse().map(Arc::new);
-        }
-        let matches = |e: &Entry| {
-            e.key.0 == p.n
-                && e.key.1 == p.side
-                && e.key.2 == ordering
-                && e.key.3 == p.col_ptr
-                && e.key.4 == p.row_idx
-                && e.key.5 == p.node_of
-        };
-        {
-            let mut cache = CACHE.lock().unwrap_or_else(|e| e.into_inner());
-            if let Some(i) = cache.iter().position(matches) {
-                let e = cache.remove(i);
-                let value = e.value.clone();
-                cache.push(e);
-                HITS.fetch_add(1, Mem::SeqCst);
-                return Ok(value);
-            }
-        }
-        // Analyse outside the lock: concurrent workers on different
-        // networks must not wait for each other.
-        let value = Arc::new(analyse()?);
-        MISSES.fetch_add(1, Mem::SeqCst);
-        let mut cache = CACHE.lock().unwrap_or_else(|e| e.into_inner());
-        if !cache.iter().any(matches) {
-            if cache.len() == CAPACITY {
-                cache.remove(0);
-            }
-            cache.push(Entry {
-                key: (
-                    p.n,
-                    p.side,
-                    ordering,
-                    p.col_ptr.clone(),
-                    p.row_idx.clone(),
-                    p.node_of.clone(),
-                ),
-                value: value.clone(),
-            });
-        }
-        Ok(value)
+        ORDERS.get_or_insert(
+            || key_of(p, ordering, &p.net_col_ptr, &p.net_row_idx),
+            |k| same(k, p, ordering, &p.net_col_ptr, &p.net_row_idx),
+            choose,
+        )
     }
 }
 
