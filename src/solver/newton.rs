@@ -27,7 +27,7 @@ use super::{
     dot, energy_noise, ms, rel_change, residual, Problem, StepEnd, StepOut, StepSolver, Timings,
     Tracker,
 };
-use crate::sparse::{Cholesky, FactorKind, Pattern};
+use crate::sparse::{Cholesky, FactorKind, Ordering, Pattern};
 use crate::spec::ResolvedSolver;
 
 /// PCG iterations beyond which the factor is renewed.
@@ -104,8 +104,16 @@ impl<'a> Newton<'a> {
             let v = vec![0.0; q.nnz()];
             (q, v)
         });
+        // The sparsified pattern is ordered by AMD alone: nested dissection
+        // saves it at most ~10 % of a factorisation (L = 256), less than its
+        // second ordering and analyses cost below that (measured in
+        // `sparse::tests::ordering_table`).
         let (chol, setup_error) = if p.n_free > 0 {
-            match Cholesky::new(pre.as_ref().map_or(&pattern, |q| &q.0)) {
+            let first = match &pre {
+                Some((q, _)) => Cholesky::with_ordering(q, Ordering::Amd),
+                None => Cholesky::new(&pattern),
+            };
+            match first {
                 Ok(c) => (Some(c), None),
                 Err(e) => (None, Some(e)),
             }
