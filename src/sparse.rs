@@ -908,17 +908,26 @@ mod tests {
         assert!(err < 1e-9, "residual {err}");
     }
 
+    /// A comma-separated list from the environment variable `name`, else
+    /// `default` (the measurement tables' knobs).
+    fn env_list<T: std::str::FromStr>(name: &str, default: &str) -> Vec<T>
+    where
+        T::Err: std::fmt::Debug,
+    {
+        std::env::var(name)
+            .unwrap_or_else(|_| default.into())
+            .split(',')
+            .map(|s| s.parse().unwrap())
+            .collect()
+    }
+
     /// Fill and one numeric factorisation, AMD against nested dissection
     /// (`cargo test --release --lib -- --ignored --nocapture ordering_table`;
     /// `FIBERNET_ORDER_L=32,64` picks the sizes).
     #[test]
     #[ignore]
     fn ordering_table() {
-        let sizes: Vec<usize> = std::env::var("FIBERNET_ORDER_L")
-            .unwrap_or_else(|_| "32,64,128,256".into())
-            .split(',')
-            .map(|s| s.parse().unwrap())
-            .collect();
+        let sizes: Vec<usize> = env_list("FIBERNET_ORDER_L", "32,64,128,256");
         println!("| L | p | pattern | dofs | ordering | order ms | symbolic ms | factor nnz | Gflop | numeric ms |");
         println!("|---|---|---|---|---|---|---|---|---|---|");
         for &l in &sizes {
@@ -967,16 +976,8 @@ mod tests {
     #[test]
     #[ignore]
     fn leaf_table() {
-        let sizes: Vec<usize> = std::env::var("FIBERNET_ORDER_L")
-            .unwrap_or_else(|_| "64,128,256".into())
-            .split(',')
-            .map(|s| s.parse().unwrap())
-            .collect();
-        let ps: Vec<f64> = std::env::var("FIBERNET_ORDER_P")
-            .unwrap_or_else(|_| "1,0.8".into())
-            .split(',')
-            .map(|s| s.parse().unwrap())
-            .collect();
+        let sizes: Vec<usize> = env_list("FIBERNET_ORDER_L", "64,128,256");
+        let ps: Vec<f64> = env_list("FIBERNET_ORDER_P", "1,0.8");
         println!("| L | p | pattern | ordering | leaf | factor nnz | Gflop |");
         println!("|---|---|---|---|---|---|---|");
         for &l in &sizes {
@@ -992,11 +993,8 @@ mod tests {
                         s.len_val(),
                         flops(&s) * 1e-9
                     );
-                    let leaves: Vec<usize> = std::env::var("FIBERNET_ORDER_LEAF")
-                        .unwrap_or_else(|_| "8,16,32,48,64,128,256".into())
-                        .split(',')
-                        .map(|s| s.parse().unwrap())
-                        .collect();
+                    let leaves: Vec<usize> =
+                        env_list("FIBERNET_ORDER_LEAF", "8,16,32,48,64,128,256");
                     for &leaf in &leaves {
                         let perm =
                             ordering::nested_dissection(&g, &pat.node_of, pat.side, leaf).unwrap();
@@ -1019,11 +1017,7 @@ mod tests {
     #[test]
     #[ignore]
     fn kind_table() {
-        let sizes: Vec<usize> = std::env::var("FIBERNET_ORDER_L")
-            .unwrap_or_else(|_| "32,64,128".into())
-            .split(',')
-            .map(|s| s.parse().unwrap())
-            .collect();
+        let sizes: Vec<usize> = env_list("FIBERNET_ORDER_L", "32,64,128");
         let dump = std::env::var("FIBERNET_DUMP").ok();
         println!("| L | p | pattern | ordering | kind | factor nnz | numeric ms |");
         println!("|---|---|---|---|---|---|---|");

@@ -184,16 +184,14 @@ impl<'a> Newton<'a> {
     fn refactor(&mut self, shift: f64, timings: &mut Timings) -> usize {
         let t0 = Instant::now();
         let chol = self.chol.as_mut().expect("factor exists");
-        let (pattern, values) = match &self.pre {
-            Some((q, v)) => (q, v),
-            None => (&self.pattern, &self.values),
-        };
+        let (pattern, values) = factored(&self.pre, &self.pattern, &self.values);
         let scale = pattern.max_diag(values).max(1e-300);
         let mut count = 1;
         let mut shift = shift;
         loop {
             let ok = if shift > 0.0 {
-                self.shifted.clone_from(values);
+                self.shifted.clear();
+                self.shifted.extend_from_slice(values);
                 pattern.shift_diag(&mut self.shifted, shift);
                 chol.factor(pattern, &self.shifted, None).is_some()
             } else {
@@ -219,10 +217,7 @@ impl<'a> Newton<'a> {
     }
 
     fn shift_scale(&self) -> f64 {
-        let (pattern, values) = match &self.pre {
-            Some((q, v)) => (q, v),
-            None => (&self.pattern, &self.values),
-        };
+        let (pattern, values) = factored(&self.pre, &self.pattern, &self.values);
         pattern.max_diag(values).max(1e-300)
     }
 
@@ -451,6 +446,20 @@ impl<'a> Newton<'a> {
         }
         timings.energy_ms += ms(t0);
         out
+    }
+}
+
+/// The matrix the factor is of: the sparsified Hessian while it serves,
+/// else the exact one (fields, not `&self`, so the factor can be borrowed
+/// mutably beside it).
+fn factored<'b>(
+    pre: &'b Option<(Pattern, Vec<f64>)>,
+    pattern: &'b Pattern,
+    values: &'b [f64],
+) -> (&'b Pattern, &'b [f64]) {
+    match pre {
+        Some((q, v)) => (q, v),
+        None => (pattern, values),
     }
 }
 
