@@ -32,6 +32,12 @@ use crate::spec::ResolvedSolver;
 
 /// PCG iterations beyond which the factor is renewed.
 const MAX_PCG: usize = 25;
+/// PCG iterations after which a stale factor is given up for a fresh one
+/// within the same Newton iteration: past this a factorisation is cheaper
+/// than the iterations still to come (L = 64 p = 0.6 kappa 1e-6: letting it
+/// run to `MAX_PCG` and using the partial direction cost 145 Newton
+/// iterations and 1861 PCG iterations, this 91 and 1003).
+const STALE_PCG: usize = 8;
 
 /// How a PCG solve ended.
 struct Pcg {
@@ -245,10 +251,10 @@ impl<'a> Newton<'a> {
     }
 
     /// Truncated PCG for `H d = -g` (reduced), preconditioned by the factor.
-    /// Stops at relative residual `eta`, at `MAX_PCG` iterations, or on
+    /// Stops at relative residual `eta`, at `limit` iterations, or on
     /// negative curvature; the iterate is a descent direction in every case
     /// but the first-iteration breakdown.
-    fn pcg(&mut self, eta: f64, timings: &mut Timings) -> Pcg {
+    fn pcg(&mut self, eta: f64, limit: usize, timings: &mut Timings) -> Pcg {
         let t0 = Instant::now();
         let chol = self.chol.as_mut().expect("factor exists");
         let n = self.pattern.n;
@@ -270,7 +276,7 @@ impl<'a> Newton<'a> {
         chol.solve(&mut self.z);
         self.pv.copy_from_slice(&self.z);
         let mut rz = dot(&self.r, &self.z);
-        while res.iterations < MAX_PCG {
+        while res.iterations < limit {
             self.pattern.matvec(&self.values, &self.pv, &mut self.hp);
             let php = dot(&self.pv, &self.hp);
             if !(php > 0.0) {
@@ -568,7 +574,8 @@ impl StepSolver for Newton<'_> {
                     out.factorizations += self.refactor(shift, timings);
                 }
                 let fresh = self.fresh;
-                let pcg = self.pcg(eta, timings);
+                let limit = if fresh { MAX_PCG } else { STALE_PCG };
+                let pcg = self.pcg(eta, limit, timings);
                 out.linear_iterations += pcg.iterations;
                 // A factor that needs many PCG iterations costs more than a
                 // new one (one factorisation ~ `refresh` back-substitutions).
@@ -609,8 +616,12 @@ impl StepSolver for Newton<'_> {
                     self.refactor_next = true;
                 }
                 if !pcg.converged && !fresh {
-                    // The stale factor is no longer a good preconditioner.
+                    // The stale factor is no longer a good preconditioner:
+                    // renew it now rather than step along a poor direction.
                     self.refactor_next = true;
+                    if !pcg.negative_curvature && tries < 12 {
+                        continue;
+                    }
                 } else if !pcg.converged && self.pre.is_some() && self.shift == 0.0 {
                     // Even fresh, the sparsified factor preconditions poorly:
                     // bending matters here. Factor the exact Hessian.
