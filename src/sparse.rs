@@ -20,9 +20,10 @@
 //! parallelism stays across jobs).
 
 use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::ldlt::factor::LdltRegularization;
 use faer::linalg::cholesky::llt::factor::LltRegularization;
 use faer::sparse::linalg::cholesky::{
-    factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
+    factorize_symbolic_cholesky, CholeskySymbolicParams, LdltRef, LltRef, SymbolicCholesky,
     SymbolicCholeskyRaw, SymmetricOrdering,
 };
 use faer::sparse::linalg::SupernodalThreshold;
@@ -580,6 +581,8 @@ pub struct Cholesky {
     solve_buf: MemBuffer,
     /// True when `l_values` holds a valid factor.
     pub valid: bool,
+    /// The factor is `L |D| L^T` ([`Cholesky::factor_abs`]), not `L L^T`.
+    ldlt: bool,
     ordering: Ordering,
 }
 
@@ -610,7 +613,9 @@ impl Cholesky {
         let shared = shared::get_or_insert(p, ordering, || Self::analyse(p, ordering))?;
         let (symbolic, chosen) = (&shared.0, shared.1);
         let factor_buf = MemBuffer::new(
-            symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
+            symbolic
+                .factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default())
+                .or(symbolic.factorize_numeric_ldlt_scratch::<f64>(Par::Seq, Default::default())),
         );
         let solve_buf = MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq));
         let l_values = vec![0.0; symbolic.len_val()];
@@ -620,6 +625,7 @@ impl Cholesky {
             factor_buf,
             solve_buf,
             valid: false,
+            ldlt: false,
             ordering: chosen,
         })
     }
@@ -705,6 +711,7 @@ impl Cholesky {
             Default::default(),
         );
         self.valid = res.is_ok();
+        self.ldlt = false;
         match (res.is_ok(), regularise) {
             (true, None) => Some(FactorKind::Exact),
             (true, Some(_)) => Some(FactorKind::Regularised),
@@ -712,17 +719,91 @@ impl Cholesky {
         }
     }
 
+    /// A positive definite factor of an indefinite `values`: `L D L^T`
+    /// without pivoting, pivots of magnitude `<= eps` set to `eps`, then
+    /// every pivot replaced by its absolute value. `L |D| L^T` keeps the
+    /// stiff directions of `H` and turns its negative curvature into
+    /// positive, so `-(L|D|L^T)^-1 g` descends along every unstable mode
+    /// in proportion to how unstable it is, from one factorisation (a
+    /// shift search costs several, and a shift as large as the most
+    /// negative eigenvalue blurs every softer mode). By Sylvester's law the
+    /// number of negative pivots is the number of negative eigenvalues
+    /// (up to the `eps` floor): it is returned, or None if the
+    /// factorisation failed (non-finite pivots from growth).
+    pub fn factor_abs(&mut self, p: &Pattern, values: &[f64], eps: f64) -> Option<usize> {
+        let sym = SymbolicSparseColMatRef::new_checked(p.n, p.n, &p.col_ptr, None, &p.row_idx);
+        let mat = SparseColMatRef::new(sym, values);
+        let reg = LdltRegularization {
+            dynamic_regularization_signs: None,
+            dynamic_regularization_delta: eps,
+            dynamic_regularization_epsilon: eps,
+        };
+        let ok = self
+            .symbolic
+            .0
+            .factorize_numeric_ldlt::<f64>(
+                &mut self.l_values,
+                mat,
+                Side::Lower,
+                reg,
+                Par::Seq,
+                MemStack::new(&mut self.factor_buf),
+                Default::default(),
+            )
+            .is_ok();
+        self.valid = false;
+        self.ldlt = true;
+        let SymbolicCholeskyRaw::Supernodal(sn) = self.symbolic.0.raw() else {
+            return None;
+        };
+        if !ok {
+            return None;
+        }
+        // D is the diagonal of each supernode's (column-major) top block.
+        let mut negative = 0;
+        let val_ptr = sn.col_ptr_for_val();
+        for s in 0..sn.n_supernodes() {
+            let ncols = sn.supernode_end()[s] as usize - sn.supernode_begin()[s] as usize;
+            let nrows = ncols + sn.supernode(s).pattern().len();
+            let block = &mut self.l_values[val_ptr[s] as usize..val_ptr[s + 1] as usize];
+            for j in 0..ncols {
+                let d = &mut block[j * nrows + j];
+                if !d.is_finite() {
+                    return None;
+                }
+                if *d < 0.0 {
+                    // Pivots at the floor are zero modes, not instabilities.
+                    if *d < -100.0 * eps {
+                        negative += 1;
+                    }
+                    *d = -*d;
+                }
+            }
+        }
+        if self.l_values.iter().any(|v| !v.is_finite()) {
+            return None;
+        }
+        self.valid = true;
+        Some(negative)
+    }
+
     /// Solves in place with the current factor.
     pub fn solve(&mut self, rhs: &mut [f64]) {
         debug_assert!(self.valid);
         let n = rhs.len();
-        let llt = LltRef::<'_, u32, f64>::new(&self.symbolic.0, &self.l_values);
-        llt.solve_in_place_with_conj(
-            Conj::No,
-            MatMut::from_column_major_slice_mut(rhs, n, 1),
-            Par::Seq,
-            MemStack::new(&mut self.solve_buf),
-        );
+        let rhs = MatMut::from_column_major_slice_mut(rhs, n, 1);
+        let stack = MemStack::new(&mut self.solve_buf);
+        if self.ldlt {
+            LdltRef::<'_, u32, f64>::new(&self.symbolic.0, &self.l_values)
+                .solve_in_place_with_conj(Conj::No, rhs, Par::Seq, stack);
+        } else {
+            LltRef::<'_, u32, f64>::new(&self.symbolic.0, &self.l_values).solve_in_place_with_conj(
+                Conj::No,
+                rhs,
+                Par::Seq,
+                stack,
+            );
+        }
     }
 }
 
@@ -796,6 +877,64 @@ mod tests {
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
         assert!(err < 1e-12, "assembled matvec differs by {err}");
+    }
+
+    #[test]
+    fn abs_ldlt_counts_negative_eigenvalues_and_always_descends() {
+        let (m, _, u) = model();
+        let dof: Vec<u32> = (0..128u32)
+            .map(|k| if k < 2 { u32::MAX } else { k - 2 })
+            .collect();
+        let n = 126;
+        let pat = Pattern::new(&m, &dof, n);
+        let mut h = vec![0.0; pat.nnz()];
+        pat.assemble(&m, &u, 0.3, &mut h);
+        let dense = faer::Mat::<f64>::from_fn(n, n, |r, c| {
+            let (r, c) = (r.max(c), r.min(c));
+            (pat.col_ptr[c] as usize..pat.col_ptr[c + 1] as usize)
+                .find(|&k| pat.row_idx[k] as usize == r)
+                .map_or(0.0, |k| h[k])
+        });
+        let eig = dense.self_adjoint_eigenvalues(Side::Lower).unwrap();
+        let mut chol = Cholesky::new(&pat).unwrap();
+        let eps = 1e-12 * pat.max_diag(&h);
+        let b: Vec<f64> = (0..n).map(|k| (k as f64 * 0.7).cos()).collect();
+        let residual = |vals: &[f64], x: &[f64]| {
+            let mut hx = vec![0.0; n];
+            pat.matvec(vals, x, &mut hx);
+            hx.iter()
+                .zip(&b)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max)
+        };
+        // Positive definite: the factor is of H itself.
+        assert!(eig[0] > 0.0);
+        assert_eq!(chol.factor_abs(&pat, &h, eps), Some(0));
+        let mut x = b.clone();
+        chol.solve(&mut x);
+        assert!(residual(&h, &x) < 1e-9, "residual {}", residual(&h, &x));
+        // Shifted between the k-th and (k+1)-th eigenvalues: exactly k
+        // negative pivots (Sylvester), and a positive definite factor whose
+        // step is a descent direction for every gradient.
+        for k in [1, 3, 7] {
+            let sigma = 0.5 * (eig[k - 1] + eig[k]);
+            let mut hs = h.clone();
+            pat.shift_diag(&mut hs, -sigma);
+            assert_eq!(chol.factor_abs(&pat, &hs, eps), Some(k), "shift {sigma}");
+            for s in 0..10 {
+                let g: Vec<f64> = (0..n)
+                    .map(|i| (((i + 13 * s) * 2654435761usize) % 1000) as f64 / 500.0 - 1.0)
+                    .collect();
+                let mut d = g.clone();
+                chol.solve(&mut d);
+                let gd: f64 = g.iter().zip(&d).map(|(a, b)| a * b).sum();
+                assert!(gd > 0.0, "g.M^-1 g = {gd} with {k} negative eigenvalues");
+            }
+        }
+        // The plain Cholesky of the same indefinite matrix fails.
+        let mut hs = h.clone();
+        pat.shift_diag(&mut hs, -0.5 * (eig[0] + eig[1]));
+        assert_eq!(chol.factor(&pat, &hs, None), None);
     }
 
     #[test]

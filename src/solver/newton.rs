@@ -11,13 +11,14 @@
 //!   down (H indefinite along the search), or the line search fails.
 //!
 //! Indefinite or singular Hessians (compressed bonds, floppy modes when
-//! kappa = 0 or p is below rigidity) get a modified Cholesky: pivots below a
-//! threshold are raised to it, which keeps every direction a descent
-//! direction. Negative curvature met by PCG under a fresh factor means that
-//! floor hid a negative pivot (the direction would be huge along it): then
-//! `H + shift I` is factored, the shift remembered and decayed by 3 per
-//! iteration (IPOPT's inertia correction), so a buckling region costs about
-//! one factorisation per iteration rather than a shift search each time.
+//! kappa = 0 or p is below rigidity) are factored as `L |D| L^T` (LDL^T
+//! without pivoting, tiny pivots floored, every pivot made positive): its
+//! negative pivots count H's negative eigenvalues, and while there are any
+//! the step is `-(L|D|L^T)^-1 g`, which descends along each unstable mode
+//! from one factorisation. Negative curvature met by PCG under a fresh
+//! factor without negative pivots (below the floor), or a failed step, falls
+//! back to `H + shift I`, the shift remembered and decayed by 3 per
+//! iteration (IPOPT's inertia correction).
 //! Steepest descent is the last resort. A stall at the dipole-collapse
 //! threshold is reported as the collapse.
 
@@ -87,6 +88,10 @@ pub struct Newton<'a> {
     /// needed (IPOPT's inertia-correction memory): an indefinite region
     /// costs ~1 factorisation per iteration instead of a fresh shift search.
     shift_memory: f64,
+    /// Negative pivots of the current factor when it is `L|D|L^T`.
+    negatives: usize,
+    /// Unshifted factors are `L|D|L^T` (with bending; see `refactor`).
+    abs: bool,
     shifted: Vec<f64>,
     // Scratch, sized once.
     g: Vec<f64>,
@@ -143,6 +148,8 @@ impl<'a> Newton<'a> {
             refactor_next: true,
             shift: 0.0,
             shift_memory: 0.0,
+            negatives: 0,
+            abs: !p.model.triplets.is_empty(),
             shifted: Vec::new(),
             refresh: REFRESH,
             history: Vec::new(),
@@ -183,10 +190,11 @@ impl<'a> Newton<'a> {
         }
     }
 
-    /// Factors the assembled `values` plus `shift` on the diagonal. Pivots
-    /// that are zero to roundoff (floppy modes) are raised to a small floor
-    /// rather than failing; a clearly indefinite matrix shows up later as
-    /// negative curvature in PCG. Returns the factorisations spent.
+    /// Factors the assembled `values` plus `shift` on the diagonal. With no
+    /// shift: `L|D|L^T` (pivots that are zero to roundoff, floppy modes,
+    /// raised to a small floor; negative ones counted in `negatives` and
+    /// flipped). With a shift: plain Cholesky, the shift grown until it
+    /// succeeds. Returns the factorisations spent.
     fn refactor(&mut self, shift: f64, timings: &mut Timings) -> usize {
         let t0 = Instant::now();
         let chol = self.chol.as_mut().expect("factor exists");
@@ -195,14 +203,29 @@ impl<'a> Newton<'a> {
         let mut count = 1;
         let mut shift = shift;
         loop {
+            self.negatives = 0;
             let ok = if shift > 0.0 {
                 self.shifted.clear();
                 self.shifted.extend_from_slice(values);
                 pattern.shift_diag(&mut self.shifted, shift);
                 chol.factor(pattern, &self.shifted, None).is_some()
             } else {
-                chol.factor(pattern, values, Some(REG_REL * scale))
-                    .is_some()
+                // With bending, `L|D|L^T`: floppy modes are lifted, so its
+                // negative pivots are buckling members, not roundoff. Without
+                // (kappa = 0) exact zero modes give pivots of random sign at
+                // roundoff level: the floored Cholesky (measured, L = 64
+                // kappa = 0: `L|D|L^T` took 2-5x the iterations at every p,
+                // and 0.6-0.8x with bending). Either way the floored Cholesky
+                // if `L|D|L^T` breaks down.
+                let abs = self
+                    .abs
+                    .then(|| chol.factor_abs(pattern, values, REG_REL * scale))
+                    .flatten();
+                self.negatives = abs.unwrap_or(0);
+                abs.is_some()
+                    || chol
+                        .factor(pattern, values, Some(REG_REL * scale))
+                        .is_some()
             };
             if ok || count > 16 {
                 break;
@@ -524,6 +547,7 @@ impl StepSolver for Newton<'_> {
             self.fresh = false;
         }
         let mut best = (f64::INFINITY, 0usize);
+        let mut prev_rmax = f64::INFINITY;
         loop {
             model.gradient(u, t, &mut self.g);
             let (rmax, _) = residual(&self.g, self.p.loaded_nodes);
@@ -560,6 +584,12 @@ impl StepSolver for Newton<'_> {
                 return out;
             }
             self.p.gather(&self.g, &mut self.gr);
+            // A step that did not cut the residual by 4 left the quadratic
+            // regime: H has changed, the old factor would fail PCG anyway.
+            if out.iterations > 0 && rmax > 0.25 * prev_rmax {
+                self.refactor_next = true;
+            }
+            prev_rmax = rmax;
             self.assemble(u, t, timings);
             // Forcing term: loose far away, tight near the solution, so the
             // outer iteration stays quadratic without oversolving.
@@ -574,6 +604,24 @@ impl StepSolver for Newton<'_> {
                     out.factorizations += self.refactor(shift, timings);
                 }
                 let fresh = self.fresh;
+                if fresh && self.negatives > 0 {
+                    // H has negative eigenvalues (buckling members): the
+                    // step `-(L|D|L^T)^-1 g` descends along them, a Newton
+                    // step elsewhere. PCG against H would only stop at the
+                    // first negative curvature. A failed line search falls
+                    // back to the shifted factor.
+                    self.direct(timings);
+                    let gd = dot(&self.gr, &self.d);
+                    if gd < 0.0 && self.line_search(u, t, &e0, gd, timings).is_some() {
+                        self.refactor_next = true;
+                        self.fresh = false;
+                        break;
+                    }
+                    shift = self.propose_first();
+                    self.refactor_next = true;
+                    self.negatives = 0;
+                    continue;
+                }
                 let limit = if fresh { MAX_PCG } else { STALE_PCG };
                 let pcg = self.pcg(eta, limit, timings);
                 out.linear_iterations += pcg.iterations;
