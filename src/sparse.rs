@@ -62,20 +62,6 @@ pub struct Pattern {
     net_row_idx: Vec<u32>,
 }
 
-/// Sorted, deduplicated columns to CSC arrays.
-fn compress(cols: &mut [Vec<u32>]) -> (Vec<u32>, Vec<u32>) {
-    let mut col_ptr = Vec::with_capacity(cols.len() + 1);
-    let mut row_idx = Vec::new();
-    col_ptr.push(0u32);
-    for col in cols {
-        col.sort_unstable();
-        col.dedup();
-        row_idx.extend_from_slice(col);
-        col_ptr.push(row_idx.len() as u32);
-    }
-    (col_ptr, row_idx)
-}
-
 impl Pattern {
     /// The exact Hessian's pattern. `dof[k]` is the free-dof index of full
     /// dof `k`, or `u32::MAX` if fixed.
@@ -100,63 +86,114 @@ impl Pattern {
         } else {
             0..0
         };
-        // Local dof pairs a triplet (j, i, k) skips: j's dofs 0-1 with k's 4-5.
-        let skip = |e: usize, a: usize, b: usize| {
-            dropped.contains(&e) && ((a < 2 && b >= 4) || (a >= 4 && b < 2))
-        };
         // Dipoles come last in `element_nodes`.
         let first_dipole = nb + model.triplets.len();
-        let mut cols: Vec<Vec<u32>> = vec![Vec::new(); n];
-        for c in 0..n {
-            cols[c].push(c as u32);
-        }
-        let mut net_cols = cols.clone();
-        let mut local = Vec::with_capacity(6);
-        for (e, el) in model.element_nodes().enumerate() {
-            local.clear();
-            for &node in el.as_slice() {
-                local.push(dof[2 * node]);
-                local.push(dof[2 * node + 1]);
-            }
-            for (a, &r) in local.iter().enumerate() {
-                for (b, &c) in local.iter().enumerate() {
-                    if r != NONE && c != NONE && r > c && !skip(e, a, b) {
-                        cols[c as usize].push(r);
-                        if e < first_dipole {
-                            net_cols[c as usize].push(r);
+        // Every lower-triangle local entry, bucketed by column with a
+        // counting sort (two passes over the elements); each column's rows
+        // and each slot's position then come from dense markers instead of
+        // a search per entry (L = 64 p = 1: 18 -> 6 ms per pattern, a
+        // tenth of a final-load solve). `for_entries(f)` calls
+        // `f(row, column, slot)` for every kept entry.
+        let for_entries = |f: &mut dyn FnMut(u32, u32, u32)| {
+            let mut slot = 0u32;
+            for (e, el) in model.element_nodes().enumerate() {
+                let nodes = el.as_slice();
+                let nd = 2 * nodes.len();
+                let mut local = [NONE; 6];
+                for (k, &node) in nodes.iter().enumerate() {
+                    local[2 * k] = dof[2 * node];
+                    local[2 * k + 1] = dof[2 * node + 1];
+                }
+                // A sparsified triplet (j, i, k) skips j's dofs 0-1 with k's 4-5.
+                let drop = dropped.contains(&e);
+                for a in 0..nd {
+                    let r = local[a];
+                    for b in 0..nd {
+                        let c = local[b];
+                        let skip = drop && ((a < 2 && b >= 4) || (a >= 4 && b < 2));
+                        if r != NONE && c != NONE && r >= c && !skip {
+                            f(r, c, slot);
                         }
+                        slot += 1;
                     }
                 }
             }
+        };
+        let mut offset = Vec::with_capacity(model.bonds.len() + model.triplets.len() + 1);
+        offset.push(0usize);
+        for el in model.element_nodes() {
+            let nd = 2 * el.as_slice().len();
+            offset.push(offset.last().unwrap() + nd * nd);
         }
-        let (col_ptr, row_idx) = compress(&mut cols);
-        let (net_col_ptr, net_row_idx) = compress(&mut net_cols);
-        let diag = (0..n).map(|c| col_ptr[c]).collect();
-        let mut scatter = Vec::new();
-        let mut offset = vec![0usize];
-        for (e, el) in model.element_nodes().enumerate() {
-            local.clear();
-            for &node in el.as_slice() {
-                local.push(dof[2 * node]);
-                local.push(dof[2 * node + 1]);
-            }
-            for (a, &r) in local.iter().enumerate() {
-                for (b, &c) in local.iter().enumerate() {
-                    let pos = if r != NONE && c != NONE && r >= c && !skip(e, a, b) {
-                        let (lo, hi) = (
-                            col_ptr[c as usize] as usize,
-                            col_ptr[c as usize + 1] as usize,
-                        );
-                        let k = row_idx[lo..hi].binary_search(&r).expect("entry in pattern");
-                        (lo + k) as u32
-                    } else {
-                        NONE
-                    };
-                    scatter.push(pos);
+        let dipole_slots = offset[first_dipole];
+        let mut scatter = vec![NONE; *offset.last().unwrap()];
+        let mut count = vec![0u32; n + 1];
+        for_entries(&mut |_, c, _| count[c as usize + 1] += 1);
+        for c in 0..n {
+            count[c + 1] += count[c];
+        }
+        let mut fill = count.clone();
+        let mut bucket = vec![(0u32, 0u32); count[n] as usize];
+        for_entries(&mut |r, c, slot| {
+            bucket[fill[c as usize] as usize] = (r, slot);
+            fill[c as usize] += 1;
+        });
+        let mut col_ptr = Vec::with_capacity(n + 1);
+        let mut row_idx = Vec::with_capacity(bucket.len() / 2 + n);
+        let mut net_col_ptr = Vec::with_capacity(n + 1);
+        let mut net_row_idx = Vec::with_capacity(bucket.len() / 2 + n);
+        col_ptr.push(0u32);
+        net_col_ptr.push(0u32);
+        // `seen[r] == c` marks row r as met in column c (duplicates are
+        // ~3 in 4 entries, so dedup before sorting).
+        let mut seen = vec![NONE; n];
+        let mut mark = vec![NONE; n];
+        let mut rows = Vec::new();
+        let mut net_rows = Vec::new();
+        for c in 0..n {
+            let column = &bucket[count[c] as usize..count[c + 1] as usize];
+            rows.clear();
+            rows.push(c as u32);
+            seen[c] = c as u32;
+            let mut has_dipole = false;
+            for &(r, slot) in column {
+                has_dipole |= slot as usize >= dipole_slots;
+                if seen[r as usize] != c as u32 {
+                    seen[r as usize] = c as u32;
+                    rows.push(r);
                 }
             }
-            offset.push(scatter.len());
+            rows.sort_unstable();
+            net_rows.clear();
+            if has_dipole {
+                net_rows.push(c as u32);
+                net_rows.extend(
+                    column
+                        .iter()
+                        .filter(|&&(_, slot)| (slot as usize) < dipole_slots)
+                        .map(|&(r, _)| r),
+                );
+                net_rows.sort_unstable();
+                net_rows.dedup();
+            } else {
+                net_rows.extend_from_slice(&rows);
+            }
+            let base = row_idx.len() as u32;
+            for (k, &r) in rows.iter().enumerate() {
+                mark[r as usize] = base + k as u32;
+            }
+            for &(r, slot) in column {
+                scatter[slot as usize] = mark[r as usize];
+            }
+            for &r in &rows {
+                mark[r as usize] = NONE;
+            }
+            row_idx.extend_from_slice(&rows);
+            col_ptr.push(row_idx.len() as u32);
+            net_row_idx.extend_from_slice(&net_rows);
+            net_col_ptr.push(net_row_idx.len() as u32);
         }
+        let diag = (0..n).map(|c| col_ptr[c]).collect();
         // Free dofs come in node pairs (2k, 2k+1) from `Problem::new`; the
         // node-level orderings rely on it and fall back to dof-level AMD
         // otherwise.

@@ -88,6 +88,10 @@ pub struct Newton<'a> {
     /// needed (IPOPT's inertia-correction memory): an indefinite region
     /// costs ~1 factorisation per iteration instead of a fresh shift search.
     shift_memory: f64,
+    /// Counts Hessian assemblies (iterates), and the one the sparsified
+    /// values were last assembled at.
+    iterate: u64,
+    pre_at: Option<u64>,
     /// Negative pivots of the current factor when it is `L|D|L^T`.
     negatives: usize,
     /// Unshifted factors are `L|D|L^T` (with bending; see `refactor`).
@@ -149,6 +153,8 @@ impl<'a> Newton<'a> {
             shift: 0.0,
             shift_memory: 0.0,
             negatives: 0,
+            iterate: 0,
+            pre_at: None,
             abs: !p.model.triplets.is_empty(),
             shifted: Vec::new(),
             refresh: REFRESH,
@@ -164,14 +170,31 @@ impl<'a> Newton<'a> {
         }
     }
 
-    /// Assembles H at (u, t) into `values` (and the sparsified one).
-    fn assemble(&mut self, u: &[f64], t: f64, timings: &mut Timings) {
+    /// Assembles H at (u, t) into `values`, and the sparsified one if
+    /// `with_pre` (only a factorisation reads it; PCG needs the exact one).
+    fn assemble(&mut self, u: &[f64], t: f64, with_pre: bool, timings: &mut Timings) {
         let t0 = Instant::now();
         match self.pre.as_mut() {
-            Some((q, v)) => self
-                .pattern
-                .assemble_two(&mut self.values, q, v, self.p.model, u, t),
-            None => self.pattern.assemble(self.p.model, u, t, &mut self.values),
+            Some((q, v)) if with_pre => {
+                self.pattern
+                    .assemble_two(&mut self.values, q, v, self.p.model, u, t);
+                self.pre_at = Some(self.iterate);
+            }
+            _ => self.pattern.assemble(self.p.model, u, t, &mut self.values),
+        }
+        timings.assembly_ms += ms(t0);
+    }
+
+    /// The sparsified Hessian at the current iterate, if it serves and was
+    /// not assembled there yet.
+    fn assemble_pre(&mut self, u: &[f64], t: f64, timings: &mut Timings) {
+        if self.pre_at == Some(self.iterate) {
+            return;
+        }
+        let t0 = Instant::now();
+        if let Some((q, v)) = self.pre.as_mut() {
+            q.assemble(self.p.model, u, t, v);
+            self.pre_at = Some(self.iterate);
         }
         timings.assembly_ms += ms(t0);
     }
@@ -590,7 +613,9 @@ impl StepSolver for Newton<'_> {
                 self.refactor_next = true;
             }
             prev_rmax = rmax;
-            self.assemble(u, t, timings);
+            self.iterate += 1;
+            let due = self.refactor_next || !self.chol.as_ref().is_some_and(|c| c.valid);
+            self.assemble(u, t, due, timings);
             // Forcing term: loose far away, tight near the solution, so the
             // outer iteration stays quadratic without oversolving.
             let eta = rmax.clamp(1e-14, 1e-2);
@@ -601,6 +626,7 @@ impl StepSolver for Newton<'_> {
             loop {
                 tries += 1;
                 if self.refactor_next || !self.chol.as_ref().is_some_and(|c| c.valid) {
+                    self.assemble_pre(u, t, timings);
                     out.factorizations += self.refactor(shift, timings);
                 }
                 let fresh = self.fresh;
@@ -730,7 +756,7 @@ impl StepSolver for Newton<'_> {
         if self.chol.is_none() {
             return (None, 0);
         }
-        self.assemble(u, t, timings);
+        self.assemble(u, t, false, timings);
         let t0 = Instant::now();
         let chol = self.chol.as_mut().expect("factor");
         let pd = chol.factor(&self.pattern, &self.values, None) == Some(FactorKind::Exact);
