@@ -54,6 +54,11 @@ pub enum Command {
         /// Repeats per measurement (default 3; 1 with --quick).
         #[arg(long)]
         repeats: Option<usize>,
+        /// Wall budget in seconds of each cg/fire run on the standard scenes
+        /// (default 15; 2 with --quick). Raise it to see how long cg and
+        /// fire take to reach 1e-10 on the diluted scenes.
+        #[arg(long, value_parser = positive_seconds, allow_hyphen_values = true)]
+        budget: Option<f64>,
         /// Internal: run one measurement job (JSON) and print its measure.
         #[arg(long, hide = true)]
         one: Option<String>,
@@ -62,6 +67,14 @@ pub enum Command {
         #[arg(long)]
         render: Option<std::path::PathBuf>,
     },
+}
+
+/// A finite, positive number of seconds (at most a day).
+fn positive_seconds(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v > 0.0 && v <= 86_400.0 => Ok(v),
+        _ => Err(format!("{s:?} is not a number of seconds in (0, 86400]")),
+    }
 }
 
 /// Reads a spec argument: a path, or `-` for stdin.

@@ -15,9 +15,17 @@ fn main() {
             quick,
             out,
             repeats,
+            budget,
             one,
             render,
-        } => fibernet::bench::cli(quick, &out, repeats, one.as_deref(), render.as_deref()),
+        } => fibernet::bench::cli(
+            quick,
+            &out,
+            repeats,
+            budget,
+            one.as_deref(),
+            render.as_deref(),
+        ),
     };
     std::process::exit(code);
 }

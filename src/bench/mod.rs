@@ -760,6 +760,7 @@ pub fn cli(
     quick: bool,
     out: &Path,
     repeats: Option<usize>,
+    budget: Option<f64>,
     one: Option<&str>,
     render: Option<&Path>,
 ) -> i32 {
@@ -785,7 +786,10 @@ pub fn cli(
             }
         };
     }
-    let plan = Plan::new(quick, repeats);
+    let mut plan = Plan::new(quick, repeats);
+    if let Some(b) = budget {
+        plan.budget_s = b;
+    }
     let command = std::env::args().collect::<Vec<_>>().join(" ");
     let pinned = measure::pin_executable();
     let report = run(&plan, command, &mut |s| eprintln!("{s}"));

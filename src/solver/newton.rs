@@ -31,14 +31,16 @@ use super::{
 use crate::sparse::{Cholesky, FactorKind, Ordering, Pattern};
 use crate::spec::ResolvedSolver;
 
-/// PCG iterations beyond which the factor is renewed.
+/// PCG iterations beyond which the factor is renewed (at least; see
+/// `Newton::limits`).
 const MAX_PCG: usize = 25;
-/// PCG iterations after which a stale factor is given up for a fresh one
-/// within the same Newton iteration: past this a factorisation is cheaper
-/// than the iterations still to come (L = 64 p = 0.6 kappa 1e-6: letting it
-/// run to `MAX_PCG` and using the partial direction cost 145 Newton
-/// iterations and 1861 PCG iterations, this 91 and 1003).
-const STALE_PCG: usize = 8;
+/// PCG iterations beyond `refresh` after which a stale factor is given up
+/// for a fresh one within the same Newton iteration: past this a
+/// factorisation is cheaper than the iterations still to come (L = 64
+/// p = 0.6 kappa 1e-6: letting it run to `MAX_PCG` and using the partial
+/// direction cost 145 Newton iterations and 1861 PCG iterations, giving up
+/// at 8 cost 91 and 1003).
+const STALE_EXTRA: usize = 2;
 
 /// How a PCG solve ended.
 struct Pcg {
@@ -48,9 +50,15 @@ struct Pcg {
 }
 /// Relative pivot threshold of the modified Cholesky.
 const REG_REL: f64 = 1e-12;
-/// Default for `Newton::refresh`: one sparsified factorisation costs about
-/// as much as this many PCG iterations at L = 64 (measured).
+/// Smallest `Newton::refresh`: one sparsified factorisation costs about as
+/// much as this many PCG iterations at L = 64 (measured).
 const REFRESH: usize = 6;
+/// Factorisation flops per PCG-iteration flop that one PCG iteration's
+/// *time* is worth: dense supernodal kernels run ~4x more flops per second
+/// than the triangular solves and matvec (L = 64: flop ratio 18-27, time
+/// ratio ~6). The ratio grows with L (L = 256: ~90), so a fixed refresh
+/// count refactored too eagerly there.
+const FLOPS_PER_PCG_TIME: f64 = 4.0;
 /// Iterations without halving the residual after which a step is stalled.
 const STALL: usize = 40;
 /// Largest node move of one negative-curvature probe (units r0).
@@ -138,6 +146,7 @@ impl<'a> Newton<'a> {
         timings.symbolic_ms += ms(t0);
         let n = p.n_free;
         let full = 2 * p.model.nodes;
+        let refresh = refresh_for(chol.as_ref(), &pattern);
         Newton {
             p,
             tol: s.force_tol.unwrap_or(1e-10),
@@ -157,7 +166,7 @@ impl<'a> Newton<'a> {
             pre_at: None,
             abs: !p.model.triplets.is_empty(),
             shifted: Vec::new(),
-            refresh: REFRESH,
+            refresh,
             history: Vec::new(),
             g: vec![0.0; full],
             gr: vec![0.0; n],
@@ -208,6 +217,7 @@ impl<'a> Newton<'a> {
                 Ok(c) => self.chol = Some(c),
                 Err(e) => self.setup_error = Some(e),
             }
+            self.refresh = refresh_for(self.chol.as_ref(), &self.pattern);
             timings.symbolic_ms += ms(t0);
             self.refactor_next = true;
         }
@@ -501,6 +511,16 @@ impl<'a> Newton<'a> {
     }
 }
 
+/// PCG iterations worth one factorisation of `chol`, from the operation
+/// counts (deterministic, unlike timing): factorisation flops over those of
+/// one PCG iteration (two triangular solves, one matvec with `exact`).
+fn refresh_for(chol: Option<&Cholesky>, exact: &Pattern) -> usize {
+    let Some(c) = chol else { return REFRESH };
+    let per_iteration = 4.0 * c.factor_nnz() as f64 + 4.0 * exact.nnz() as f64;
+    let ratio = c.factor_flops() / per_iteration.max(1.0) / FLOPS_PER_PCG_TIME;
+    (ratio.round() as usize).clamp(REFRESH, 50)
+}
+
 /// The matrix the factor is of: the sparsified Hessian while it serves,
 /// else the exact one (fields, not `&self`, so the factor can be borrowed
 /// mutably beside it).
@@ -648,7 +668,11 @@ impl StepSolver for Newton<'_> {
                     self.negatives = 0;
                     continue;
                 }
-                let limit = if fresh { MAX_PCG } else { STALE_PCG };
+                let limit = if fresh {
+                    MAX_PCG.max(2 * self.refresh)
+                } else {
+                    self.refresh + STALE_EXTRA
+                };
                 let pcg = self.pcg(eta, limit, timings);
                 out.linear_iterations += pcg.iterations;
                 // A factor that needs many PCG iterations costs more than a
