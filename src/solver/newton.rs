@@ -7,15 +7,18 @@
 //!   exactly this);
 //! - a Newton direction is the PCG solution of `H d = -g` preconditioned by
 //!   the (possibly stale) factor; a fresh factor makes PCG exact in one step;
-//! - the factor is renewed only when PCG needs too many iterations, breaks
-//!   down (H indefinite along the search), or the line search fails.
+//! - the factor is renewed when PCG with it needs more iterations than a
+//!   factorisation is worth (then within the same Newton iteration), breaks
+//!   down (H indefinite along the search), the line search damps the step,
+//!   or a step did not quarter the residual.
 //!
 //! Indefinite or singular Hessians (compressed bonds, floppy modes when
-//! kappa = 0 or p is below rigidity) are factored as `L |D| L^T` (LDL^T
+//! p is below rigidity) are factored, with bending, as `L |D| L^T` (LDL^T
 //! without pivoting, tiny pivots floored, every pivot made positive): its
 //! negative pivots count H's negative eigenvalues, and while there are any
 //! the step is `-(L|D|L^T)^-1 g`, which descends along each unstable mode
-//! from one factorisation. Negative curvature met by PCG under a fresh
+//! from one factorisation. Without bending (kappa = 0) a Cholesky whose
+//! tiny pivots are floored. Negative curvature met by PCG under a fresh
 //! factor without negative pivots (below the floor), or a failed step, falls
 //! back to `H + shift I`, the shift remembered and decayed by 3 per
 //! iteration (IPOPT's inertia correction).
