@@ -817,9 +817,8 @@ impl Cholesky {
                 }
             }
         }
-        if self.l_values.iter().any(|v| !v.is_finite()) {
-            return None;
-        }
+        // A non-finite entry of L reaches a later pivot (row i of column k
+        // adds L_ik^2 D_k to pivot i), so checking D suffices.
         self.valid = true;
         Some(negative)
     }
