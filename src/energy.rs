@@ -218,6 +218,33 @@ impl Model {
         }
     }
 
+    /// `(x.K_s y, x.K_b y)`: the stretching and bending Hessians at rest as
+    /// bilinear forms (the linear model's energies, and the third-order
+    /// correction's terms).
+    pub fn rest_forms(&self, x: &[f64], y: &[f64]) -> [f64; 2] {
+        let zero = vec![0.0; x.len()];
+        let nb = self.bonds.len();
+        let nel = nb + self.triplets.len();
+        let els: Vec<ElementNodes> = self.element_nodes().collect();
+        let mut out = [0.0; 2];
+        self.for_each_hessian(&zero, 0.0, |k, hk| {
+            if k >= nel {
+                return;
+            }
+            let nodes = els[k].as_slice();
+            let nd = 2 * nodes.len();
+            let mut q = 0.0;
+            for a in 0..nd {
+                let xa = x[2 * nodes[a / 2] + a % 2];
+                for b in 0..nd {
+                    q += xa * hk[nd * a + b] * y[2 * nodes[b / 2] + b % 2];
+                }
+            }
+            out[(k >= nb) as usize] += q;
+        });
+        out
+    }
+
     /// Calls `f(element, local_hessian)` for every element in visiting order.
     /// Local Hessians are row-major over the element's node dofs
     /// (`2 x nodes` square: 4x4 for bonds and dipoles, 6x6 for triplets).

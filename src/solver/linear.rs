@@ -10,7 +10,7 @@
 use std::time::Instant;
 
 use super::{ms, Problem, StepEnd, StepOut, StepSolver, Timings, Tracker};
-use crate::energy::{ElementNodes, Energies};
+use crate::energy::Energies;
 use crate::sparse::{Cholesky, Pattern};
 
 pub struct Linear<'a> {
@@ -82,30 +82,12 @@ impl<'a> Linear<'a> {
     /// Energies of the quadratic model at `u` and load factor `t`.
     pub fn quadratic_energies(&self, u: &[f64], t: f64) -> Energies {
         let m = self.p.model;
-        let zero = vec![0.0; u.len()];
-        let els: Vec<ElementNodes> = m.element_nodes().collect();
-        let nb = m.bonds.len();
-        let nt = m.triplets.len();
-        let mut e = Energies::default();
-        m.for_each_hessian(&zero, 0.0, |k, h| {
-            if k >= nb + nt {
-                return;
-            }
-            let nodes = els[k].as_slice();
-            let nd = 2 * nodes.len();
-            let mut q = 0.0;
-            for a in 0..nd {
-                let ua = u[2 * nodes[a / 2] + a % 2];
-                for b in 0..nd {
-                    q += ua * h[nd * a + b] * u[2 * nodes[b / 2] + b % 2];
-                }
-            }
-            if k < nb {
-                e.stretch += 0.5 * q;
-            } else {
-                e.bend += 0.5 * q;
-            }
-        });
+        let [ks, kb] = m.rest_forms(u, u);
+        let mut e = Energies {
+            stretch: 0.5 * ks,
+            bend: 0.5 * kb,
+            ..Energies::default()
+        };
         for d in &m.dipoles {
             let du = [u[2 * d.n] - u[2 * d.m], u[2 * d.n + 1] - u[2 * d.m + 1]];
             let lhat = [d.l0[0] / d.len0, d.l0[1] / d.len0];

@@ -132,32 +132,6 @@ pub fn dipole_stiffness(model: &Model, x: &[f64], y: &[f64]) -> (Vec<f64>, f64) 
     (gx, q)
 }
 
-/// `(x.K_s y, x.K_b y)`: the stretching and bending Hessians at rest as
-/// bilinear forms.
-pub fn rest_forms(model: &Model, x: &[f64], y: &[f64]) -> [f64; 2] {
-    let zero = vec![0.0; x.len()];
-    let nb = model.bonds.len();
-    let nel = nb + model.triplets.len();
-    let els: Vec<ElementNodes> = model.element_nodes().collect();
-    let mut out = [0.0; 2];
-    model.for_each_hessian(&zero, 0.0, |k, hk| {
-        if k >= nel {
-            return;
-        }
-        let nodes = els[k].as_slice();
-        let nd = 2 * nodes.len();
-        let mut q = 0.0;
-        for a in 0..nd {
-            let xa = x[2 * nodes[a / 2] + a % 2];
-            for b in 0..nd {
-                q += xa * hk[nd * a + b] * y[2 * nodes[b / 2] + b % 2];
-            }
-        }
-        out[(k >= nb) as usize] += q;
-    });
-    out
-}
-
 /// `G1.x`: the linearised dipole term (`sum s f lhat.(x_n - x_m)`).
 pub fn load_dot(model: &Model, x: &[f64]) -> f64 {
     let zero = vec![0.0; x.len()];
@@ -209,8 +183,8 @@ pub fn correct(
             u2[k] = r[d as usize];
         }
     }
-    let k11 = rest_forms(model, u1, u1);
-    let k12 = rest_forms(model, u1, &u2);
+    let k11 = model.rest_forms(u1, u1);
+    let k12 = model.rest_forms(u1, &u2);
     let dipole_ref: f64 = model.dipoles.iter().map(|d| d.sf * d.len0).sum();
     let g1u1 = load_dot(model, u1);
     let linear = Energies {
