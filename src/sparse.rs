@@ -182,11 +182,9 @@ impl Pattern {
             for (k, &r) in rows.iter().enumerate() {
                 mark[r as usize] = base + k as u32;
             }
+            // Every row looked up here was just marked: no reset needed.
             for &(r, slot) in column {
                 scatter[slot as usize] = mark[r as usize];
-            }
-            for &r in &rows {
-                mark[r as usize] = NONE;
             }
             row_idx.extend_from_slice(&rows);
             col_ptr.push(row_idx.len() as u32);

@@ -34,8 +34,7 @@ use super::{
 use crate::sparse::{Cholesky, FactorKind, Ordering, Pattern};
 use crate::spec::ResolvedSolver;
 
-/// PCG iterations beyond which the factor is renewed (at least; see
-/// `Newton::limits`).
+/// PCG iterations a fresh factor is given (at least twice `refresh`).
 const MAX_PCG: usize = 25;
 /// PCG iterations beyond `refresh` after which a stale factor is given up
 /// for a fresh one within the same Newton iteration: past this a
@@ -99,10 +98,8 @@ pub struct Newton<'a> {
     /// needed (IPOPT's inertia-correction memory): an indefinite region
     /// costs ~1 factorisation per iteration instead of a fresh shift search.
     shift_memory: f64,
-    /// Counts Hessian assemblies (iterates), and the one the sparsified
-    /// values were last assembled at.
-    iterate: u64,
-    pre_at: Option<u64>,
+    /// The sparsified values are of the current iterate.
+    pre_current: bool,
     /// Negative pivots of the current factor when it is `L|D|L^T`.
     negatives: usize,
     /// Unshifted factors are `L|D|L^T` (with bending; see `refactor`).
@@ -165,8 +162,7 @@ impl<'a> Newton<'a> {
             shift: 0.0,
             shift_memory: 0.0,
             negatives: 0,
-            iterate: 0,
-            pre_at: None,
+            pre_current: false,
             abs: !p.model.triplets.is_empty(),
             shifted: Vec::new(),
             refresh,
@@ -190,25 +186,30 @@ impl<'a> Newton<'a> {
             Some((q, v)) if with_pre => {
                 self.pattern
                     .assemble_two(&mut self.values, q, v, self.p.model, u, t);
-                self.pre_at = Some(self.iterate);
             }
             _ => self.pattern.assemble(self.p.model, u, t, &mut self.values),
         }
+        self.pre_current = with_pre;
         timings.assembly_ms += ms(t0);
     }
 
     /// The sparsified Hessian at the current iterate, if it serves and was
     /// not assembled there yet.
     fn assemble_pre(&mut self, u: &[f64], t: f64, timings: &mut Timings) {
-        if self.pre_at == Some(self.iterate) {
+        if self.pre_current {
             return;
         }
         let t0 = Instant::now();
         if let Some((q, v)) = self.pre.as_mut() {
             q.assemble(self.p.model, u, t, v);
-            self.pre_at = Some(self.iterate);
         }
+        self.pre_current = true;
         timings.assembly_ms += ms(t0);
+    }
+
+    /// A factorisation is due before the next PCG solve.
+    fn factor_due(&self) -> bool {
+        self.refactor_next || !self.chol.as_ref().is_some_and(|c| c.valid)
     }
 
     /// Drops the sparsified preconditioner for the exact Hessian's factor
@@ -249,10 +250,11 @@ impl<'a> Newton<'a> {
                 // With bending, `L|D|L^T`: floppy modes are lifted, so its
                 // negative pivots are buckling members, not roundoff. Without
                 // (kappa = 0) exact zero modes give pivots of random sign at
-                // roundoff level: the floored Cholesky (measured, L = 64
-                // kappa = 0: `L|D|L^T` took 2-5x the iterations at every p,
-                // and 0.6-0.8x with bending). Either way the floored Cholesky
-                // if `L|D|L^T` breaks down.
+                // roundoff level: the floored Cholesky (measured on the
+                // L = 64 hard grid: at kappa = 0 `L|D|L^T` took 2.3-5.3x the
+                // iterations; with bending 0.6-0.8x on most scenes, one
+                // 2.9x, and p = 0.48 kappa 1e-6 converged only with it).
+                // Either way the floored Cholesky if `L|D|L^T` breaks down.
                 let abs = self
                     .abs
                     .then(|| chol.factor_abs(pattern, values, REG_REL * scale))
@@ -636,9 +638,7 @@ impl StepSolver for Newton<'_> {
                 self.refactor_next = true;
             }
             prev_rmax = rmax;
-            self.iterate += 1;
-            let due = self.refactor_next || !self.chol.as_ref().is_some_and(|c| c.valid);
-            self.assemble(u, t, due, timings);
+            self.assemble(u, t, self.factor_due(), timings);
             // Forcing term: loose far away, tight near the solution, so the
             // outer iteration stays quadratic without oversolving.
             let eta = rmax.clamp(1e-14, 1e-2);
@@ -648,7 +648,7 @@ impl StepSolver for Newton<'_> {
             let mut tries = 0;
             loop {
                 tries += 1;
-                if self.refactor_next || !self.chol.as_ref().is_some_and(|c| c.valid) {
+                if self.factor_due() {
                     self.assemble_pre(u, t, timings);
                     out.factorizations += self.refactor(shift, timings);
                 }
