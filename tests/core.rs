@@ -264,7 +264,18 @@ fn hard(v: serde_json::Value) -> Outcome {
         assert!(r.solver.max_force <= spec.solver.resolved().force_tol.unwrap_or(1.0));
         assert!(r.solver.reason.is_none());
     } else {
-        assert!(!r.solver.reason.as_deref().unwrap_or("").is_empty());
+        let reason = r.solver.reason.as_deref().unwrap_or("");
+        assert!(!reason.is_empty());
+        // A stall says where it sits (the user's first question).
+        if reason.starts_with("load step") && reason.contains("stalled at residual") {
+            let node: usize = reason
+                .split("largest at node ")
+                .nth(1)
+                .and_then(|rest| rest.split(' ').next())
+                .and_then(|n| n.parse().ok())
+                .unwrap_or_else(|| panic!("stall names no node: {reason}"));
+            assert!(node < r.network.nodes, "{reason}");
+        }
     }
     out
 }

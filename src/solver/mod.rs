@@ -91,6 +91,19 @@ pub fn residual(g: &[f64], loaded_nodes: usize) -> (f64, f64) {
     (max.sqrt(), (sum / loaded_nodes.max(1) as f64).sqrt())
 }
 
+/// The node carrying the largest residual force (where a stall sits:
+/// users look there for a mechanism or a near-floppy region).
+pub fn worst_node(g: &[f64]) -> usize {
+    let mut best = (0.0, 0);
+    for (k, c) in g.chunks_exact(2).enumerate() {
+        let s = c[0] * c[0] + c[1] * c[1];
+        if s > best.0 {
+            best = (s, k);
+        }
+    }
+    best.1
+}
+
 /// Max residual force over all loaded nodes, pinned ones included
 /// (`scratch` is overwritten with the full gradient).
 pub(crate) fn full_residual(p: &Problem, u: &[f64], t: f64, scratch: &mut [f64]) -> f64 {

@@ -10,7 +10,8 @@
 //! - the factor is renewed when PCG with it needs more iterations than a
 //!   factorisation is worth (then within the same Newton iteration), breaks
 //!   down (H indefinite along the search), the line search damps the step,
-//!   or a step did not quarter the residual.
+//!   a step did not quarter the residual, or the last stale factor failed
+//!   (the next is not tried: in a nonlinear stretch they fail alike).
 //!
 //! Indefinite or singular Hessians (compressed bonds, floppy modes when
 //! p is below rigidity) are factored, with bending, as `L |D| L^T` (LDL^T
@@ -88,6 +89,10 @@ pub struct Newton<'a> {
     /// The factor was computed at the current iterate (PCG exact).
     fresh: bool,
     refactor_next: bool,
+    /// The last stale factor failed PCG: the next one is not tried, the
+    /// iterate is factored outright (in a nonlinear stretch consecutive
+    /// attempts fail alike, and each costs about one factorisation).
+    stale_failed: bool,
     /// Last converged states `(t, u)`, oldest first (at most three).
     history: Vec<(f64, Vec<f64>)>,
     /// PCG iterations with a stale factor beyond which it is renewed.
@@ -159,6 +164,7 @@ impl<'a> Newton<'a> {
             setup_error,
             fresh: false,
             refactor_next: true,
+            stale_failed: false,
             shift: 0.0,
             shift_memory: 0.0,
             negatives: 0,
@@ -619,7 +625,8 @@ impl StepSolver for Newton<'_> {
                 best = (rmax, out.iterations);
             } else if out.iterations >= best.1 + STALL {
                 out.end = StepEnd::Failed(near_collapse(model, u).unwrap_or_else(|| {
-                    format!("stalled at residual {rmax:.3e} (no progress in {STALL} iterations: ill-conditioned, near-floppy network)")
+                    let node = super::worst_node(&self.g);
+                    format!("stalled at residual {rmax:.3e}, largest at node {node} (no progress in {STALL} iterations: ill-conditioned, near-floppy network)")
                 }));
                 return out;
             }
@@ -638,6 +645,9 @@ impl StepSolver for Newton<'_> {
                 self.refactor_next = true;
             }
             prev_rmax = rmax;
+            if !self.factor_due() && std::mem::take(&mut self.stale_failed) {
+                self.refactor_next = true;
+            }
             self.assemble(u, t, self.factor_due(), timings);
             // Forcing term: loose far away, tight near the solution, so the
             // outer iteration stays quadratic without oversolving.
@@ -720,6 +730,7 @@ impl StepSolver for Newton<'_> {
                     // The stale factor is no longer a good preconditioner:
                     // renew it now rather than step along a poor direction.
                     self.refactor_next = true;
+                    self.stale_failed = true;
                     if !pcg.negative_curvature && tries < 12 {
                         continue;
                     }
@@ -757,7 +768,8 @@ impl StepSolver for Newton<'_> {
                     break;
                 }
                 out.end = StepEnd::Failed(near_collapse(model, u).unwrap_or_else(|| {
-                    format!("line search stalled at residual {rmax:.3e} (energy flat to roundoff)")
+                    let node = super::worst_node(&self.g);
+                    format!("line search stalled at residual {rmax:.3e}, largest at node {node} (energy flat to roundoff)")
                 }));
                 return out;
             }
