@@ -11,6 +11,7 @@ use crate::analysis::histogram::HistogramReport;
 use crate::analysis::interaction::{InteractionReport, InteractionSets, SolveState};
 use crate::analysis::{self, Fields, StepField};
 use crate::energy::{Dipole, Model};
+use crate::hinge;
 use crate::lattice::{BuildInfo, Network, RNG_NAME};
 use crate::observer::Observer;
 use crate::solver::{self, EnergyReport, Problem, Solution, SolveReport};
@@ -41,8 +42,12 @@ pub struct NetworkStats {
     pub pruned_bonds: usize,
     pub components: usize,
     pub isolated_nodes: usize,
-    /// Nodes of the components that carry a dipole (the solved part).
+    /// Nodes of the components that carry a dipole.
     pub loaded_nodes: usize,
+    /// Of those, nodes hinged off the load path (a part joined at a single
+    /// node, no fibre straight through it): at rest at every equilibrium,
+    /// not solved, moved rigidly with their hinge.
+    pub hinged_nodes: usize,
 }
 
 /// A dipole as solved.
@@ -120,6 +125,7 @@ pub fn build_network(spec: &SceneSpec) -> (Network, BuildInfo, Vec<[usize; 2]>) 
 pub struct SubSolve {
     pub solution: Solution,
     pub loaded_nodes: usize,
+    pub hinged_nodes: usize,
     /// Third-order energies at full load (linear method, `solver.order: 3`).
     pub corrected: Option<crate::energy::Energies>,
 }
@@ -152,10 +158,19 @@ pub fn solve_dipoles(
         loaded[label[d.n] as usize] = true;
     }
     let split = dipoles.iter().position(|d| label[d.m] != label[d.n]);
-    let keep = |node: usize| loaded[label[node] as usize];
-    let model = Model::new(net, mu, kappa, dipoles, keep);
-    // Pin the lowest node of each loaded component: periodic translation is
-    // a zero mode of every component.
+    let mut model = Model::new(net, mu, kappa, dipoles, |node| loaded[label[node] as usize]);
+    // Parts hinged off the load path are at rest at every equilibrium: not
+    // solved, moved with their hinge afterwards (see `hinge`).
+    let path = (split.is_none() && !model.dipoles.is_empty()).then(|| hinge::load_path(&model));
+    if let Some(path) = &path {
+        let on = |v: usize| path.kept[v];
+        model.bonds.retain(|b| on(b.i) && on(b.j));
+        model.triplets.retain(|t| on(t.i) && on(t.j) && on(t.k));
+    }
+    let keep =
+        |node: usize| loaded[label[node] as usize] && path.as_ref().is_none_or(|p| p.kept[node]);
+    // Pin the lowest solved node of each loaded component: periodic
+    // translation is a zero mode of every component.
     let mut pinned = vec![false; ncomp];
     let mut is_pinned = vec![false; lat.nodes()];
     let mut loaded_nodes = 0;
@@ -163,7 +178,7 @@ pub fn solve_dipoles(
         let c = label[node] as usize;
         if loaded[c] {
             loaded_nodes += 1;
-            if !pinned[c] {
+            if !pinned[c] && keep(node) {
                 pinned[c] = true;
                 is_pinned[node] = true;
             }
@@ -218,13 +233,26 @@ pub fn solve_dipoles(
                 .map(|c| c.corrected)
         })
         .flatten();
+    let follow = |u: &mut [f64]| {
+        if let Some(path) = &path {
+            for (v, &h) in path.follows.iter().enumerate() {
+                if h != u32::MAX {
+                    u[2 * v] = u[2 * h as usize];
+                    u[2 * v + 1] = u[2 * h as usize + 1];
+                }
+            }
+        }
+    };
+    follow(&mut solution.u);
     mean_free(&mut solution.u);
     for u in &mut solution.step_states {
+        follow(u);
         mean_free(u);
     }
     SubSolve {
         solution,
         loaded_nodes,
+        hinged_nodes: path.as_ref().map_or(0, |p| p.hinged),
         corrected,
     }
 }
@@ -307,6 +335,7 @@ pub fn run_with(spec: &SceneSpec, obs: &mut dyn Observer, solver: &mut dyn SubSo
             components: ncomp - deg.iter().filter(|&&d| d == 0).count(),
             isolated_nodes: deg.iter().filter(|&&d| d == 0).count(),
             loaded_nodes: main.loaded_nodes,
+            hinged_nodes: main.hinged_nodes,
         },
         dipoles: spec
             .dipoles

@@ -571,3 +571,61 @@ fn shared_symbolic_factorisations_are_reused_and_change_nothing() {
         );
     }
 }
+
+/// Parts hinged off the load path are not solved but moved with their hinge:
+/// the *whole* network (every element of the loaded component, hinged ones
+/// included) must then be at equilibrium at the reported displacement, with
+/// the reported energies.
+#[test]
+fn hinged_off_parts_are_at_rest_with_their_hinge() {
+    use fibernet::energy::{Dipole, Model};
+    let l = 32;
+    let mut seen = 0;
+    for (p, seed, kt) in [
+        (0.5, 1, 1e-2),
+        (0.6, 1, 1e-2),
+        (0.5, 1, 0.0),
+        (1.0, 1, 1e-6),
+    ] {
+        let spec = spec_of(json!({
+            "network": {"size": l, "p": p, "seed": seed, "kappa_tilde": kt},
+            "dipoles": [{"nodes": [node(l, 16, 16), node(l, 20, 16)]}],
+            "solver": {"force_tol": 1e-11}
+        }));
+        let out = scene::run(&spec, &mut NoObserver);
+        let r = &out.result;
+        assert!(r.solver.converged, "p {p} kt {kt}: {:?}", r.solver.reason);
+        if p == 1.0 {
+            assert_eq!(r.network.hinged_nodes, 0, "the full lattice has no hinge");
+        }
+        seen += r.network.hinged_nodes;
+        let (net, _, pairs) = scene::build_network(&spec);
+        let (label, _) = net.components();
+        let c = label[pairs[0][0]];
+        let d = &spec.dipoles[0];
+        let dip = Dipole::new(
+            &net.lattice,
+            pairs[0][0],
+            pairs[0][1],
+            d.force,
+            d.kind.sign(),
+        );
+        let mu = spec.network.mu;
+        let full = Model::new(&net, mu, kt * mu, vec![dip], |v| label[v] == c);
+        let u = &out.displacement;
+        let e = full.energies(u, 1.0);
+        assert_rel(e.stretch, r.energy.stretch, 1e-12, "stretch");
+        assert_rel(e.bend + 1e-300, r.energy.bend + 1e-300, 1e-12, "bend");
+        let mut g = vec![0.0; u.len()];
+        full.gradient(u, 1.0, &mut g);
+        let worst = g.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        assert!(
+            worst <= 2e-11,
+            "p {p} kt {kt}: full-network residual {worst:.3e}"
+        );
+    }
+    assert!(
+        seen >= 5,
+        "the diluted scenes have hinged parts ({seen} nodes)"
+    );
+}

@@ -53,6 +53,7 @@ struct Entry {
     step_states: Vec<Vec<f64>>,
     solution: Solution,
     loaded_nodes: usize,
+    hinged_nodes: usize,
     corrected: Option<crate::energy::Energies>,
     point: usize,
     /// First loaded node of the solve as computed (its frame).
@@ -229,6 +230,7 @@ impl SubSolver for SolveCache {
             return SubSolve {
                 solution: copy_solution(&e.solution, u, steps),
                 loaded_nodes: e.loaded_nodes,
+                hinged_nodes: e.hinged_nodes,
                 corrected: e.corrected,
             };
         }
@@ -260,6 +262,7 @@ impl SubSolver for SolveCache {
                     step_states: steps,
                     solution: copy_solution(&sub.solution, Vec::new(), Vec::new()),
                     loaded_nodes: sub.loaded_nodes,
+                    hinged_nodes: sub.hinged_nodes,
                     corrected: sub.corrected,
                     point: self.point,
                     origin: pairs[which[0]][0],
