@@ -629,3 +629,27 @@ fn hinged_off_parts_are_at_rest_with_their_hinge() {
         "the diluted scenes have hinged parts ({seen} nodes)"
     );
 }
+
+/// On the full lattice the Hessian changes little from one load step to the
+/// next, so a handful of factorisations serve all ten steps — with weak
+/// bending (the sparsified factor suffices) and with strong bending (where
+/// it does not, and the exact factor must take over rather than be
+/// re-factored every step: it was 12 factorisations for 13 iterations).
+#[test]
+fn factorisations_are_reused_across_load_steps_at_any_bending() {
+    let l = 32;
+    for kt in [1e-6, 1e-2, 1e-1] {
+        let out = run(json!({
+            "network": {"size": l, "kappa_tilde": kt},
+            "dipoles": [{"nodes": [node(l, 16, 16), node(l, 20, 16)]}]
+        }));
+        let s = &out.result.solver;
+        assert!(s.converged, "kt {kt}: {:?}", s.reason);
+        assert!(
+            s.factorizations <= 5,
+            "kt {kt}: {} factorisations for {} iterations over 10 load steps",
+            s.factorizations,
+            s.iterations
+        );
+    }
+}

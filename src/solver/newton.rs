@@ -512,6 +512,9 @@ impl<'a> Newton<'a> {
                 && f <= f0 + C1 * alpha * gd + noise
             {
                 u.copy_from_slice(&self.trial);
+                if std::env::var("FB_DBG").is_ok() {
+                    eprintln!("   ls alpha {alpha}");
+                }
                 out = Some(alpha);
                 break;
             }
@@ -639,6 +642,16 @@ impl StepSolver for Newton<'_> {
                 return out;
             }
             self.p.gather(&self.g, &mut self.gr);
+            if std::env::var("FB_DBG").is_ok() {
+                eprintln!(
+                    "t {t:.2} it {} rmax {rmax:.3e} at {} E {:.15e} neg {} refresh {}",
+                    out.iterations,
+                    super::worst_node(&self.g),
+                    e0.objective(),
+                    self.negatives,
+                    self.refresh
+                );
+            }
             // A step that did not cut the residual by 4 left the quadratic
             // regime: H has changed, the old factor would fail PCG anyway.
             if out.iterations > 0 && rmax > 0.25 * prev_rmax {
@@ -688,6 +701,9 @@ impl StepSolver for Newton<'_> {
                 };
                 let pcg = self.pcg(eta, limit, timings);
                 out.linear_iterations += pcg.iterations;
+                if std::env::var("FB_DBG").is_ok() {
+                    eprintln!("   pcg fresh {fresh} its {} conv {} negc {} shift {:.1e} pre {} limit {limit}", pcg.iterations, pcg.converged, pcg.negative_curvature, self.shift, self.pre.is_some());
+                }
                 // A factor that needs many PCG iterations costs more than a
                 // new one (one factorisation ~ `refresh` back-substitutions).
                 if !fresh && pcg.iterations > self.refresh {
@@ -734,9 +750,15 @@ impl StepSolver for Newton<'_> {
                     if !pcg.negative_curvature && tries < 12 {
                         continue;
                     }
-                } else if !pcg.converged && self.pre.is_some() && self.shift == 0.0 {
-                    // Even fresh, the sparsified factor preconditions poorly:
-                    // bending matters here. Factor the exact Hessian.
+                } else if self.pre.is_some()
+                    && self.shift == 0.0
+                    && (!pcg.converged || (fresh && pcg.iterations > self.refresh))
+                {
+                    // Even fresh, the sparsified factor preconditions poorly
+                    // (fails, or costs more PCG iterations than a
+                    // factorisation is worth — and staleness is not why, so
+                    // renewing it would not help): bending matters here.
+                    // Factor the exact Hessian, which can then be reused.
                     self.use_exact(timings);
                 }
                 let gd = dot(&self.gr, &self.d);
