@@ -167,8 +167,11 @@ pub fn solve_dipoles(
         model.bonds.retain(|b| on(b.i) && on(b.j));
         model.triplets.retain(|t| on(t.i) && on(t.j) && on(t.k));
     }
-    let keep =
-        |node: usize| loaded[label[node] as usize] && path.as_ref().is_none_or(|p| p.kept[node]);
+    // The load path lies within the loaded components.
+    let keep = |node: usize| match &path {
+        Some(p) => p.kept[node],
+        None => loaded[label[node] as usize],
+    };
     // Pin the lowest solved node of each loaded component: periodic
     // translation is a zero mode of every component.
     let mut pinned = vec![false; ncomp];
