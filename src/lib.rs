@@ -1,6 +1,6 @@
 //! fibernet: force transmission in elastic fiber networks.
 //!
-//! The physics core (`lattice`, `energy`, `sparse`, `solver`, `scene`,
+//! The physics core (`lattice`, `energy`, `hinge`, `sparse`, `solver`, `scene`,
 //! `analysis`) is pure and synchronous: it knows nothing of HTTP, SQL or
 //! async. The service (`service`), the command line (`cli`), the pictures
 //! (`render`) and the benchmark (`bench`) sit on top of it.
