@@ -223,26 +223,41 @@ impl Model {
     /// correction's terms).
     pub fn rest_forms(&self, x: &[f64], y: &[f64]) -> [f64; 2] {
         let zero = vec![0.0; x.len()];
+        let mut out = [0.0; 2];
+        self.for_each_elastic_product(&zero, y, |bend, dofs, hy| {
+            out[bend as usize] += dofs.iter().zip(hy).map(|(&d, h)| x[d] * h).sum::<f64>();
+        });
+        out
+    }
+
+    /// Calls `f(bend, dofs, H_e x)` for every elastic element (bonds, then
+    /// triplets with `bend`): its global dofs and its local Hessian at `u`
+    /// times `x` — what quadratic forms and `H(u) x` are summed from.
+    pub fn for_each_elastic_product(
+        &self,
+        u: &[f64],
+        x: &[f64],
+        mut f: impl FnMut(bool, &[usize], &[f64]),
+    ) {
         let nb = self.bonds.len();
         let nel = nb + self.triplets.len();
         let els: Vec<ElementNodes> = self.element_nodes().collect();
-        let mut out = [0.0; 2];
-        self.for_each_hessian(&zero, 0.0, |k, hk| {
+        let (mut dofs, mut hx) = ([0usize; 6], [0.0; 6]);
+        // t = 0: the dipole elements are skipped anyway.
+        self.for_each_hessian(u, 0.0, |k, hk| {
             if k >= nel {
                 return;
             }
             let nodes = els[k].as_slice();
             let nd = 2 * nodes.len();
-            let mut q = 0.0;
             for a in 0..nd {
-                let xa = x[2 * nodes[a / 2] + a % 2];
-                for b in 0..nd {
-                    q += xa * hk[nd * a + b] * y[2 * nodes[b / 2] + b % 2];
-                }
+                dofs[a] = 2 * nodes[a / 2] + a % 2;
             }
-            out[(k >= nb) as usize] += q;
+            for a in 0..nd {
+                hx[a] = (0..nd).map(|b| hk[nd * a + b] * x[dofs[b]]).sum();
+            }
+            f(k >= nb, &dofs[..nd], &hx[..nd]);
         });
-        out
     }
 
     /// Calls `f(element, local_hessian)` for every element in visiting order.

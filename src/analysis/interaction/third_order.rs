@@ -73,36 +73,20 @@ pub fn third_derivative(model: &Model, u: &[f64]) -> Third {
         return out;
     }
     let h = STEP / umax;
-    let nb = model.bonds.len();
-    let nel = nb + model.triplets.len();
-    let els: Vec<ElementNodes> = model.element_nodes().collect();
     for sign in [1.0, -1.0] {
         let w: Vec<f64> = u.iter().map(|x| sign * h * x).collect();
         let c = sign / (2.0 * h);
-        let (mut s, mut b) = (0.0, 0.0);
-        // t = 0: the elastic energy only (the dipole terms are G's).
-        model.for_each_hessian(&w, 0.0, |k, hk| {
-            if k >= nel {
-                return;
-            }
-            let nodes = els[k].as_slice();
-            let nd = 2 * nodes.len();
+        let mut sb = [0.0; 2];
+        // The elastic energy only (the dipole terms are G's).
+        model.for_each_elastic_product(&w, u, |bend, dofs, y| {
             let mut q = 0.0;
-            for a in 0..nd {
-                let ga = 2 * nodes[a / 2] + a % 2;
-                let mut y = 0.0;
-                for bb in 0..nd {
-                    y += hk[nd * a + bb] * u[2 * nodes[bb / 2] + bb % 2];
-                }
-                out.vector[ga] += c * y;
-                q += u[ga] * y;
+            for (&d, &ya) in dofs.iter().zip(y) {
+                out.vector[d] += c * ya;
+                q += u[d] * ya;
             }
-            if k < nb {
-                s += q;
-            } else {
-                b += q;
-            }
+            sb[bend as usize] += q;
         });
+        let [s, b] = sb;
         out.stretch += c * s;
         out.bend += c * b;
     }
