@@ -266,8 +266,13 @@ fn hard(v: serde_json::Value) -> Outcome {
     } else {
         let reason = r.solver.reason.as_deref().unwrap_or("");
         assert!(!reason.is_empty());
-        // A stall says where it sits (the user's first question).
-        if reason.starts_with("load step") && reason.contains("stalled at residual") {
+        // A stall or a Newton step out of iterations says where the
+        // residual sits (the user's first question).
+        let newton = spec.solver.method == fibernet::spec::Method::Newton;
+        if reason.starts_with("load step")
+            && (reason.contains("stalled at residual")
+                || (newton && reason.contains("iteration limit")))
+        {
             let node: usize = reason
                 .split("largest at node ")
                 .nth(1)
@@ -295,6 +300,38 @@ fn hard_cases_diluted_bending_dominated_and_floppy() {
     }
     // The protected rigid strip always resists: most of these converge.
     assert!(converged >= 10, "only {converged} of 15 converged");
+}
+
+#[test]
+fn slow_creep_near_rigidity_runs_on_instead_of_stalling() {
+    // Near rigidity at small bending a floppy linkage moves to its minimum
+    // over ~100 Newton iterations in which the residual wanders while the
+    // energy falls steadily. A residual-only stall rule (no halving in 40
+    // iterations) stopped this scene at 63 iterations; it converges.
+    let l = 32;
+    let scene = |solver: serde_json::Value| {
+        hard(json!({
+            "network": {"size": l, "p": 0.67, "seed": 3, "kappa_tilde": 1e-6},
+            "dipoles": [{"nodes": [node(l, 16, 16), node(l, 20, 16)]}],
+            "solver": solver
+        }))
+    };
+    let out = scene(json!({}));
+    let s = &out.result.solver;
+    assert!(s.converged, "{:?}", s.reason);
+    assert!(s.hessian.as_ref().is_some_and(|h| h.positive_semidefinite));
+    // The longest load step went on past the old cut-off.
+    let longest = s.steps.iter().map(|st| st.iterations).max().unwrap();
+    assert!(longest > 40, "longest step {longest}");
+    // Out of iterations, the reason says so, where, and what to change.
+    let out = scene(json!({"max_iterations": longest - 1}));
+    let reason = out.result.solver.reason.as_deref().unwrap_or("");
+    assert!(!out.result.solver.converged);
+    assert!(
+        reason.contains(&format!("iteration limit {} reached", longest - 1))
+            && reason.contains("solver.max_iterations"),
+        "{reason}"
+    );
 }
 
 #[test]

@@ -512,9 +512,7 @@ impl<'a> Newton<'a> {
                 && f <= f0 + C1 * alpha * gd + noise
             {
                 u.copy_from_slice(&self.trial);
-                if std::env::var("FB_DBG").is_ok() {
-                    eprintln!("   ls alpha {alpha}");
-                }
+                tracing::trace!(target: "fibernet::newton", alpha, "line search");
                 out = Some(alpha);
                 break;
             }
@@ -604,6 +602,8 @@ impl StepSolver for Newton<'_> {
             self.fresh = false;
         }
         let mut best = (f64::INFINITY, 0usize);
+        // Objective at the start of the current stall window.
+        let mut window_f = f64::INFINITY;
         let mut prev_rmax = f64::INFINITY;
         loop {
             model.gradient(u, t, &mut self.g);
@@ -621,20 +621,36 @@ impl StepSolver for Newton<'_> {
                 self.remember(u, t);
                 return out;
             }
-            // Stall detector: no halving of the residual in STALL iterations
-            // means we are at the conditioning/roundoff floor; say so instead
-            // of burning the iteration budget.
+            // Stall detector: neither a halving of the residual nor an energy
+            // drop above roundoff in STALL iterations means we are at the
+            // conditioning/roundoff floor; say so instead of burning the
+            // iteration budget. Energy still falling is progress: near
+            // rigidity at small bending the path to the minimum along a
+            // floppy linkage takes hundreds of iterations whose residual
+            // wanders, and they do arrive (L = 64 p = 0.35-0.67
+            // kappa_tilde = 1e-6: 600-3500 iterations).
+            let f_now = e0.objective();
             if rmax < 0.5 * best.0 {
                 best = (rmax, out.iterations);
+                window_f = f_now;
             } else if out.iterations >= best.1 + STALL {
-                out.end = StepEnd::Failed(near_collapse(model, u).unwrap_or_else(|| {
-                    let node = super::worst_node(&self.g);
-                    format!("stalled at residual {rmax:.3e}, largest at node {node} (no progress in {STALL} iterations: ill-conditioned, near-floppy network)")
-                }));
-                return out;
+                if window_f - f_now > energy_noise(&e0) {
+                    best.1 = out.iterations;
+                    window_f = f_now;
+                } else {
+                    out.end = StepEnd::Failed(near_collapse(model, u).unwrap_or_else(|| {
+                        let node = super::worst_node(&self.g);
+                        format!("stalled at residual {rmax:.3e}, largest at node {node} (no progress in {STALL} iterations, energy flat to roundoff: ill-conditioned, near-floppy network)")
+                    }));
+                    return out;
+                }
             }
             if out.iterations >= self.max_it {
-                out.end = StepEnd::iteration_limit(self.max_it, rmax);
+                let node = super::worst_node(&self.g);
+                out.end = StepEnd::Failed(format!(
+                    "iteration limit {} reached with residual {rmax:.3e}, largest at node {node} (energy still falling: a near-floppy network converging slowly; a larger solver.max_iterations may reach the tolerance)",
+                    self.max_it
+                ));
                 return out;
             }
             if let Some(why) = super::collapsed(model, u) {
@@ -642,16 +658,18 @@ impl StepSolver for Newton<'_> {
                 return out;
             }
             self.p.gather(&self.g, &mut self.gr);
-            if std::env::var("FB_DBG").is_ok() {
-                eprintln!(
-                    "t {t:.2} it {} rmax {rmax:.3e} at {} E {:.15e} neg {} refresh {}",
-                    out.iterations,
-                    super::worst_node(&self.g),
-                    e0.objective(),
-                    self.negatives,
-                    self.refresh
-                );
-            }
+            // The iteration log, for studying a hard network
+            // (`RUST_LOG=fibernet::newton=trace fibernet solve ...`).
+            tracing::trace!(
+                target: "fibernet::newton",
+                t,
+                iteration = out.iterations,
+                residual = rmax,
+                worst_node = super::worst_node(&self.g),
+                energy = e0.objective(),
+                negative_pivots = self.negatives,
+                "newton"
+            );
             // A step that did not cut the residual by 4 left the quadratic
             // regime: H has changed, the old factor would fail PCG anyway.
             if out.iterations > 0 && rmax > 0.25 * prev_rmax {
@@ -701,9 +719,17 @@ impl StepSolver for Newton<'_> {
                 };
                 let pcg = self.pcg(eta, limit, timings);
                 out.linear_iterations += pcg.iterations;
-                if std::env::var("FB_DBG").is_ok() {
-                    eprintln!("   pcg fresh {fresh} its {} conv {} negc {} shift {:.1e} pre {} limit {limit}", pcg.iterations, pcg.converged, pcg.negative_curvature, self.shift, self.pre.is_some());
-                }
+                tracing::trace!(
+                    target: "fibernet::newton",
+                    fresh,
+                    iterations = pcg.iterations,
+                    converged = pcg.converged,
+                    negative_curvature = pcg.negative_curvature,
+                    shift = self.shift,
+                    sparsified = self.pre.is_some(),
+                    limit,
+                    "pcg"
+                );
                 // A factor that needs many PCG iterations costs more than a
                 // new one (one factorisation ~ `refresh` back-substitutions).
                 if !fresh && pcg.iterations > self.refresh {
