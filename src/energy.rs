@@ -561,6 +561,55 @@ mod tests {
     }
 
     #[test]
+    fn third_derivative_along_a_direction_matches_hessian_differences() {
+        // Newton's geodesic acceleration reads T[d, d] from second
+        // differences of the gradient; here it is checked against first
+        // differences of the analytic Hessian-vector product.
+        for kappa in [0.0, 0.01, 0.7] {
+            let (m, u) = setup(0.2, kappa);
+            let t = 0.6;
+            let mut rng = ChaCha8Rng::seed_from_u64(13);
+            for amp in [1e-3, 0.3] {
+                let d: Vec<f64> = (0..u.len()).map(|_| amp * rand_unit(&mut rng)).collect();
+                let mut g0 = vec![0.0; u.len()];
+                m.gradient(&u, t, &mut g0);
+                let (mut at, mut scratch, mut td) =
+                    (vec![0.0; u.len()], vec![0.0; u.len()], vec![0.0; u.len()]);
+                crate::solver::gradient_curvature(
+                    &m,
+                    (&u, t),
+                    &d,
+                    &g0,
+                    &mut at,
+                    &mut scratch,
+                    &mut td,
+                );
+                let h = 1e-5 / amp;
+                let up: Vec<f64> = u.iter().zip(&d).map(|(a, b)| a + h * b).collect();
+                let dn: Vec<f64> = u.iter().zip(&d).map(|(a, b)| a - h * b).collect();
+                let (hp, hm) = (hess_vec(&m, &up, t, &d), hess_vec(&m, &dn, t, &d));
+                let want: Vec<f64> = hp
+                    .iter()
+                    .zip(&hm)
+                    .map(|(a, b)| (a - b) / (2.0 * h))
+                    .collect();
+                let scale = want.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+                assert!(scale > 0.0);
+                let err = want
+                    .iter()
+                    .zip(&td)
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0f64, f64::max)
+                    / scale;
+                assert!(
+                    err < 1e-6,
+                    "kappa {kappa} |d| {amp}: relative T[d,d] error {err}"
+                );
+            }
+        }
+    }
+
+    #[test]
     fn local_hessians_are_symmetric() {
         let (m, u) = setup(0.3, 0.5);
         m.for_each_hessian(&u, 1.0, |_, h| {

@@ -467,6 +467,37 @@ pub(crate) fn rel_change(a: f64, b: f64) -> f64 {
 
 /// Roundoff level of an objective evaluation: energies below this apart are
 /// indistinguishable, so a line search may not insist on decrease below it.
+/// `T[d, d]`, the energy's third derivative along the full-length
+/// direction `d` twice, into `out`, from the gradient `g0` at `u`: the
+/// central second difference of the gradient, the largest node move
+/// `1e-4 r0` (truncation and roundoff both ~1e-8 relative). `at` and
+/// `scratch` are overwritten.
+pub(crate) fn gradient_curvature(
+    model: &Model,
+    (u, t): (&[f64], f64),
+    d: &[f64],
+    g0: &[f64],
+    at: &mut [f64],
+    scratch: &mut [f64],
+    out: &mut [f64],
+) {
+    let big = d.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    if !(big > 0.0 && big.is_finite()) {
+        out.iter_mut().for_each(|x| *x = 0.0);
+        return;
+    }
+    let h = 1e-4 / big;
+    for sign in [1.0, -1.0] {
+        for ((a, &x), &y) in at.iter_mut().zip(u).zip(d) {
+            *a = x + sign * h * y;
+        }
+        model.gradient(at, t, if sign > 0.0 { &mut *out } else { &mut *scratch });
+    }
+    for ((o, &m), &g) in out.iter_mut().zip(scratch.iter()).zip(g0) {
+        *o = (*o + m - 2.0 * g) / (h * h);
+    }
+}
+
 pub(crate) fn energy_noise(e: &Energies) -> f64 {
     64.0 * f64::EPSILON * (e.stretch.abs() + e.bend.abs() + e.dipole_rest.abs()) + 1e-300
 }

@@ -119,6 +119,10 @@ pub struct Newton<'a> {
     pv: Vec<f64>,
     hp: Vec<f64>,
     trial: Vec<f64>,
+    acc: Vec<f64>,
+    g2: Vec<f64>,
+    g3: Vec<f64>,
+    dfull: Vec<f64>,
 }
 
 impl<'a> Newton<'a> {
@@ -181,6 +185,10 @@ impl<'a> Newton<'a> {
             pv: vec![0.0; n],
             hp: vec![0.0; n],
             trial: vec![0.0; full],
+            acc: vec![0.0; n],
+            g2: vec![0.0; full],
+            g3: vec![0.0; full],
+            dfull: vec![0.0; full],
         }
     }
 
@@ -487,6 +495,36 @@ impl<'a> Newton<'a> {
         timings.solve_ms += ms(t0);
     }
 
+    /// Geodesic acceleration `acc = -H^-1 T[d, d]`, `T` the energy's third
+    /// derivative: the path `u + a d + a^2/2 acc` keeps the gradient zero to
+    /// second order in `a`, so along a floppy linkage it follows the
+    /// members' arcs instead of stretching them (Transtrum & Sethna's
+    /// geodesic acceleration). Only with a fresh exact factor of a definite
+    /// H: with the sparsified, shifted or `L|D|L^T` factor the correction is
+    /// not of H and misleads (measured: on L = 64 p = 0.8 kappa_tilde 1e-6
+    /// under `L|D|L^T` it stalled the first load step).
+    fn acceleration(&mut self, u: &[f64], t: f64) -> bool {
+        let exact = self.fresh && self.pre.is_none() && self.shift == 0.0 && self.negatives == 0;
+        if !exact || !self.chol.as_ref().is_some_and(|c| c.valid) {
+            return false;
+        }
+        self.dfull.iter_mut().for_each(|x| *x = 0.0);
+        self.p.scatter_add(&self.d, 1.0, &mut self.dfull);
+        super::gradient_curvature(
+            self.p.model,
+            (u, t),
+            &self.dfull,
+            &self.g,
+            &mut self.trial,
+            &mut self.g2,
+            &mut self.g3,
+        );
+        self.p.gather(&self.g3, &mut self.acc);
+        self.acc.iter_mut().for_each(|x| *x = -*x);
+        self.chol.as_mut().expect("factor").solve(&mut self.acc);
+        self.acc.iter().all(|x| x.is_finite())
+    }
+
     /// Backtracking Armijo line search along the reduced direction `d`.
     /// Returns the accepted step length, or None.
     fn line_search(
@@ -502,9 +540,17 @@ impl<'a> Newton<'a> {
         let noise = energy_noise(e0);
         let mut alpha = 1.0;
         let mut out = None;
+        // Measured on 56 near-rigid scenes (L = 32 and 64, p = 0.35-0.8,
+        // kappa_tilde 1e-6, four to six seeds): 16 % and 2.5 % fewer
+        // iterations where both converge, one more converged on each grid.
+        let curved = self.acceleration(u, t);
         for _ in 0..40 {
             self.trial.copy_from_slice(u);
             self.p.scatter_add(&self.d, alpha, &mut self.trial);
+            if curved {
+                self.p
+                    .scatter_add(&self.acc, 0.5 * alpha * alpha, &mut self.trial);
+            }
             let e = self.p.model.energies(&self.trial, t);
             let f = e.objective();
             if f.is_finite()
