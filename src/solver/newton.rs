@@ -558,7 +558,13 @@ impl<'a> Newton<'a> {
                 && f <= f0 + C1 * alpha * gd + noise
             {
                 u.copy_from_slice(&self.trial);
-                tracing::trace!(target: "fibernet::newton", alpha, "line search");
+                tracing::trace!(
+                    target: "fibernet::newton",
+                    alpha,
+                    curved,
+                    max_step = self.d.iter().fold(0.0f64, |m, x| m.max(x.abs())),
+                    "line search"
+                );
                 out = Some(alpha);
                 break;
             }
