@@ -335,6 +335,53 @@ fn slow_creep_near_rigidity_runs_on_instead_of_stalling() {
 }
 
 #[test]
+fn a_saddle_at_the_final_load_is_left_for_a_minimum() {
+    // A straight fibre segment through a 2-coordinated node, compressed by a
+    // dipole across it, in a network mirror-symmetric about the fibre: the
+    // symmetric path ends on the straight state, a saddle (the node's
+    // sideways mode is unstable), which Newton leaves along negative
+    // curvature for the buckled minimum.
+    let l = 16;
+    let m = node(l, 7, 8);
+    let cut: Vec<[usize; 2]> = [node(l, 7, 9), node(l, 6, 9), node(l, 6, 7), node(l, 7, 7)]
+        .iter()
+        .map(|&o| [m, o])
+        .collect();
+    for kt in [0.0, 1e-4] {
+        let scene = |steps: usize, check: bool| {
+            hard(json!({
+                "network": {"size": l, "kappa_tilde": kt, "removed_bonds": cut},
+                "dipoles": [{"nodes": [node(l, 6, 8), node(l, 8, 8)], "force": 0.01}],
+                "loading": {"steps": steps},
+                "solver": {"check_minimum": check}
+            }))
+        };
+        let straight = scene(1, false);
+        let one = scene(1, true);
+        let ten = scene(10, true);
+        for out in [&one, &ten] {
+            let s = &out.result.solver;
+            assert!(s.converged, "kappa {kt}: {:?}", s.reason);
+            assert!(s.hessian.as_ref().is_some_and(|h| h.positive_definite));
+            // Buckled: the node left the fibre's line.
+            let uy = out.displacement[2 * m + 1];
+            assert!(uy.abs() > 1e-2, "kappa {kt}: u_y = {uy}");
+        }
+        // Unchecked, the solve stops on the straight saddle.
+        assert!(straight.displacement[2 * m + 1].abs() < 1e-8);
+        let (e_saddle, e_min) = (straight.result.energy.total, one.result.energy.total);
+        assert!(e_min < e_saddle - 1e-8, "kappa {kt}: {e_min} vs {e_saddle}");
+        // One minimum, whichever load path reached it.
+        assert_rel(
+            ten.result.energy.total,
+            e_min,
+            1e-9,
+            "ten steps against one",
+        );
+    }
+}
+
+#[test]
 fn unprotected_floppy_network_reports_collapse_or_failure() {
     let l = 32;
     let mut failures = 0;

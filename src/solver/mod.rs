@@ -277,6 +277,9 @@ pub(crate) fn collapsed_within(model: &Model, u: &[f64], margin: f64) -> Option<
         })
 }
 
+/// Times a converged saddle is left before it is reported as one.
+const SADDLE_ESCAPES: usize = 3;
+
 /// Runs `settings.method` on `problem` with `steps` load increments.
 pub fn solve(
     problem: &Problem,
@@ -357,8 +360,49 @@ pub fn solve(
         }
     }
     if failure.is_none() && settings.check_minimum {
-        let (check, f) = engine.check_minimum(&u, prev_t, &mut timings);
+        let (mut check, f) = engine.check_minimum(&u, prev_t, &mut timings);
         totals.1 += f;
+        // Converged onto a saddle (the residual vanishes there too, and a
+        // symmetric path can lead onto one): step off it along negative
+        // curvature and solve the last load again, a bounded number of times.
+        for _ in 0..SADDLE_ESCAPES {
+            if check.as_ref().is_none_or(|h| h.positive_semidefinite) {
+                break;
+            }
+            let (moved, f) = engine.escape_saddle(&mut u, prev_t, &mut timings);
+            totals.1 += f;
+            if !moved {
+                break;
+            }
+            tracing::debug!(target: "fibernet::solver", "left a saddle at the final load");
+            let step_start = Instant::now();
+            let out = engine.step(&mut u, prev_t, prev_t, &mut tracker, &mut timings);
+            totals.0 += out.iterations;
+            totals.1 += out.factorizations;
+            totals.2 += out.linear_iterations;
+            if let Some(last) = logs.last_mut() {
+                let mut g = vec![0.0; u.len()];
+                problem.model.gradient(&u, prev_t, &mut g);
+                (last.max_force, last.rms_force) = residual(&g, problem.loaded_nodes);
+                last.energy = problem.model.energies(&u, prev_t).into();
+                last.iterations += out.iterations;
+                last.factorizations += out.factorizations;
+                last.rel_energy_change = out.rel_energy_change;
+                last.converged = matches!(out.end, StepEnd::Converged);
+                last.wall_ms += ms(step_start);
+            }
+            if let Some(last) = step_states.last_mut() {
+                last.copy_from_slice(&u);
+            }
+            if let StepEnd::Failed(why) = out.end {
+                failure = Some(format!("load step {steps}, after leaving a saddle: {why}"));
+                check = None;
+                break;
+            }
+            let (c, f) = engine.check_minimum(&u, prev_t, &mut timings);
+            totals.1 += f;
+            check = c;
+        }
         hessian = check;
     }
     // A non-finite state is never reported: fall back to the last finite one.
@@ -447,6 +491,13 @@ pub(crate) trait StepSolver {
         t: f64,
         timings: &mut Timings,
     ) -> (Option<HessianCheck>, usize);
+
+    /// Moves `u` off a saddle along a direction of negative curvature of
+    /// the Hessian, to strictly lower energy. Returns whether it moved and
+    /// the factorisations it cost.
+    fn escape_saddle(&mut self, _u: &mut [f64], _t: f64, _timings: &mut Timings) -> (bool, usize) {
+        (false, 0)
+    }
 
     /// Size of the linear system, for methods that factorise.
     fn system(&self) -> Option<LinearSystem> {

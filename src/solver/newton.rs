@@ -53,6 +53,9 @@ struct Pcg {
 }
 /// Relative pivot threshold of the modified Cholesky.
 const REG_REL: f64 = 1e-12;
+/// Power iterations that isolate a saddle's unstable direction.
+const SADDLE_POWER: usize = 20;
+
 /// Smallest `Newton::refresh`: one sparsified factorisation costs about as
 /// much as this many PCG iterations at L = 64 (measured).
 const REFRESH: usize = 6;
@@ -575,6 +578,12 @@ impl<'a> Newton<'a> {
     }
 }
 
+/// The reduced gradient at `(u, t)` into `gr` (`g` is the full one).
+fn model_gradient_reduced(p: &Problem, u: &[f64], t: f64, g: &mut [f64], gr: &mut [f64]) {
+    p.model.gradient(u, t, g);
+    p.gather(g, gr);
+}
+
 /// PCG iterations worth one factorisation of `chol`, from the operation
 /// counts (deterministic, unlike timing): factorisation flops over those of
 /// one PCG iteration (two triangular solves, one matvec with `exact`).
@@ -625,7 +634,7 @@ impl StepSolver for Newton<'_> {
         // converged path (exact states, error O(dt^3) from three of them), and
         // the tangent K du/dt = -dg/dt solved with the factor in hand (the
         // only one available at the second step).
-        if self.predictor && t_prev > 0.0 {
+        if self.predictor && t_prev > 0.0 && t > t_prev {
             let mut best_f = model.energies(u, t).objective();
             let mut best_u: Option<Vec<f64>> = None;
             if let Some(x) = self.extrapolate(t) {
@@ -875,6 +884,62 @@ impl StepSolver for Newton<'_> {
             }
             out.iterations += 1;
         }
+    }
+
+    fn escape_saddle(&mut self, u: &mut [f64], t: f64, timings: &mut Timings) -> (bool, usize) {
+        if self.chol.is_none() || self.setup_error.is_some() {
+            return (false, 0);
+        }
+        self.assemble(u, t, false, timings);
+        // Without bending the floored Cholesky may lift the unstable pivot
+        // out of sight: factor `H + s I`, s growing until definite, instead.
+        let shift = if self.abs { 0.0 } else { self.propose_first() };
+        let facts = self.refactor(shift, timings);
+        if !self.chol.as_ref().is_some_and(|c| c.valid) {
+            return (false, facts);
+        }
+        // Power iteration on `I - F^-1 H`: with F = L|D|L^T its eigenvalues
+        // are ~2 on H's negative modes (the flipped pivots), ~1 on floored
+        // zero modes and ~0 elsewhere; with F = H + s I it is inverse
+        // iteration, `s / (lambda + s)`, largest on the most negative mode.
+        // Either way a few products isolate the unstable direction, which
+        // is then followed as a buckling mode is.
+        let n = self.pattern.n;
+        for (k, x) in self.pv.iter_mut().enumerate() {
+            let h = (k as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+            *x = (h >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+        }
+        let t0 = Instant::now();
+        let chol = self.chol.as_mut().expect("factor");
+        let mut curvature = 0.0;
+        for _ in 0..SADDLE_POWER {
+            self.pattern.matvec(&self.values, &self.pv, &mut self.hp);
+            curvature = dot(&self.pv, &self.hp) / dot(&self.pv, &self.pv).max(1e-300);
+            self.z.copy_from_slice(&self.hp);
+            chol.solve(&mut self.z);
+            let mut big: f64 = 0.0;
+            for k in 0..n {
+                self.pv[k] -= self.z[k];
+                big = big.max(self.pv[k].abs());
+            }
+            if !(big > 0.0 && big.is_finite()) {
+                break;
+            }
+            self.pv.iter_mut().for_each(|x| *x /= big);
+        }
+        self.pattern.matvec(&self.values, &self.pv, &mut self.hp);
+        curvature = curvature.min(dot(&self.pv, &self.hp));
+        timings.solve_ms += ms(t0);
+        self.gr.iter_mut().for_each(|x| *x = 0.0);
+        model_gradient_reduced(self.p, u, t, &mut self.g, &mut self.gr);
+        tracing::debug!(target: "fibernet::newton", curvature, along = dot(&self.pv, &self.hp), shift = self.shift, negatives = self.negatives, "saddle: unstable direction");
+        let moved = dot(&self.pv, &self.hp) < 0.0 && curvature < 0.0 && {
+            let e0 = self.p.model.energies(u, t);
+            self.curvature_step(u, t, &e0, timings).is_some()
+        };
+        self.refactor_next = true;
+        self.fresh = false;
+        (moved, facts)
     }
 
     fn system(&self) -> Option<super::LinearSystem> {
