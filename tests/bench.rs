@@ -170,6 +170,8 @@ fn every_bench_scene_is_a_valid_spec() {
     scenes.extend(bench::standard_scenes(true));
     scenes.extend(bench::hard_scenes(false));
     scenes.extend(bench::hard_scenes(true));
+    scenes.extend(bench::seed_scenes(false));
+    scenes.extend(bench::seed_scenes(true));
     let mut cases = bench::solver_cases(&[1e-6, 1e-8, 1e-10], true);
     cases.extend(bench::hard_solvers());
     for sc in &scenes {
@@ -181,6 +183,16 @@ fn every_bench_scene_is_a_valid_spec() {
     }
     assert_eq!(bench::standard_scenes(false).len(), 12);
     assert_eq!(bench::hard_scenes(false).len(), 15 + 6);
+    // The seed scenes differ in their dilution seed only.
+    let seeds = bench::seed_scenes(false);
+    assert_eq!(seeds.len(), 20);
+    let first = &seeds[0].spec;
+    for (k, sc) in seeds.iter().take(4).enumerate() {
+        assert_eq!(sc.spec["network"]["seed"], json!(k as u64 + 1));
+        let mut same = sc.spec.clone();
+        same["network"]["seed"] = first["network"]["seed"].clone();
+        assert_eq!(&same, first);
+    }
     // The coordination-2 case really leaves both dipole nodes two bonds.
     let [a, b] = bench::centre_dipole(64);
     let removed = bench::coordination_two(64, a, b);
@@ -257,6 +269,7 @@ fn markdown_tables_have_consistent_columns() {
             })
             .collect(),
         hard: rows.clone(),
+        seeds: rows.clone(),
         rows,
         scaling: vec![],
         scaling_fits: vec![],
@@ -264,6 +277,7 @@ fn markdown_tables_have_consistent_columns() {
     let md = report::markdown(&rep);
     assert!(md.contains("## Hard cases"));
     assert!(md.contains("## Scaling of newton"));
+    assert!(md.contains("## Newton across dilution seeds"));
     assert!(md.contains("iteration cap"));
     // Every table line has as many unescaped cell separators as its header.
     let mut header: Option<usize> = None;
@@ -334,6 +348,7 @@ fn quick_bench_writes_its_three_outputs() {
     let rows = json["rows"].as_array().unwrap();
     assert!(!rows.is_empty());
     assert!(!json["hard"].as_array().unwrap().is_empty());
+    assert!(!json["seeds"].as_array().unwrap().is_empty());
     assert!(!json["scaling"].as_array().unwrap().is_empty());
     // Every row ran in a child that reported its own peak memory.
     assert!(rows

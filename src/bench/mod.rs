@@ -225,6 +225,28 @@ pub fn hard_scenes(quick: bool) -> Vec<Scene> {
     v
 }
 
+/// Newton across dilution seeds near rigidity at small bending, where the
+/// path to equilibrium is least predictable: one seed says little.
+pub fn seed_scenes(quick: bool) -> Vec<Scene> {
+    let (l, ps, seeds): (usize, &[f64], u64) = if quick {
+        (16, &[0.6], 2)
+    } else {
+        (64, &[0.67, 0.6, 0.48, 0.44, 0.35], 4)
+    };
+    let mut v = Vec::new();
+    for &p in ps {
+        for seed in 1..=seeds {
+            let mut spec = scene(l, p, 1e-6, json!([{"nodes": centre_dipole(l)}]), false);
+            spec["network"]["seed"] = json!(seed);
+            v.push(Scene {
+                name: format!("L={l} p={p} k=1e-6 seed {seed}"),
+                spec,
+            });
+        }
+    }
+    v
+}
+
 /// Solvers tried on the hard cases.
 pub fn hard_solvers() -> Vec<SolverCase> {
     vec![
@@ -387,6 +409,9 @@ pub struct Report {
     pub references: Vec<Reference>,
     pub rows: Vec<Row>,
     pub hard: Vec<Row>,
+    /// Newton on [`seed_scenes`] (empty in reports from before it existed).
+    #[serde(default)]
+    pub seeds: Vec<Row>,
     pub scaling: Vec<ScalePoint>,
     pub scaling_fits: Vec<ScaleFit>,
 }
@@ -710,6 +735,27 @@ pub fn run(plan: &Plan, command: String, log: &mut dyn FnMut(&str)) -> Report {
             log,
         ));
     }
+    let mut seeds = Vec::new();
+    let newton = [case(
+        "newton",
+        "newton",
+        Some(1e-10),
+        json!({"method": "newton"}),
+    )];
+    for sc in seed_scenes(plan.quick)
+        .into_iter()
+        .filter(|s| keep(&s.name))
+    {
+        log(&format!("seed {}", sc.name));
+        seeds.extend(run_scene(
+            &sc,
+            &newton,
+            None,
+            plan.hard_budget_s,
+            &hplan,
+            log,
+        ));
+    }
     let (scaling, scaling_fits) = if only.is_none() {
         log("scaling");
         scaling(plan, log)
@@ -732,6 +778,7 @@ pub fn run(plan: &Plan, command: String, log: &mut dyn FnMut(&str)) -> Report {
         references,
         rows,
         hard,
+        seeds,
         scaling,
         scaling_fits,
     }

@@ -270,6 +270,34 @@ pub fn markdown(rep: &Report) -> String {
     }
     o.push('\n');
 
+    // Newton across seeds.
+    if !rep.seeds.is_empty() {
+        let conv = rep.seeds.iter().filter(|r| r.converged).count();
+        let _ = write!(
+            o,
+            "## Newton across dilution seeds (kappa_tilde = 1e-6, near rigidity)\n\nConverged on {conv} of {} scenes (default settings: force_tol 1e-10, 200 iterations per load step, saddles left; a failure shows its class and full reason).\n\n| scene | conv | time ms | iters | facts | max \\|F\\| | E_el | Hessian PD | reason |\n|---|---|---|---|---|---|---|---|---|\n",
+            rep.seeds.len()
+        );
+        for r in &rep.seeds {
+            let _ = writeln!(
+                o,
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                cell(&r.scene),
+                if r.converged { "yes" } else { "**no**" },
+                opt(median(r)),
+                r.iterations,
+                r.factorizations,
+                num(r.max_force),
+                num(r.elastic),
+                r.positive_definite
+                    .map(|b| b.to_string())
+                    .unwrap_or_else(|| "–".into()),
+                cell(r.reason.as_deref().unwrap_or(""))
+            );
+        }
+        o.push('\n');
+    }
+
     // Scaling.
     o.push_str("## Scaling of newton\n\n| L | p | dofs | factor nnz | conv | time ms | one factorisation ms | factorisations | iterations | peak MB |\n|---|---|---|---|---|---|---|---|---|---|\n");
     for s in &rep.scaling {
