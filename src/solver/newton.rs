@@ -691,13 +691,17 @@ impl StepSolver for Newton<'_> {
             // wanders, and they do arrive (L = 64 p = 0.35-0.67
             // kappa_tilde = 1e-6: 600-3500 iterations).
             let f_now = e0.objective();
+            // The residual halved or the energy fell over the last window.
+            let mut progressed = false;
             if rmax < 0.5 * best.0 {
                 best = (rmax, out.iterations);
                 window_f = f_now;
+                progressed = true;
             } else if out.iterations >= best.1 + STALL {
                 if window_f - f_now > energy_noise(&e0) {
                     best.1 = out.iterations;
                     window_f = f_now;
+                    progressed = true;
                 } else {
                     out.end = StepEnd::Failed(near_collapse(model, u).unwrap_or_else(|| {
                         let node = super::worst_node(&self.g);
@@ -708,8 +712,13 @@ impl StepSolver for Newton<'_> {
             }
             if out.iterations >= self.max_it {
                 let node = super::worst_node(&self.g);
+                let why = if progressed || window_f - f_now > energy_noise(&e0) {
+                    "still converging: near-floppy networks can take hundreds of iterations per load step; a larger solver.max_iterations may reach the tolerance".to_string()
+                } else {
+                    format!("energy flat to roundoff since iteration {}: ill-conditioned, near-floppy network", best.1)
+                };
                 out.end = StepEnd::Failed(format!(
-                    "iteration limit {} reached with residual {rmax:.3e}, largest at node {node} (energy still falling: a near-floppy network converging slowly; a larger solver.max_iterations may reach the tolerance)",
+                    "iteration limit {} reached with residual {rmax:.3e}, largest at node {node} ({why})",
                     self.max_it
                 ));
                 return out;
