@@ -544,8 +544,9 @@ impl<'a> Newton<'a> {
         let mut alpha = 1.0;
         let mut out = None;
         // Measured on 56 near-rigid scenes (L = 32 and 64, p = 0.35-0.8,
-        // kappa_tilde 1e-6, four to six seeds): 16 % and 2.5 % fewer
-        // iterations where both converge, one more converged on each grid.
+        // four to six seeds, most at kappa_tilde 1e-6): 16 % and 2.5 %
+        // fewer iterations where both converge, one more converged on each
+        // grid.
         let curved = self.acceleration(u, t);
         for _ in 0..40 {
             self.trial.copy_from_slice(u);
@@ -576,12 +577,6 @@ impl<'a> Newton<'a> {
         timings.energy_ms += ms(t0);
         out
     }
-}
-
-/// The reduced gradient at `(u, t)` into `gr` (`g` is the full one).
-fn model_gradient_reduced(p: &Problem, u: &[f64], t: f64, g: &mut [f64], gr: &mut [f64]) {
-    p.model.gradient(u, t, g);
-    p.gather(g, gr);
 }
 
 /// PCG iterations worth one factorisation of `chol`, from the operation
@@ -689,7 +684,7 @@ impl StepSolver for Newton<'_> {
             // rigidity at small bending the path to the minimum along a
             // floppy linkage takes hundreds of iterations whose residual
             // wanders, and they do arrive (L = 64 p = 0.35-0.67
-            // kappa_tilde = 1e-6: 600-3500 iterations).
+            // kappa_tilde = 1e-6: 600-3100 iterations in all).
             let f_now = e0.objective();
             // The residual halved or the energy fell over the last window.
             let mut progressed = false;
@@ -920,10 +915,8 @@ impl StepSolver for Newton<'_> {
         }
         let t0 = Instant::now();
         let chol = self.chol.as_mut().expect("factor");
-        let mut curvature = 0.0;
         for _ in 0..SADDLE_POWER {
             self.pattern.matvec(&self.values, &self.pv, &mut self.hp);
-            curvature = dot(&self.pv, &self.hp) / dot(&self.pv, &self.pv).max(1e-300);
             self.z.copy_from_slice(&self.hp);
             chol.solve(&mut self.z);
             let mut big: f64 = 0.0;
@@ -937,12 +930,20 @@ impl StepSolver for Newton<'_> {
             self.pv.iter_mut().for_each(|x| *x /= big);
         }
         self.pattern.matvec(&self.values, &self.pv, &mut self.hp);
-        curvature = curvature.min(dot(&self.pv, &self.hp));
+        // Rayleigh quotient of the direction (largest component 1).
+        let curvature = dot(&self.pv, &self.hp) / dot(&self.pv, &self.pv).max(1e-300);
         timings.solve_ms += ms(t0);
-        self.gr.iter_mut().for_each(|x| *x = 0.0);
-        model_gradient_reduced(self.p, u, t, &mut self.g, &mut self.gr);
-        tracing::debug!(target: "fibernet::newton", curvature, along = dot(&self.pv, &self.hp), shift = self.shift, negatives = self.negatives, "saddle: unstable direction");
-        let moved = dot(&self.pv, &self.hp) < 0.0 && curvature < 0.0 && {
+        // The curvature step picks its sign from the gradient.
+        self.p.model.gradient(u, t, &mut self.g);
+        self.p.gather(&self.g, &mut self.gr);
+        tracing::debug!(
+            target: "fibernet::newton",
+            curvature,
+            shift = self.shift,
+            negative_pivots = self.negatives,
+            "saddle: unstable direction"
+        );
+        let moved = curvature < 0.0 && {
             let e0 = self.p.model.energies(u, t);
             self.curvature_step(u, t, &e0, timings).is_some()
         };
