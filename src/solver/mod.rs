@@ -394,6 +394,11 @@ pub fn solve(
             if let Some(last) = step_states.last_mut() {
                 last.copy_from_slice(&u);
             }
+            if tracker.stopped {
+                failure = Some("stopped by request".to_string());
+                check = None;
+                break;
+            }
             if let StepEnd::Failed(why) = out.end {
                 failure = Some(format!("load step {steps}, after leaving a saddle: {why}"));
                 check = None;
