@@ -535,6 +535,11 @@ mod tests {
         y
     }
 
+    /// `u + h x`.
+    fn along(u: &[f64], x: &[f64], h: f64) -> Vec<f64> {
+        u.iter().zip(x).map(|(a, b)| a + h * b).collect()
+    }
+
     #[test]
     fn hessian_vector_products_match_finite_differences() {
         for kappa in [0.0, 0.01, 0.7] {
@@ -545,8 +550,7 @@ mod tests {
                 let x: Vec<f64> = (0..u.len()).map(|_| rand_unit(&mut rng)).collect();
                 let hv = hess_vec(&m, &u, t, &x);
                 let h = 1e-6;
-                let up: Vec<f64> = u.iter().zip(&x).map(|(a, b)| a + h * b).collect();
-                let dn: Vec<f64> = u.iter().zip(&x).map(|(a, b)| a - h * b).collect();
+                let (up, dn) = (along(&u, &x, h), along(&u, &x, -h));
                 let (mut gp, mut gm) = (vec![0.0; u.len()], vec![0.0; u.len()]);
                 m.gradient(&up, t, &mut gp);
                 m.gradient(&dn, t, &mut gm);
@@ -585,8 +589,7 @@ mod tests {
                     &mut td,
                 );
                 let h = 1e-5 / amp;
-                let up: Vec<f64> = u.iter().zip(&d).map(|(a, b)| a + h * b).collect();
-                let dn: Vec<f64> = u.iter().zip(&d).map(|(a, b)| a - h * b).collect();
+                let (up, dn) = (along(&u, &d, h), along(&u, &d, -h));
                 let (hp, hm) = (hess_vec(&m, &up, t, &d), hess_vec(&m, &dn, t, &d));
                 let want: Vec<f64> = hp
                     .iter()

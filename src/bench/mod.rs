@@ -715,47 +715,22 @@ pub fn run(plan: &Plan, command: String, log: &mut dyn FnMut(&str)) -> Report {
         references.push(r);
         rows.extend(run_scene(&sc, &cases, Some(&m), plan.budget_s, plan, log));
     }
-    let mut hard = Vec::new();
-    let hcases = hard_solvers();
+    // Hard cases and the seed scan: one run each, at the hard-case budget.
     let hplan = Plan {
         repeats: 1,
         ..plan.clone()
     };
-    for sc in hard_scenes(plan.quick)
-        .into_iter()
-        .filter(|s| keep(&s.name))
-    {
-        log(&format!("hard case {}", sc.name));
-        hard.extend(run_scene(
-            &sc,
-            &hcases,
-            None,
-            plan.hard_budget_s,
-            &hplan,
-            log,
-        ));
-    }
-    let mut seeds = Vec::new();
-    let newton = [case(
-        "newton",
-        "newton",
-        Some(1e-10),
-        json!({"method": "newton"}),
-    )];
-    for sc in seed_scenes(plan.quick)
-        .into_iter()
-        .filter(|s| keep(&s.name))
-    {
-        log(&format!("seed {}", sc.name));
-        seeds.extend(run_scene(
-            &sc,
-            &newton,
-            None,
-            plan.hard_budget_s,
-            &hplan,
-            log,
-        ));
-    }
+    let mut once = |scenes: Vec<Scene>, cases: &[SolverCase], what: &str| {
+        let mut out = Vec::new();
+        for sc in scenes.into_iter().filter(|s| keep(&s.name)) {
+            log(&format!("{what} {}", sc.name));
+            out.extend(run_scene(&sc, cases, None, plan.hard_budget_s, &hplan, log));
+        }
+        out
+    };
+    let hard = once(hard_scenes(plan.quick), &hard_solvers(), "hard case");
+    let newton = case("newton", "newton", Some(1e-10), json!({"method": "newton"}));
+    let seeds = once(seed_scenes(plan.quick), &[newton], "seed");
     let (scaling, scaling_fits) = if only.is_none() {
         log("scaling");
         scaling(plan, log)
