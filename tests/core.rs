@@ -299,7 +299,10 @@ fn hard_cases_diluted_bending_dominated_and_floppy() {
         }
     }
     // The protected rigid strip always resists: most of these converge.
-    assert!(converged >= 10, "only {converged} of 15 converged");
+    // 13 since slow creeping is not a stall and saddles are left (11
+    // before); the two left, p = 0.67 kappa 0 and p = 0.44 kappa 1e-6, run
+    // out of iterations while still converging.
+    assert!(converged >= 13, "only {converged} of 15 converged");
 }
 
 #[test]
