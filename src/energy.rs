@@ -540,6 +540,17 @@ mod tests {
         u.iter().zip(x).map(|(a, b)| a + h * b).collect()
     }
 
+    /// Largest componentwise difference relative to the largest of `want`.
+    fn rel_max_err(want: &[f64], got: &[f64]) -> f64 {
+        let scale = want.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+        assert!(scale > 0.0);
+        want.iter()
+            .zip(got)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f64, f64::max)
+            / scale
+    }
+
     #[test]
     fn hessian_vector_products_match_finite_differences() {
         for kappa in [0.0, 0.01, 0.7] {
@@ -554,11 +565,12 @@ mod tests {
                 let (mut gp, mut gm) = (vec![0.0; u.len()], vec![0.0; u.len()]);
                 m.gradient(&up, t, &mut gp);
                 m.gradient(&dn, t, &mut gm);
-                let scale = hv.iter().fold(0.0f64, |a, b| a.max(b.abs()));
-                let err = (0..u.len())
-                    .map(|k| ((gp[k] - gm[k]) / (2.0 * h) - hv[k]).abs())
-                    .fold(0.0f64, f64::max)
-                    / scale;
+                let fd: Vec<f64> = gp
+                    .iter()
+                    .zip(&gm)
+                    .map(|(a, b)| (a - b) / (2.0 * h))
+                    .collect();
+                let err = rel_max_err(&hv, &fd);
                 assert!(err < 1e-6, "kappa {kappa}: relative Hv error {err}");
             }
         }
@@ -596,14 +608,7 @@ mod tests {
                     .zip(&hm)
                     .map(|(a, b)| (a - b) / (2.0 * h))
                     .collect();
-                let scale = want.iter().fold(0.0f64, |a, b| a.max(b.abs()));
-                assert!(scale > 0.0);
-                let err = want
-                    .iter()
-                    .zip(&td)
-                    .map(|(a, b)| (a - b).abs())
-                    .fold(0.0f64, f64::max)
-                    / scale;
+                let err = rel_max_err(&want, &td);
                 assert!(
                     err < 1e-6,
                     "kappa {kappa} |d| {amp}: relative T[d,d] error {err}"

@@ -277,6 +277,18 @@ pub(crate) fn collapsed_within(model: &Model, u: &[f64], margin: f64) -> Option<
         })
 }
 
+/// Energies (the method's own, else the nonlinear ones) and the max and
+/// RMS residual force at `(u, t)`: what a load step and the result report.
+fn state_at(problem: &Problem, engine: &dyn StepSolver, u: &[f64], t: f64) -> (Energies, f64, f64) {
+    let e = engine
+        .energies(u, t)
+        .unwrap_or_else(|| problem.model.energies(u, t));
+    let mut g = vec![0.0; u.len()];
+    problem.model.gradient(u, t, &mut g);
+    let (max_force, rms_force) = residual(&g, problem.loaded_nodes);
+    (e, max_force, rms_force)
+}
+
 /// Times a converged saddle is left before it is reported as one.
 const SADDLE_ESCAPES: usize = 3;
 
@@ -329,12 +341,7 @@ pub fn solve(
         if problem.record_steps {
             step_states.push(u.clone());
         }
-        let e = engine
-            .energies(&u, t)
-            .unwrap_or_else(|| problem.model.energies(&u, t));
-        let mut g = vec![0.0; u.len()];
-        problem.model.gradient(&u, t, &mut g);
-        let (max_force, rms_force) = residual(&g, problem.loaded_nodes);
+        let (e, max_force, rms_force) = state_at(problem, engine.as_ref(), &u, t);
         totals.0 += out.iterations;
         totals.1 += out.factorizations;
         totals.2 += out.linear_iterations;
@@ -381,10 +388,8 @@ pub fn solve(
             totals.1 += out.factorizations;
             totals.2 += out.linear_iterations;
             if let Some(last) = logs.last_mut() {
-                let mut g = vec![0.0; u.len()];
-                problem.model.gradient(&u, prev_t, &mut g);
-                (last.max_force, last.rms_force) = residual(&g, problem.loaded_nodes);
-                last.energy = problem.model.energies(&u, prev_t).into();
+                let (e, max_force, rms_force) = state_at(problem, engine.as_ref(), &u, prev_t);
+                (last.energy, last.max_force, last.rms_force) = (e.into(), max_force, rms_force);
                 last.iterations += out.iterations;
                 last.factorizations += out.factorizations;
                 last.rel_energy_change = out.rel_energy_change;
@@ -415,12 +420,7 @@ pub fn solve(
         u.iter_mut().for_each(|x| *x = 0.0);
     }
     let t_final = prev_t;
-    let energies = engine
-        .energies(&u, t_final)
-        .unwrap_or_else(|| problem.model.energies(&u, t_final));
-    let mut g = vec![0.0; u.len()];
-    problem.model.gradient(&u, t_final, &mut g);
-    let (max_force, rms_force) = residual(&g, problem.loaded_nodes);
+    let (energies, max_force, rms_force) = state_at(problem, engine.as_ref(), &u, t_final);
     if hessian.as_ref().is_some_and(|h| !h.positive_semidefinite) {
         failure = Some(
             "the Hessian at the final state has negative curvature: a saddle, not a stable equilibrium".into(),
@@ -521,8 +521,6 @@ pub(crate) fn rel_change(a: f64, b: f64) -> f64 {
     (a - b).abs() / a.abs().max(b.abs()).max(1e-300)
 }
 
-/// Roundoff level of an objective evaluation: energies below this apart are
-/// indistinguishable, so a line search may not insist on decrease below it.
 /// `T[d, d]`, the energy's third derivative along the full-length
 /// direction `d` twice, into `out`, from the gradient `g0` at `u`: the
 /// central second difference of the gradient, the largest node move
@@ -554,6 +552,8 @@ pub(crate) fn gradient_curvature(
     }
 }
 
+/// Roundoff level of an objective evaluation: energies below this apart are
+/// indistinguishable, so a line search may not insist on decrease below it.
 pub(crate) fn energy_noise(e: &Energies) -> f64 {
     64.0 * f64::EPSILON * (e.stretch.abs() + e.bend.abs() + e.dipole_rest.abs()) + 1e-300
 }

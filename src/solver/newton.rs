@@ -686,17 +686,17 @@ impl StepSolver for Newton<'_> {
             // wanders, and they do arrive (L = 64 p = 0.35-0.67
             // kappa_tilde = 1e-6: 600-3100 iterations in all).
             let f_now = e0.objective();
+            let falling = window_f - f_now > energy_noise(&e0);
             // The residual halved or the energy fell over the last window.
-            let mut progressed = false;
+            let mut progressed = falling;
             if rmax < 0.5 * best.0 {
                 best = (rmax, out.iterations);
                 window_f = f_now;
                 progressed = true;
             } else if out.iterations >= best.1 + STALL {
-                if window_f - f_now > energy_noise(&e0) {
+                if falling {
                     best.1 = out.iterations;
                     window_f = f_now;
-                    progressed = true;
                 } else {
                     out.end = StepEnd::Failed(near_collapse(model, u).unwrap_or_else(|| {
                         let node = super::worst_node(&self.g);
@@ -707,7 +707,7 @@ impl StepSolver for Newton<'_> {
             }
             if out.iterations >= self.max_it {
                 let node = super::worst_node(&self.g);
-                let why = if progressed || window_f - f_now > energy_noise(&e0) {
+                let why = if progressed {
                     "still converging: near-floppy networks can take hundreds of iterations per load step; a larger solver.max_iterations may reach the tolerance".to_string()
                 } else {
                     format!("energy flat to roundoff since iteration {}: ill-conditioned, near-floppy network", best.1)
