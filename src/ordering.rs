@@ -121,6 +121,51 @@ pub fn amd(g: &NodeGraph) -> Result<Vec<u32>, String> {
     Ok(perm)
 }
 
+/// Operations of a column Cholesky factorisation of a node-paired matrix
+/// on graph `g` (two dofs a node) eliminated in node order `perm`: the sum
+/// over dof columns of (entries below the diagonal)^2, from the node
+/// structure of L. Each row's structure is the union of elimination-tree
+/// paths from its neighbours (Liu), so this costs O(nnz(L) / 4), a few
+/// times less than a symbolic factorisation: enough to compare orders.
+pub fn cholesky_flops(g: &NodeGraph, perm: &[u32]) -> f64 {
+    let nn = g.len();
+    let mut inv = vec![0u32; nn];
+    for (k, &v) in perm.iter().enumerate() {
+        inv[v as usize] = k as u32;
+    }
+    const NONE: u32 = u32::MAX;
+    let mut parent = vec![NONE; nn];
+    let mut mark = vec![NONE; nn];
+    // Node rows below the diagonal of each node column.
+    let mut below = vec![0u64; nn];
+    for i in 0..nn {
+        mark[i] = i as u32;
+        for &v in g.neighbours(perm[i] as usize) {
+            let mut k = inv[v as usize];
+            if k as usize >= i {
+                continue;
+            }
+            while mark[k as usize] != i as u32 {
+                mark[k as usize] = i as u32;
+                below[k as usize] += 1;
+                if parent[k as usize] == NONE {
+                    parent[k as usize] = i as u32;
+                    break;
+                }
+                k = parent[k as usize];
+            }
+        }
+    }
+    // Node column with c node rows below: dof columns with 2c + 1 and 2c.
+    below
+        .iter()
+        .map(|&c| {
+            let c = 2.0 * c as f64;
+            (c + 1.0) * (c + 1.0) + c * c
+        })
+        .sum()
+}
+
 /// Default largest piece ordered by AMD instead of being dissected further.
 pub const LEAF: usize = 16;
 

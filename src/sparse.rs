@@ -254,13 +254,19 @@ impl Pattern {
         NodeGraph { ptr, adj }
     }
 
-    /// The node elimination order of `ordering` (for a node-paired
-    /// pattern), with `Auto` meaning nested dissection where it applies.
-    pub fn node_order(&self, ordering: Ordering) -> Result<Vec<u32>, String> {
+    /// [`Pattern::node_graph`], or an error if the free dofs are not node
+    /// pairs.
+    fn checked_node_graph(&self) -> Result<NodeGraph, String> {
         if self.node_of.is_empty() && self.n > 0 {
             return Err("free dofs are not node pairs".into());
         }
-        let g = self.node_graph();
+        Ok(self.node_graph())
+    }
+
+    /// The node elimination order of `ordering` (for a node-paired
+    /// pattern), with `Auto` meaning nested dissection where it applies.
+    pub fn node_order(&self, ordering: Ordering) -> Result<Vec<u32>, String> {
+        let g = self.checked_node_graph()?;
         match ordering {
             Ordering::Amd => ordering::amd(&g),
             Ordering::NestedDissection | Ordering::Auto => {
@@ -392,22 +398,145 @@ fn expand(perm: &[u32], n: usize) -> (Vec<u32>, Vec<u32>) {
     (fwd, inv)
 }
 
-/// Symbolic factorisation of `p` with the node order `perm` (dof-level AMD
-/// when None).
-fn symbolic(p: &Pattern, perm: Option<&[u32]>) -> Result<SymbolicCholesky<u32>, String> {
-    symbolic_of(p.n, &p.col_ptr, &p.row_idx, perm)
+/// A symbolic analysis and how a matrix over its pattern enters it.
+pub struct Analysis {
+    symbolic: SymbolicCholesky<u32>,
+    ordering: Ordering,
+    /// With a node order, the pattern permuted into elimination order once
+    /// (the symbolic analysis is of it, unpermuted), so that a numeric
+    /// factorisation only moves values: faer would otherwise permute the
+    /// matrix, indices and all, every time (~4 % of a near-rigid solve).
+    permuted: Option<Permuted>,
 }
 
-/// [`symbolic`] of the network part of `p` (no dipole couplings).
-fn symbolic_net(p: &Pattern, perm: &[u32]) -> Result<SymbolicCholesky<u32>, String> {
-    symbolic_of(p.n, &p.net_col_ptr, &p.net_row_idx, Some(perm))
+/// A lower CSC pattern in elimination order.
+struct Permuted {
+    /// Dof at elimination position `k`.
+    fwd: Vec<u32>,
+    col_ptr: Vec<u32>,
+    row_idx: Vec<u32>,
+    /// Position in the permuted values of each original value.
+    dest: Vec<u32>,
+}
+
+impl Permuted {
+    /// `p`'s lower triangle with dof `fwd[k]` renumbered `k` (entry (r, c)
+    /// goes to (inv[r], inv[c]), swapped into the lower triangle), rows
+    /// sorted within each column.
+    fn new(p: &Pattern, fwd: Vec<u32>, inv: &[u32]) -> Permuted {
+        let n = p.n;
+        let nnz = p.row_idx.len();
+        let target = |c: usize, k: usize| {
+            let (a, b) = (inv[p.row_idx[k] as usize], inv[c]);
+            (a.min(b), a.max(b))
+        };
+        let mut col_ptr = vec![0u32; n + 1];
+        for c in 0..n {
+            for k in p.col_ptr[c] as usize..p.col_ptr[c + 1] as usize {
+                col_ptr[target(c, k).0 as usize + 1] += 1;
+            }
+        }
+        for c in 0..n {
+            col_ptr[c + 1] += col_ptr[c];
+        }
+        let mut next = col_ptr.clone();
+        let mut row_idx = vec![0u32; nnz];
+        let mut dest = vec![0u32; nnz];
+        for c in 0..n {
+            for k in p.col_ptr[c] as usize..p.col_ptr[c + 1] as usize {
+                let (col, row) = target(c, k);
+                let at = &mut next[col as usize];
+                row_idx[*at as usize] = row;
+                dest[k] = *at;
+                *at += 1;
+            }
+        }
+        // Sort each column's rows, carrying the destinations along.
+        let mut slot = vec![0u32; nnz];
+        let mut order: Vec<u32> = Vec::new();
+        for c in 0..n {
+            let (a, b) = (col_ptr[c] as usize, col_ptr[c + 1] as usize);
+            order.clear();
+            order.extend(a as u32..b as u32);
+            order.sort_unstable_by_key(|&i| row_idx[i as usize]);
+            for (j, &i) in order.iter().enumerate() {
+                slot[i as usize] = (a + j) as u32;
+            }
+            let rows: Vec<u32> = order.iter().map(|&i| row_idx[i as usize]).collect();
+            row_idx[a..b].copy_from_slice(&rows);
+        }
+        for d in &mut dest {
+            *d = slot[*d as usize];
+        }
+        Permuted {
+            fwd,
+            col_ptr,
+            row_idx,
+            dest,
+        }
+    }
+}
+
+/// The elimination order a symbolic factorisation is given.
+enum Order<'a> {
+    /// faer's AMD on the dof graph.
+    Amd,
+    /// A node order (expanded to dofs): the ordering tables' analyses.
+    #[cfg_attr(not(test), allow(dead_code))]
+    Nodes(&'a [u32]),
+    /// The pattern is already in elimination order.
+    Identity,
+}
+
+/// The analysis of `p`: in the node order `perm`, on `p` permuted once
+/// ([`Permuted`]); without one (dofs not in node pairs), faer's AMD.
+fn analysis(p: &Pattern, perm: Option<&[u32]>, ordering: Ordering) -> Result<Analysis, String> {
+    let Some(perm) = perm else {
+        let symbolic = symbolic_of(p.n, &p.col_ptr, &p.row_idx, Order::Amd)?;
+        return Ok(Analysis {
+            symbolic,
+            ordering: Ordering::Amd,
+            permuted: None,
+        });
+    };
+    let (fwd, inv) = expand(perm, p.n);
+    let permuted = Permuted::new(p, fwd, &inv);
+    // Unpermuted, faer's symbolic analysis reads the *upper* triangle (it
+    // only converts when it permutes); the numeric one reads the lower.
+    let (col_ptr, row_idx) = transpose(p.n, &permuted.col_ptr, &permuted.row_idx);
+    let symbolic = symbolic_of(p.n, &col_ptr, &row_idx, Order::Identity)?;
+    Ok(Analysis {
+        symbolic,
+        ordering,
+        permuted: Some(permuted),
+    })
+}
+
+/// The transpose of an `n x n` CSC pattern (rows come out sorted).
+fn transpose(n: usize, col_ptr: &[u32], row_idx: &[u32]) -> (Vec<u32>, Vec<u32>) {
+    let mut ptr = vec![0u32; n + 1];
+    for &r in row_idx {
+        ptr[r as usize + 1] += 1;
+    }
+    for c in 0..n {
+        ptr[c + 1] += ptr[c];
+    }
+    let mut next = ptr.clone();
+    let mut idx = vec![0u32; row_idx.len()];
+    for c in 0..n {
+        for &r in &row_idx[col_ptr[c] as usize..col_ptr[c + 1] as usize] {
+            idx[next[r as usize] as usize] = c as u32;
+            next[r as usize] += 1;
+        }
+    }
+    (ptr, idx)
 }
 
 fn symbolic_of(
     n: usize,
     col_ptr: &[u32],
     row_idx: &[u32],
-    perm: Option<&[u32]>,
+    order: Order,
 ) -> Result<SymbolicCholesky<u32>, String> {
     let sym = SymbolicSparseColMatRef::new_checked(n, n, col_ptr, None, row_idx);
     // Always supernodal: faer's automatic choice picks simplicial for the
@@ -418,13 +547,16 @@ fn symbolic_of(
         supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
         ..Default::default()
     };
-    let res = match perm {
-        Some(perm) => {
+    let res = match order {
+        Order::Nodes(perm) => {
             let (fwd, inv) = expand(perm, n);
             let perm = faer::perm::PermRef::new_checked(&fwd, &inv, n);
             factorize_symbolic_cholesky(sym, Side::Lower, SymmetricOrdering::Custom(perm), params)
         }
-        None => factorize_symbolic_cholesky(sym, Side::Lower, SymmetricOrdering::Amd, params),
+        Order::Amd => factorize_symbolic_cholesky(sym, Side::Lower, SymmetricOrdering::Amd, params),
+        Order::Identity => {
+            factorize_symbolic_cholesky(sym, Side::Lower, SymmetricOrdering::Identity, params)
+        }
     };
     res.map_err(|e| format!("symbolic factorisation failed: {e:?}"))
 }
@@ -440,7 +572,7 @@ fn symbolic_of(
 /// lattice side, requested ordering), orders are decided on the network
 /// part alone and analyses are deterministic: a hit changes no number.
 pub mod shared {
-    use super::{Ordering, Pattern, SymbolicCholesky};
+    use super::{Analysis, Ordering, Pattern};
     use std::sync::atomic::{AtomicBool, AtomicU64, Ordering as Mem};
     use std::sync::{Arc, Mutex};
 
@@ -513,7 +645,7 @@ pub mod shared {
 
     static ON: AtomicBool = AtomicBool::new(false);
     /// Whole analyses, keyed by the whole pattern.
-    static ANALYSES: Store<(SymbolicCholesky<u32>, Ordering)> = Store::new();
+    static ANALYSES: Store<Analysis> = Store::new();
     /// Node orders, keyed by the network part of a pattern: every placement
     /// of dipoles on one network (a study's pair solves) shares one.
     static ORDERS: Store<(Vec<u32>, Ordering)> = Store::new();
@@ -564,8 +696,8 @@ pub mod shared {
     pub(super) fn get_or_insert(
         p: &Pattern,
         ordering: Ordering,
-        analyse: impl FnOnce() -> Result<(SymbolicCholesky<u32>, Ordering), String>,
-    ) -> Result<Arc<(SymbolicCholesky<u32>, Ordering)>, String> {
+        analyse: impl FnOnce() -> Result<Analysis, String>,
+    ) -> Result<Arc<Analysis>, String> {
         ANALYSES.get_or_insert(
             || key_of(p, ordering, &p.col_ptr, &p.row_idx),
             |k| same(k, p, ordering, &p.col_ptr, &p.row_idx),
@@ -607,18 +739,46 @@ fn flops(s: &SymbolicCholesky<u32>) -> f64 {
     }
 }
 
+/// The matrix `values` over `p` as the analysis takes it: permuted into
+/// `scratch` when the analysis is of the permuted pattern.
+fn matrix<'b>(
+    an: &'b Analysis,
+    p: &'b Pattern,
+    values: &'b [f64],
+    scratch: &'b mut [f64],
+) -> SparseColMatRef<'b, u32, f64> {
+    match &an.permuted {
+        Some(pm) => {
+            for (&v, &d) in values.iter().zip(&pm.dest) {
+                scratch[d as usize] = v;
+            }
+            let sym =
+                SymbolicSparseColMatRef::new_checked(p.n, p.n, &pm.col_ptr, None, &pm.row_idx);
+            SparseColMatRef::new(sym, scratch)
+        }
+        None => {
+            let sym =
+                SymbolicSparseColMatRef::new_checked(p.n, p.n, &p.col_ptr, None, &p.row_idx);
+            SparseColMatRef::new(sym, values)
+        }
+    }
+}
+
 /// A reusable sparse Cholesky factor over one pattern.
 pub struct Cholesky {
     /// Shared with every factor of the same pattern ([`shared`]).
-    symbolic: std::sync::Arc<(SymbolicCholesky<u32>, Ordering)>,
+    analysis: std::sync::Arc<Analysis>,
     l_values: Vec<f64>,
+    /// The matrix's values in elimination order, and the right-hand side
+    /// ([`Permuted`]).
+    permuted_values: Vec<f64>,
+    permuted_rhs: Vec<f64>,
     factor_buf: MemBuffer,
     solve_buf: MemBuffer,
     /// True when `l_values` holds a valid factor.
     pub valid: bool,
     /// The factor is `L |D| L^T` ([`Cholesky::factor_abs`]), not `L L^T`.
     ldlt: bool,
-    ordering: Ordering,
 }
 
 /// How a numeric factorisation went.
@@ -645,8 +805,8 @@ impl Cholesky {
     /// (cheap next to one numeric factorisation) and keeps the one with
     /// fewer operations ([`Cholesky::factor_flops`]).
     pub fn with_ordering(p: &Pattern, ordering: Ordering) -> Result<Cholesky, String> {
-        let shared = shared::get_or_insert(p, ordering, || Self::analyse(p, ordering))?;
-        let (symbolic, chosen) = (&shared.0, shared.1);
+        let analysis = shared::get_or_insert(p, ordering, || Self::analyse(p, ordering))?;
+        let symbolic = &analysis.symbolic;
         let factor_buf = MemBuffer::new(
             symbolic
                 .factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default())
@@ -654,27 +814,26 @@ impl Cholesky {
         );
         let solve_buf = MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq));
         let l_values = vec![0.0; symbolic.len_val()];
+        let permuted = analysis.permuted.is_some();
         Ok(Cholesky {
-            symbolic: shared.clone(),
             l_values,
+            permuted_values: vec![0.0; if permuted { p.nnz() } else { 0 }],
+            permuted_rhs: vec![0.0; if permuted { p.n } else { 0 }],
+            analysis,
             factor_buf,
             solve_buf,
             valid: false,
             ldlt: false,
-            ordering: chosen,
         })
     }
 
     /// The ordering and symbolic analysis of `p` (see [`Cholesky::with_ordering`]).
-    fn analyse(
-        p: &Pattern,
-        ordering: Ordering,
-    ) -> Result<(SymbolicCholesky<u32>, Ordering), String> {
+    fn analyse(p: &Pattern, ordering: Ordering) -> Result<Analysis, String> {
         if p.node_of.is_empty() {
-            return Ok((symbolic(p, None)?, Ordering::Amd));
+            return analysis(p, None, Ordering::Amd);
         }
         let order = shared::ordering_or_insert(p, ordering, || Self::choose(p, ordering))?;
-        Ok((symbolic(p, Some(&order.0))?, order.1))
+        analysis(p, Some(&order.0), order.1)
     }
 
     /// The node order for `p`, decided on its network part alone (the
@@ -686,11 +845,14 @@ impl Cholesky {
             // costs about what nested dissection saves there).
             Ordering::Auto if p.n < AUTO_MIN_DOFS => (p.node_order(Ordering::Amd)?, Ordering::Amd),
             Ordering::Auto => {
-                let amd = p.node_order(Ordering::Amd)?;
-                match p.node_order(Ordering::NestedDissection) {
+                let g = p.checked_node_graph()?;
+                let amd = ordering::amd(&g)?;
+                match ordering::nested_dissection(&g, &p.node_of, p.side, ordering::LEAF) {
                     // Fewer operations (the estimate tracks the numeric
-                    // time; fill differs less).
-                    Ok(nd) if flops(&symbolic_net(p, &nd)?) < flops(&symbolic_net(p, &amd)?) => {
+                    // time; fill differs less), counted on the node graph
+                    // (two symbolic analyses cost ~4x more: L = 64, p = 1,
+                    // 13 ms against 3).
+                    Ok(nd) if ordering::cholesky_flops(&g, &nd) < ordering::cholesky_flops(&g, &amd) => {
                         (nd, Ordering::NestedDissection)
                     }
                     _ => (amd, Ordering::Amd),
@@ -702,7 +864,7 @@ impl Cholesky {
 
     /// The ordering in use (never `Auto`).
     pub fn ordering(&self) -> Ordering {
-        self.ordering
+        self.analysis.ordering
     }
 
     /// Floating-point operations of one numeric factorisation (estimate from
@@ -710,12 +872,12 @@ impl Cholesky {
     /// below it, `w^3/3 + m w^2 + m^2 w`; per simplicial column with `c`
     /// entries below the diagonal, `c^2`).
     pub fn factor_flops(&self) -> f64 {
-        flops(&self.symbolic.0)
+        flops(&self.analysis.symbolic)
     }
 
     /// Nonzeros of the factor.
     pub fn factor_nnz(&self) -> usize {
-        self.symbolic.0.len_val()
+        self.analysis.symbolic.len_val()
     }
 
     /// Numeric factorisation of `values` (lower triangle over `p`). With
@@ -727,8 +889,7 @@ impl Cholesky {
         values: &[f64],
         regularise: Option<f64>,
     ) -> Option<FactorKind> {
-        let sym = SymbolicSparseColMatRef::new_checked(p.n, p.n, &p.col_ptr, None, &p.row_idx);
-        let mat = SparseColMatRef::new(sym, values);
+        let mat = matrix(&self.analysis, p, values, &mut self.permuted_values);
         let reg = match regularise {
             Some(eps) => LltRegularization {
                 dynamic_regularization_delta: eps,
@@ -736,7 +897,7 @@ impl Cholesky {
             },
             None => LltRegularization::default(),
         };
-        let res = self.symbolic.0.factorize_numeric_llt::<f64>(
+        let res = self.analysis.symbolic.factorize_numeric_llt::<f64>(
             &mut self.l_values,
             mat,
             Side::Lower,
@@ -766,16 +927,15 @@ impl Cholesky {
     /// (up to the `eps` floor): it is returned, or None if the
     /// factorisation failed (non-finite pivots from growth).
     pub fn factor_abs(&mut self, p: &Pattern, values: &[f64], eps: f64) -> Option<usize> {
-        let sym = SymbolicSparseColMatRef::new_checked(p.n, p.n, &p.col_ptr, None, &p.row_idx);
-        let mat = SparseColMatRef::new(sym, values);
+        let mat = matrix(&self.analysis, p, values, &mut self.permuted_values);
         let reg = LdltRegularization {
             dynamic_regularization_signs: None,
             dynamic_regularization_delta: eps,
             dynamic_regularization_epsilon: eps,
         };
         let ok = self
+            .analysis
             .symbolic
-            .0
             .factorize_numeric_ldlt::<f64>(
                 &mut self.l_values,
                 mat,
@@ -788,7 +948,7 @@ impl Cholesky {
             .is_ok();
         self.valid = false;
         self.ldlt = true;
-        let SymbolicCholeskyRaw::Supernodal(sn) = self.symbolic.0.raw() else {
+        let SymbolicCholeskyRaw::Supernodal(sn) = self.analysis.symbolic.raw() else {
             return None;
         };
         if !ok {
@@ -825,18 +985,30 @@ impl Cholesky {
     pub fn solve(&mut self, rhs: &mut [f64]) {
         debug_assert!(self.valid);
         let n = rhs.len();
-        let rhs = MatMut::from_column_major_slice_mut(rhs, n, 1);
+        let fwd = self.analysis.permuted.as_ref().map(|pm| &pm.fwd);
+        if let Some(fwd) = fwd {
+            for (x, &f) in self.permuted_rhs.iter_mut().zip(fwd) {
+                *x = rhs[f as usize];
+            }
+        }
+        let x = match fwd {
+            Some(_) => &mut self.permuted_rhs[..],
+            None => &mut rhs[..],
+        };
+        let x = MatMut::from_column_major_slice_mut(x, n, 1);
         let stack = MemStack::new(&mut self.solve_buf);
+        let symbolic = &self.analysis.symbolic;
         if self.ldlt {
-            LdltRef::<'_, u32, f64>::new(&self.symbolic.0, &self.l_values)
-                .solve_in_place_with_conj(Conj::No, rhs, Par::Seq, stack);
+            LdltRef::<'_, u32, f64>::new(symbolic, &self.l_values)
+                .solve_in_place_with_conj(Conj::No, x, Par::Seq, stack);
         } else {
-            LltRef::<'_, u32, f64>::new(&self.symbolic.0, &self.l_values).solve_in_place_with_conj(
-                Conj::No,
-                rhs,
-                Par::Seq,
-                stack,
-            );
+            LltRef::<'_, u32, f64>::new(symbolic, &self.l_values)
+                .solve_in_place_with_conj(Conj::No, x, Par::Seq, stack);
+        }
+        if let Some(fwd) = fwd {
+            for (&x, &f) in self.permuted_rhs.iter().zip(fwd) {
+                rhs[f as usize] = x;
+            }
         }
     }
 }
@@ -974,26 +1146,78 @@ mod tests {
     #[test]
     fn cholesky_solves_the_assembled_system() {
         let (m, _, u) = model();
-        // Pin node 0 against translation.
-        let dof: Vec<u32> = (0..128u32)
-            .map(|k| if k < 2 { u32::MAX } else { k - 2 })
-            .collect();
-        let pat = Pattern::new(&m, &dof, 126);
-        let mut h = vec![0.0; pat.nnz()];
-        pat.assemble(&m, &u, 0.3, &mut h);
-        let mut chol = Cholesky::new(&pat).unwrap();
-        assert_eq!(chol.factor(&pat, &h, None), Some(FactorKind::Exact));
-        let b: Vec<f64> = (0..126).map(|k| (k as f64 * 0.7).cos()).collect();
-        let mut x = b.clone();
-        chol.solve(&mut x);
-        let mut hx = vec![0.0; 126];
-        pat.matvec(&h, &x, &mut hx);
-        let err = hx
-            .iter()
-            .zip(&b)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max);
-        assert!(err < 1e-9, "residual {err}");
+        // Translation pinned by node 0 (free dofs in node pairs: the node
+        // order, on the pattern permuted once), or by dofs 0 and 3 (pairs
+        // broken: faer's own AMD and permutation).
+        for (pinned, paired) in [([0u32, 1], true), ([0, 3], false)] {
+            let mut next = 0;
+            let dof: Vec<u32> = (0..128u32)
+                .map(|k| {
+                    if pinned.contains(&k) {
+                        u32::MAX
+                    } else {
+                        next += 1;
+                        next - 1
+                    }
+                })
+                .collect();
+            let pat = Pattern::new(&m, &dof, 126);
+            assert_eq!(pat.node_of.is_empty(), !paired);
+            let mut h = vec![0.0; pat.nnz()];
+            pat.assemble(&m, &u, 0.3, &mut h);
+            let mut chol = Cholesky::new(&pat).unwrap();
+            assert_eq!(chol.analysis.permuted.is_some(), paired);
+            let b: Vec<f64> = (0..126).map(|k| (k as f64 * 0.7).cos()).collect();
+            let residual = |chol: &mut Cholesky| {
+                let mut x = b.clone();
+                chol.solve(&mut x);
+                let mut hx = vec![0.0; 126];
+                pat.matvec(&h, &x, &mut hx);
+                hx.iter()
+                    .zip(&b)
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f64::max)
+            };
+            assert_eq!(chol.factor(&pat, &h, None), Some(FactorKind::Exact));
+            let err = residual(&mut chol);
+            assert!(err < 1e-9, "paired {paired}: residual {err}");
+            assert_eq!(chol.factor_abs(&pat, &h, 1e-14), Some(0));
+            let err = residual(&mut chol);
+            assert!(err < 1e-9, "paired {paired}, L|D|L^T: residual {err}");
+        }
+    }
+
+    /// The node-graph operation count is that of the dof pattern's
+    /// elimination, done densely, in AMD and nested-dissection order.
+    #[test]
+    fn node_graph_flops_count_the_eliminations_fill() {
+        let (m, dof, n) = reduced(16, 0.8);
+        let pat = Pattern::new(&m, &dof, n);
+        let g = pat.node_graph();
+        let amd = crate::ordering::amd(&g).unwrap();
+        let nd = crate::ordering::nested_dissection(&g, &pat.node_of, pat.side, 4).unwrap();
+        for perm in [amd, nd] {
+            let (_, inv) = expand(&perm, n);
+            let mut a = vec![vec![false; n]; n];
+            for c in 0..n {
+                for k in pat.net_col_ptr[c] as usize..pat.net_col_ptr[c + 1] as usize {
+                    let (i, j) = (inv[pat.net_row_idx[k] as usize] as usize, inv[c] as usize);
+                    a[i][j] = true;
+                    a[j][i] = true;
+                }
+            }
+            let mut dense = 0.0;
+            for j in 0..n {
+                let below: Vec<usize> = (j + 1..n).filter(|&i| a[i][j]).collect();
+                dense += (below.len() * below.len()) as f64;
+                for &r in &below {
+                    for &c in &below {
+                        a[r][c] = true;
+                    }
+                }
+            }
+            assert_eq!(crate::ordering::cholesky_flops(&g, &perm), dense);
+        }
     }
 
     /// The reduced system of the bench scenes: the centre dipole's loaded
@@ -1160,7 +1384,7 @@ mod tests {
                     let pat = Pattern::build(&m, &dof, n, sparsified);
                     let name = if sparsified { "sparsified" } else { "exact" };
                     let g = pat.node_graph();
-                    let s = symbolic(&pat, Some(&ordering::amd(&g).unwrap())).unwrap();
+                    let s = symbolic_of(pat.n, &pat.col_ptr, &pat.row_idx, Order::Nodes(&ordering::amd(&g).unwrap())).unwrap();
                     println!(
                         "| {l} | {p} | {name} | AMD | - | {} | {:.2} |",
                         s.len_val(),
@@ -1171,7 +1395,7 @@ mod tests {
                     for &leaf in &leaves {
                         let perm =
                             ordering::nested_dissection(&g, &pat.node_of, pat.side, leaf).unwrap();
-                        let s = symbolic(&pat, Some(&perm)).unwrap();
+                        let s = symbolic_of(pat.n, &pat.col_ptr, &pat.row_idx, Order::Nodes(&perm)).unwrap();
                         println!(
                             "| {l} | {p} | {name} | ND | {leaf} | {} | {:.2} |",
                             s.len_val(),

@@ -45,6 +45,15 @@ const MAX_PCG: usize = 25;
 /// at 8 cost 91 and 1003).
 const STALE_EXTRA: usize = 2;
 
+/// PCG iterations after which a stale factor must have cut the residual to
+/// `STALE_PROGRESS` of its start, or is given up early. On the L = 64
+/// standard scenes (p = 1 ... 0.48, kappa_tilde 1e-6, 1e-4, 1e-2, seed 1)
+/// 2 of the 169 stale solves that converged were above 0.5 at their third
+/// iteration, and 79 of the 120 that failed, which then ran 3-5 more
+/// iterations for nothing (p = 0.6, kappa_tilde = 1e-6: 48 of 226).
+const STALE_PROBE: usize = 3;
+const STALE_PROGRESS: f64 = 0.5;
+
 /// How a PCG solve ended.
 struct Pcg {
     iterations: usize,
@@ -65,6 +74,14 @@ const REFRESH: usize = 6;
 /// ratio ~6). The ratio grows with L (L = 256: ~90), so a fixed refresh
 /// count refactored too eagerly there.
 const FLOPS_PER_PCG_TIME: f64 = 4.0;
+/// kappa_tilde from which the exact Hessian is factored from the start:
+/// the sparsified factor drops each triplet's end-to-end block, an error
+/// of relative size ~kappa_tilde, and above this it preconditioned too
+/// poorly to keep. Measured at L = 64, seed 1: at kappa_tilde >= 3e-3 every
+/// scene (p = 1, 0.8, 0.6) gave it up by its fourth iteration, and starting
+/// exact saved 5-20 % (p = 1, 1e-2: 490 -> 388 ms); at 1e-3 it served
+/// p = 1 throughout, and starting exact cost 30 % more (312 -> 411 ms).
+const SPARSIFY_BELOW: f64 = 2e-3;
 /// Iterations without halving the residual after which a step is stalled.
 const STALL: usize = 40;
 /// Largest node move of one negative-curvature probe (units r0).
@@ -134,7 +151,9 @@ impl<'a> Newton<'a> {
         let pattern = Pattern::new(p.model, &p.dof, p.n_free);
         // With bending, factor the sparsified Hessian: ~4x less fill, and PCG
         // against the exact one absorbs the difference.
-        let pre = (!p.model.triplets.is_empty()).then(|| {
+        // ...unless bending is strong enough that it would not serve.
+        let sparsify = p.model.kappa < SPARSIFY_BELOW * p.model.mu;
+        let pre = (!p.model.triplets.is_empty() && sparsify).then(|| {
             let q = Pattern::sparsified(p.model, &p.dof, p.n_free);
             let v = vec![0.0; q.nnz()];
             (q, v)
@@ -370,8 +389,14 @@ impl<'a> Newton<'a> {
             // Relative to the gradient, or absolutely below a tenth of the
             // force tolerance: the last Newton step need not be solved to
             // 1e-10 relative when 1e-2 already lands inside the tolerance.
-            if dot(&self.r, &self.r).sqrt() <= (eta * bnorm).max(0.1 * self.tol) {
+            let rnorm = dot(&self.r, &self.r).sqrt();
+            if rnorm <= (eta * bnorm).max(0.1 * self.tol) {
                 res.converged = true;
+                break;
+            }
+            if !self.fresh && res.iterations == STALE_PROBE && rnorm > STALE_PROGRESS * bnorm {
+                // A stale factor that has not halved the residual by now
+                // will not converge within its limit: stop paying for it.
                 break;
             }
             self.z.copy_from_slice(&self.r);
