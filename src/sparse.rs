@@ -757,8 +757,7 @@ fn matrix<'b>(
             SparseColMatRef::new(sym, scratch)
         }
         None => {
-            let sym =
-                SymbolicSparseColMatRef::new_checked(p.n, p.n, &p.col_ptr, None, &p.row_idx);
+            let sym = SymbolicSparseColMatRef::new_checked(p.n, p.n, &p.col_ptr, None, &p.row_idx);
             SparseColMatRef::new(sym, values)
         }
     }
@@ -852,7 +851,10 @@ impl Cholesky {
                     // time; fill differs less), counted on the node graph
                     // (two symbolic analyses cost ~4x more: L = 64, p = 1,
                     // 13 ms against 3).
-                    Ok(nd) if ordering::cholesky_flops(&g, &nd) < ordering::cholesky_flops(&g, &amd) => {
+                    Ok(nd)
+                        if ordering::cholesky_flops(&g, &nd)
+                            < ordering::cholesky_flops(&g, &amd) =>
+                    {
                         (nd, Ordering::NestedDissection)
                     }
                     _ => (amd, Ordering::Amd),
@@ -999,11 +1001,19 @@ impl Cholesky {
         let stack = MemStack::new(&mut self.solve_buf);
         let symbolic = &self.analysis.symbolic;
         if self.ldlt {
-            LdltRef::<'_, u32, f64>::new(symbolic, &self.l_values)
-                .solve_in_place_with_conj(Conj::No, x, Par::Seq, stack);
+            LdltRef::<'_, u32, f64>::new(symbolic, &self.l_values).solve_in_place_with_conj(
+                Conj::No,
+                x,
+                Par::Seq,
+                stack,
+            );
         } else {
-            LltRef::<'_, u32, f64>::new(symbolic, &self.l_values)
-                .solve_in_place_with_conj(Conj::No, x, Par::Seq, stack);
+            LltRef::<'_, u32, f64>::new(symbolic, &self.l_values).solve_in_place_with_conj(
+                Conj::No,
+                x,
+                Par::Seq,
+                stack,
+            );
         }
         if let Some(fwd) = fwd {
             for (&x, &f) in self.permuted_rhs.iter().zip(fwd) {
@@ -1384,7 +1394,13 @@ mod tests {
                     let pat = Pattern::build(&m, &dof, n, sparsified);
                     let name = if sparsified { "sparsified" } else { "exact" };
                     let g = pat.node_graph();
-                    let s = symbolic_of(pat.n, &pat.col_ptr, &pat.row_idx, Order::Nodes(&ordering::amd(&g).unwrap())).unwrap();
+                    let s = symbolic_of(
+                        pat.n,
+                        &pat.col_ptr,
+                        &pat.row_idx,
+                        Order::Nodes(&ordering::amd(&g).unwrap()),
+                    )
+                    .unwrap();
                     println!(
                         "| {l} | {p} | {name} | AMD | - | {} | {:.2} |",
                         s.len_val(),
@@ -1395,7 +1411,8 @@ mod tests {
                     for &leaf in &leaves {
                         let perm =
                             ordering::nested_dissection(&g, &pat.node_of, pat.side, leaf).unwrap();
-                        let s = symbolic_of(pat.n, &pat.col_ptr, &pat.row_idx, Order::Nodes(&perm)).unwrap();
+                        let s = symbolic_of(pat.n, &pat.col_ptr, &pat.row_idx, Order::Nodes(&perm))
+                            .unwrap();
                         println!(
                             "| {l} | {p} | {name} | ND | {leaf} | {} | {:.2} |",
                             s.len_val(),

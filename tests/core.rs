@@ -625,7 +625,8 @@ fn shared_symbolic_factorisations_are_reused_and_change_nothing() {
     let l = 16;
     let spec = |b: usize| {
         json!({
-            "network": {"size": l, "kappa_tilde": 1e-2},
+            // Below `SPARSIFY_BELOW`: a sparsified and an exact pattern.
+            "network": {"size": l, "kappa_tilde": 1e-3},
             "dipoles": [{"nodes": [node(l, 4, 8), node(l, b, 8)]}]
         })
     };

@@ -127,6 +127,9 @@ pub struct Newton<'a> {
     pre_current: bool,
     /// Negative pivots of the current factor when it is `L|D|L^T`.
     negatives: usize,
+    /// Energies at the iterate the last line search accepted, until the
+    /// next iteration takes them (cleared wherever else `u` moves).
+    accepted: Option<crate::energy::Energies>,
     /// Unshifted factors are `L|D|L^T` (with bending; see `refactor`).
     abs: bool,
     shifted: Vec<f64>,
@@ -194,6 +197,7 @@ impl<'a> Newton<'a> {
             shift: 0.0,
             shift_memory: 0.0,
             negatives: 0,
+            accepted: None,
             pre_current: false,
             abs: !p.model.triplets.is_empty(),
             shifted: Vec::new(),
@@ -554,7 +558,8 @@ impl<'a> Newton<'a> {
     }
 
     /// Backtracking Armijo line search along the reduced direction `d`.
-    /// Returns the accepted step length, or None.
+    /// Returns the accepted step length, or None; the energies at the new
+    /// `u` are kept in `self.accepted` (the next iteration starts there).
     fn line_search(
         &mut self,
         u: &mut [f64],
@@ -587,6 +592,7 @@ impl<'a> Newton<'a> {
                 && f <= f0 + C1 * alpha * gd + noise
             {
                 u.copy_from_slice(&self.trial);
+                self.accepted = Some(e);
                 tracing::trace!(
                     target: "fibernet::newton",
                     alpha,
@@ -645,6 +651,7 @@ impl StepSolver for Newton<'_> {
         timings: &mut Timings,
     ) -> StepOut {
         let mut out = StepOut::default();
+        self.accepted = None;
         if let Some(e) = &self.setup_error {
             out.end = StepEnd::Failed(e.clone());
             return out;
@@ -689,7 +696,8 @@ impl StepSolver for Newton<'_> {
         loop {
             model.gradient(u, t, &mut self.g);
             let (rmax, _) = residual(&self.g, self.p.loaded_nodes);
-            let e0 = model.energies(u, t);
+            // The line search evaluated the energies at this very `u`.
+            let e0 = self.accepted.take().unwrap_or_else(|| model.energies(u, t));
             if tr.tick_e(out.iterations, rmax, e0.objective()) {
                 out.end = StepEnd::Failed("stopped by request".into());
                 return out;
@@ -880,8 +888,8 @@ impl StepSolver for Newton<'_> {
                 let gd = dot(&self.gr, &self.d);
                 if gd < 0.0 {
                     if let Some(alpha) = self.line_search(u, t, &e0, gd, timings) {
-                        let f = model.energies(u, t).objective();
-                        out.rel_energy_change = rel_change(f, e0.objective());
+                        let f = self.accepted.as_ref().map(|e| e.objective());
+                        out.rel_energy_change = rel_change(f.unwrap_or(f64::NAN), e0.objective());
                         // A damped step from a stale factor: renew it.
                         if alpha < 1.0 && !fresh {
                             self.refactor_next = true;
