@@ -45,8 +45,12 @@ const MAX_PCG: usize = 25;
 /// at 8 cost 91 and 1003).
 const STALE_EXTRA: usize = 2;
 
-/// PCG iterations after which a stale factor must have cut the residual to
-/// `STALE_PROGRESS` of its start, or is given up early. On the L = 64
+/// PCG iterations (or half of `refresh`, if more) after which a stale
+/// factor must have cut the residual to `STALE_PROGRESS` of its start, or
+/// is given up early. At L = 256 (refresh ~22) a probe at 3 gave up
+/// factors that would have converged: p = 0.8 went from 88 factorisations
+/// to over 118 (60 s, unconverged); at half of refresh it is 88 again. On
+/// the L = 64
 /// standard scenes (p = 1 ... 0.48, kappa_tilde 1e-6, 1e-4, 1e-2, seed 1)
 /// 2 of the 169 stale solves that converged were above 0.5 at their third
 /// iteration, and 79 of the 120 that failed, which then ran 3-5 more
@@ -398,7 +402,8 @@ impl<'a> Newton<'a> {
                 res.converged = true;
                 break;
             }
-            if !self.fresh && res.iterations == STALE_PROBE && rnorm > STALE_PROGRESS * bnorm {
+            let probe = (self.refresh / 2).max(STALE_PROBE);
+            if !self.fresh && res.iterations == probe && rnorm > STALE_PROGRESS * bnorm {
                 // A stale factor that has not halved the residual by now
                 // will not converge within its limit: stop paying for it.
                 break;
