@@ -41,10 +41,15 @@ pub struct Pattern {
     pub n: usize,
     pub col_ptr: Vec<u32>,
     pub row_idx: Vec<u32>,
-    /// For element `e`, `scatter[offset[e]..offset[e+1]]` holds the value
-    /// position of each local Hessian entry (row-major), or NONE.
-    scatter: Vec<u32>,
+    /// For element `e`, `scatter[offset[e]..offset[e+1]]` holds
+    /// `(local entry, value position)` for each local Hessian entry
+    /// (row-major index) that lands in the lower triangle: assembly loops
+    /// over these alone (half the entries, no test per entry).
+    scatter: Vec<(u32, u32)>,
     offset: Vec<usize>,
+    /// Value positions of the four end-node diagonals (j's and k's dofs) of
+    /// each dropped triplet, `dropped.start` first (NONE where pinned).
+    dropped_diag: Vec<[u32; 4]>,
     /// Position of each column's diagonal entry.
     diag: Vec<u32>,
     /// Element range of the bending triplets whose end-to-end (j, k)
@@ -126,7 +131,7 @@ impl Pattern {
             offset.push(offset.last().unwrap() + nd * nd);
         }
         let dipole_slots = offset[first_dipole];
-        let mut scatter = vec![NONE; *offset.last().unwrap()];
+        let mut full = vec![NONE; *offset.last().unwrap()];
         let mut count = vec![0u32; n + 1];
         for_entries(&mut |_, c, _| count[c as usize + 1] += 1);
         for c in 0..n {
@@ -184,7 +189,7 @@ impl Pattern {
             }
             // Every row looked up here was just marked: no reset needed.
             for &(r, slot) in column {
-                scatter[slot as usize] = mark[r as usize];
+                full[slot as usize] = mark[r as usize];
             }
             row_idx.extend_from_slice(&rows);
             col_ptr.push(row_idx.len() as u32);
@@ -192,6 +197,22 @@ impl Pattern {
             net_col_ptr.push(net_row_idx.len() as u32);
         }
         let diag = (0..n).map(|c| col_ptr[c]).collect();
+        let mut scatter = Vec::with_capacity(row_idx.len() * 4);
+        let mut compact = Vec::with_capacity(offset.len());
+        compact.push(0usize);
+        for e in 0..offset.len() - 1 {
+            for (local, &p) in full[offset[e]..offset[e + 1]].iter().enumerate() {
+                if p != NONE {
+                    scatter.push((local as u32, p));
+                }
+            }
+            compact.push(scatter.len());
+        }
+        let dropped_diag = dropped
+            .clone()
+            .map(|e| [0, 1, 4, 5].map(|a| full[offset[e] + 6 * a + a]))
+            .collect();
+        let offset = compact;
         // Free dofs come in node pairs (2k, 2k+1) from `Problem::new`; the
         // node-level orderings rely on it and fall back to dof-level AMD
         // otherwise.
@@ -219,6 +240,7 @@ impl Pattern {
             row_idx,
             scatter,
             offset,
+            dropped_diag,
             diag,
             dropped,
             node_of,
@@ -307,11 +329,8 @@ impl Pattern {
     /// Adds element `e`'s local Hessian `h` into `values`.
     #[inline]
     fn add_element(&self, e: usize, h: &[f64], values: &mut [f64]) {
-        let pos = &self.scatter[self.offset[e]..self.offset[e + 1]];
-        for (&p, &v) in pos.iter().zip(h) {
-            if p != NONE {
-                values[p as usize] += v;
-            }
+        for &(local, p) in &self.scatter[self.offset[e]..self.offset[e + 1]] {
+            values[p as usize] += h[local as usize];
         }
         if self.dropped.contains(&e) {
             // |B|_F of the dropped (j, k) block onto both diagonals.
@@ -320,8 +339,7 @@ impl Pattern {
                 .map(|(a, b)| h[6 * a + b] * h[6 * a + b])
                 .sum();
             let fro = b2.sqrt();
-            for a in [0, 1, 4, 5] {
-                let p = pos[6 * a + a];
+            for p in self.dropped_diag[e - self.dropped.start] {
                 if p != NONE {
                     values[p as usize] += fro;
                 }
@@ -778,6 +796,8 @@ pub struct Cholesky {
     pub valid: bool,
     /// The factor is `L |D| L^T` ([`Cholesky::factor_abs`]), not `L L^T`.
     ldlt: bool,
+    /// Positions in `l_values` of the negative pivots `factor_abs` flipped.
+    negative_pivots: Vec<usize>,
 }
 
 /// How a numeric factorisation went.
@@ -823,6 +843,7 @@ impl Cholesky {
             solve_buf,
             valid: false,
             ldlt: false,
+            negative_pivots: Vec::new(),
         })
     }
 
@@ -899,6 +920,7 @@ impl Cholesky {
             },
             None => LltRegularization::default(),
         };
+        self.negative_pivots.clear();
         let res = self.analysis.symbolic.factorize_numeric_llt::<f64>(
             &mut self.l_values,
             mat,
@@ -958,6 +980,7 @@ impl Cholesky {
         }
         // D is the diagonal of each supernode's (column-major) top block.
         let mut negative = 0;
+        self.negative_pivots.clear();
         let val_ptr = sn.col_ptr_for_val();
         for s in 0..sn.n_supernodes() {
             let ncols = sn.supernode_end()[s] as usize - sn.supernode_begin()[s] as usize;
@@ -972,6 +995,8 @@ impl Cholesky {
                     // Pivots at the floor are zero modes, not instabilities.
                     if *d < -100.0 * eps {
                         negative += 1;
+                        self.negative_pivots
+                            .push(val_ptr[s] as usize + j * nrows + j);
                     }
                     *d = -*d;
                 }
@@ -981,6 +1006,25 @@ impl Cholesky {
         // adds L_ik^2 D_k to pivot i), so checking D suffices.
         self.valid = true;
         Some(negative)
+    }
+
+    /// Solves in place with the current `L|D|L^T` factor with the
+    /// components of its negative pivots removed (`|D|^-1` taken as 0 there:
+    /// `1/inf`): the Newton step within the stable part of `H`.
+    pub fn solve_stable(&mut self, rhs: &mut [f64]) {
+        debug_assert!(self.ldlt || self.negative_pivots.is_empty());
+        let saved: Vec<f64> = self
+            .negative_pivots
+            .iter()
+            .map(|&k| self.l_values[k])
+            .collect();
+        for &k in &self.negative_pivots {
+            self.l_values[k] = f64::INFINITY;
+        }
+        self.solve(rhs);
+        for (&k, &v) in self.negative_pivots.iter().zip(&saved) {
+            self.l_values[k] = v;
+        }
     }
 
     /// Solves in place with the current factor.
@@ -1137,6 +1181,9 @@ mod tests {
             let mut hs = h.clone();
             pat.shift_diag(&mut hs, -sigma);
             assert_eq!(chol.factor_abs(&pat, &hs, eps), Some(k), "shift {sigma}");
+            // The step minus its stable part (`solve_stable`) lies in the
+            // k-dimensional span of the negative pivots' columns.
+            let mut unstable = faer::Mat::<f64>::zeros(n, 10);
             for s in 0..10 {
                 let g: Vec<f64> = (0..n)
                     .map(|i| (((i + 13 * s) * 2654435761usize) % 1000) as f64 / 500.0 - 1.0)
@@ -1145,7 +1192,21 @@ mod tests {
                 chol.solve(&mut d);
                 let gd: f64 = g.iter().zip(&d).map(|(a, b)| a * b).sum();
                 assert!(gd > 0.0, "g.M^-1 g = {gd} with {k} negative eigenvalues");
+                let mut stable = g.clone();
+                chol.solve_stable(&mut stable);
+                let gs: f64 = g.iter().zip(&stable).map(|(a, b)| a * b).sum();
+                assert!(gs >= 0.0 && gs < gd, "stable part {gs} of {gd}");
+                for i in 0..n {
+                    unstable[(i, s)] = d[i] - stable[i];
+                }
+                // The factor is intact afterwards.
+                let mut again = g.clone();
+                chol.solve(&mut again);
+                assert_eq!(again, d);
             }
+            let sv = unstable.singular_values().unwrap();
+            assert!(sv[k - 1] > 1e-6 * sv[0], "{k}: {sv:?}");
+            assert!(sv[k] < 1e-10 * sv[0], "{k}: {sv:?}");
         }
         // The plain Cholesky of the same indefinite matrix fails.
         let mut hs = h.clone();

@@ -88,6 +88,11 @@ const FLOPS_PER_PCG_TIME: f64 = 4.0;
 const SPARSIFY_BELOW: f64 = 2e-3;
 /// Iterations without halving the residual after which a step is stalled.
 const STALL: usize = 40;
+/// Largest node move of the unstable part of an `L|D|L^T` step (units r0).
+/// Measured on the two near-rigid grids (L = 64, 32 scenes; L = 32, 24):
+/// 0.2 converged one scene more on the first and cut iterations on the
+/// scenes both converge by 2 % and 2.7 %; 0.05 lost a scene on the second.
+const UNSTABLE_MOVE: f64 = 0.2;
 /// Largest node move of one negative-curvature probe (units r0).
 const MAX_MOVE: f64 = 0.05;
 /// Smallest and first diagonal shifts, relative to the largest diagonal.
@@ -522,6 +527,35 @@ impl<'a> Newton<'a> {
         Some(x)
     }
 
+    /// Splits the `L|D|L^T` step `d` into its stable part (the Newton step
+    /// with the negative pivots' components removed) and the rest, along
+    /// the unstable modes, and scales the rest down so that it moves no node
+    /// more than `UNSTABLE_MOVE`. Along a barely negative mode `1/|D|` is
+    /// huge, and the line search used to cut the whole step, stable part
+    /// included, to a few percent at the start of every load step.
+    fn cap_unstable_part(&mut self, timings: &mut Timings) {
+        let t0 = Instant::now();
+        for k in 0..self.pattern.n {
+            self.z[k] = -self.gr[k];
+        }
+        self.chol
+            .as_mut()
+            .expect("factor")
+            .solve_stable(&mut self.z);
+        let big = self
+            .d
+            .iter()
+            .zip(&self.z)
+            .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        if big > UNSTABLE_MOVE {
+            let s = UNSTABLE_MOVE / big;
+            for (d, &z) in self.d.iter_mut().zip(&self.z) {
+                *d = z + s * (*d - z);
+            }
+        }
+        timings.solve_ms += ms(t0);
+    }
+
     /// `d = -F^-1 g` with the current factor.
     fn direct(&mut self, timings: &mut Timings) {
         let t0 = Instant::now();
@@ -804,6 +838,7 @@ impl StepSolver for Newton<'_> {
                     // first negative curvature. A failed line search falls
                     // back to the shifted factor.
                     self.direct(timings);
+                    self.cap_unstable_part(timings);
                     let gd = dot(&self.gr, &self.d);
                     if gd < 0.0 && self.line_search(u, t, &e0, gd, timings).is_some() {
                         self.refactor_next = true;
