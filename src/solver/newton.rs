@@ -89,10 +89,12 @@ const SPARSIFY_BELOW: f64 = 2e-3;
 /// Iterations without halving the residual after which a step is stalled.
 const STALL: usize = 40;
 /// Largest node move of the unstable part of an `L|D|L^T` step (units r0).
-/// Measured on the two near-rigid grids (L = 64, 32 scenes; L = 32, 24):
-/// 0.2 converged one scene more on the first and cut iterations on the
-/// scenes both converge by 2 % and 2.7 %; 0.05 lost a scene on the second.
-const UNSTABLE_MOVE: f64 = 0.2;
+/// Measured on the two near-rigid grids (L = 64, 32 scenes; L = 32, 24),
+/// against no cap (25 + 17 converged): 0.5 converged 25 + 18 and cut
+/// iterations on the scenes both converge by 3.6 % and 4.8 %; 0.2 and 1.0
+/// converged 26 + 17 and cut 2 % / 2.7 % and 0 % / 0.5 % (0.2 cost p = 0.6
+/// 5-25 %); 0.05 lost a scene at L = 32.
+const UNSTABLE_MOVE: f64 = 0.5;
 /// Largest node move of one negative-curvature probe (units r0).
 const MAX_MOVE: f64 = 0.05;
 /// Smallest and first diagonal shifts, relative to the largest diagonal.
