@@ -471,7 +471,7 @@ impl Permuted {
         }
         // Sort each column's rows, carrying the destinations along.
         let mut slot = vec![0u32; nnz];
-        let mut order: Vec<u32> = Vec::new();
+        let (mut order, mut rows): (Vec<u32>, Vec<u32>) = (Vec::new(), Vec::new());
         for c in 0..n {
             let (a, b) = (col_ptr[c] as usize, col_ptr[c + 1] as usize);
             order.clear();
@@ -480,7 +480,8 @@ impl Permuted {
             for (j, &i) in order.iter().enumerate() {
                 slot[i as usize] = (a + j) as u32;
             }
-            let rows: Vec<u32> = order.iter().map(|&i| row_idx[i as usize]).collect();
+            rows.clear();
+            rows.extend(order.iter().map(|&i| row_idx[i as usize]));
             row_idx[a..b].copy_from_slice(&rows);
         }
         for d in &mut dest {

@@ -50,11 +50,10 @@ const STALE_EXTRA: usize = 2;
 /// is given up early. At L = 256 (refresh ~22) a probe at 3 gave up
 /// factors that would have converged: p = 0.8 went from 88 factorisations
 /// to over 118 (60 s, unconverged); at half of refresh it is 88 again. On
-/// the L = 64
-/// standard scenes (p = 1 ... 0.48, kappa_tilde 1e-6, 1e-4, 1e-2, seed 1)
-/// 2 of the 169 stale solves that converged were above 0.5 at their third
-/// iteration, and 79 of the 120 that failed, which then ran 3-5 more
-/// iterations for nothing (p = 0.6, kappa_tilde = 1e-6: 48 of 226).
+/// the L = 64 standard scenes (p = 1 ... 0.48, kappa_tilde 1e-6, 1e-4,
+/// 1e-2, seed 1) 2 of the 169 stale solves that converged were above 0.5
+/// at their third iteration, and 79 of the 120 that failed, which then ran
+/// 3-5 more iterations for nothing (p = 0.6, kappa_tilde = 1e-6: 48 of 226).
 const STALE_PROBE: usize = 3;
 const STALE_PROGRESS: f64 = 0.5;
 
@@ -138,8 +137,9 @@ pub struct Newton<'a> {
     pre_current: bool,
     /// Negative pivots of the current factor when it is `L|D|L^T`.
     negatives: usize,
-    /// Energies at the iterate the last line search accepted, until the
-    /// next iteration takes them (cleared wherever else `u` moves).
+    /// Energies at the iterate the last line search accepted: the next
+    /// iteration, which starts there, takes them (a line search is always
+    /// followed by one, and `step` clears them on entry).
     accepted: Option<crate::energy::Energies>,
     /// Unshifted factors are `L|D|L^T` (with bending; see `refactor`).
     abs: bool,
@@ -930,8 +930,11 @@ impl StepSolver for Newton<'_> {
                 let gd = dot(&self.gr, &self.d);
                 if gd < 0.0 {
                     if let Some(alpha) = self.line_search(u, t, &e0, gd, timings) {
-                        let f = self.accepted.as_ref().map(|e| e.objective());
-                        out.rel_energy_change = rel_change(f.unwrap_or(f64::NAN), e0.objective());
+                        let f = self
+                            .accepted
+                            .as_ref()
+                            .map_or(e0.objective(), |e| e.objective());
+                        out.rel_energy_change = rel_change(f, e0.objective());
                         // A damped step from a stale factor: renew it.
                         if alpha < 1.0 && !fresh {
                             self.refactor_next = true;
