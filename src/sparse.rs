@@ -871,8 +871,8 @@ impl Cholesky {
                 match ordering::nested_dissection(&g, &p.node_of, p.side, ordering::LEAF) {
                     // Fewer operations (the estimate tracks the numeric
                     // time; fill differs less), counted on the node graph
-                    // (two symbolic analyses cost ~4x more: L = 64, p = 1,
-                    // 13 ms against 3).
+                    // (the two symbolic analyses it replaces took 13 ms at
+                    // L = 64, p = 1; a solve's symbolic time fell 49 -> 40 ms).
                     Ok(nd)
                         if ordering::cholesky_flops(&g, &nd)
                             < ordering::cholesky_flops(&g, &amd) =>
