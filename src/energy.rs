@@ -540,6 +540,14 @@ mod tests {
         u.iter().zip(x).map(|(a, b)| a + h * b).collect()
     }
 
+    /// `(plus - minus) / 2h`, a central difference.
+    fn central(plus: &[f64], minus: &[f64], h: f64) -> Vec<f64> {
+        plus.iter()
+            .zip(minus)
+            .map(|(a, b)| (a - b) / (2.0 * h))
+            .collect()
+    }
+
     /// Largest componentwise difference relative to the largest of `want`.
     fn rel_max_err(want: &[f64], got: &[f64]) -> f64 {
         let scale = want.iter().fold(0.0f64, |a, b| a.max(b.abs()));
@@ -565,12 +573,7 @@ mod tests {
                 let (mut gp, mut gm) = (vec![0.0; u.len()], vec![0.0; u.len()]);
                 m.gradient(&up, t, &mut gp);
                 m.gradient(&dn, t, &mut gm);
-                let fd: Vec<f64> = gp
-                    .iter()
-                    .zip(&gm)
-                    .map(|(a, b)| (a - b) / (2.0 * h))
-                    .collect();
-                let err = rel_max_err(&hv, &fd);
+                let err = rel_max_err(&hv, &central(&gp, &gm, h));
                 assert!(err < 1e-6, "kappa {kappa}: relative Hv error {err}");
             }
         }
@@ -603,12 +606,7 @@ mod tests {
                 let h = 1e-5 / amp;
                 let (up, dn) = (along(&u, &d, h), along(&u, &d, -h));
                 let (hp, hm) = (hess_vec(&m, &up, t, &d), hess_vec(&m, &dn, t, &d));
-                let want: Vec<f64> = hp
-                    .iter()
-                    .zip(&hm)
-                    .map(|(a, b)| (a - b) / (2.0 * h))
-                    .collect();
-                let err = rel_max_err(&want, &td);
+                let err = rel_max_err(&central(&hp, &hm, h), &td);
                 assert!(
                     err < 1e-6,
                     "kappa {kappa} |d| {amp}: relative T[d,d] error {err}"

@@ -797,8 +797,9 @@ pub struct Cholesky {
     pub valid: bool,
     /// The factor is `L |D| L^T` ([`Cholesky::factor_abs`]), not `L L^T`.
     ldlt: bool,
-    /// Positions in `l_values` of the negative pivots `factor_abs` flipped.
-    negative_pivots: Vec<usize>,
+    /// Positions in `l_values` of the negative pivots `factor_abs` flipped,
+    /// with their (flipped) values.
+    negative_pivots: Vec<(usize, f64)>,
 }
 
 /// How a numeric factorisation went.
@@ -994,12 +995,12 @@ impl Cholesky {
                 }
                 if *d < 0.0 {
                     // Pivots at the floor are zero modes, not instabilities.
-                    if *d < -100.0 * eps {
+                    *d = -*d;
+                    if *d > 100.0 * eps {
                         negative += 1;
                         self.negative_pivots
-                            .push(val_ptr[s] as usize + j * nrows + j);
+                            .push((val_ptr[s] as usize + j * nrows + j, *d));
                     }
-                    *d = -*d;
                 }
             }
         }
@@ -1014,17 +1015,12 @@ impl Cholesky {
     /// `1/inf`): the Newton step within the stable part of `H`.
     pub fn solve_stable(&mut self, rhs: &mut [f64]) {
         debug_assert!(self.ldlt || self.negative_pivots.is_empty());
-        let saved: Vec<f64> = self
-            .negative_pivots
-            .iter()
-            .map(|&k| self.l_values[k])
-            .collect();
-        for &k in &self.negative_pivots {
+        for &(k, _) in &self.negative_pivots {
             self.l_values[k] = f64::INFINITY;
         }
         self.solve(rhs);
-        for (&k, &v) in self.negative_pivots.iter().zip(&saved) {
-            self.l_values[k] = v;
+        for &(k, d) in &self.negative_pivots {
+            self.l_values[k] = d;
         }
     }
 
