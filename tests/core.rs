@@ -308,13 +308,15 @@ fn hard_cases_diluted_bending_dominated_and_floppy() {
 #[test]
 fn slow_creep_near_rigidity_runs_on_instead_of_stalling() {
     // Near rigidity at small bending a floppy linkage moves to its minimum
-    // over ~100 Newton iterations in which the residual wanders while the
-    // energy falls steadily. A residual-only stall rule (no halving in 40
-    // iterations) stopped this scene at 63 iterations; it converges.
+    // over tens of Newton iterations in a load step, in which the residual
+    // wanders while the energy falls steadily. A residual-only stall rule
+    // (no halving in 40 iterations) would cut such a step; it converges.
+    // (Seed 3 stalled at 63 iterations under that rule; since the unstable
+    // part of a buckling step is extended its longest step takes 39.)
     let l = 32;
     let scene = |solver: serde_json::Value| {
         hard(json!({
-            "network": {"size": l, "p": 0.67, "seed": 3, "kappa_tilde": 1e-6},
+            "network": {"size": l, "p": 0.67, "seed": 2, "kappa_tilde": 1e-6},
             "dipoles": [{"nodes": [node(l, 16, 16), node(l, 20, 16)]}],
             "solver": solver
         }))

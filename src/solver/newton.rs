@@ -56,6 +56,14 @@ const STALE_EXTRA: usize = 2;
 /// 3-5 more iterations for nothing (p = 0.6, kappa_tilde = 1e-6: 48 of 226).
 const STALE_PROBE: usize = 3;
 const STALE_PROGRESS: f64 = 0.5;
+/// ...or, at the same probe, if its rate so far (taken as linear) would
+/// reach the target only after more than this many times its limit.
+/// Over the L = 64 standard scenes and near-rigid grid (842 stale solves,
+/// 340 converged), 1.5 gives up 137 that were bound to fail, saving 657 of
+/// their PCG iterations (p = 0.6, kappa_tilde 1e-6: 178 -> 138, ~3 % of
+/// the solve), against 7 that would have converged; at L = 256 (probe 11)
+/// it gives up none. CG converges superlinearly, hence the slack.
+const STALE_SLACK: f64 = 1.5;
 
 /// How a PCG solve ended.
 struct Pcg {
@@ -410,10 +418,14 @@ impl<'a> Newton<'a> {
                 break;
             }
             let probe = (self.refresh / 2).max(STALE_PROBE);
-            if !self.fresh && res.iterations == probe && rnorm > STALE_PROGRESS * bnorm {
-                // A stale factor that has not halved the residual by now
-                // will not converge within its limit: stop paying for it.
-                break;
+            if !self.fresh && res.iterations == probe {
+                // A stale factor that has not halved the residual by now, or
+                // whose rate would not reach the target in time, will not
+                // converge within its limit: stop paying for it.
+                let target = (eta * bnorm).max(0.1 * self.tol);
+                if stale_hopeless(rnorm / bnorm, target / bnorm, probe, limit) {
+                    break;
+                }
             }
             self.z.copy_from_slice(&self.r);
             chol.solve(&mut self.z);
@@ -454,40 +466,32 @@ impl<'a> Newton<'a> {
         }
         let f0 = e0.objective();
         let noise = energy_noise(e0);
-        let eval = |this: &mut Self, alpha: f64| -> f64 {
-            this.trial.copy_from_slice(u);
-            this.p.scatter_add(&this.d, alpha, &mut this.trial);
-            let f = this.p.model.energies(&this.trial, t).objective();
-            if f.is_finite() && super::collapsed(this.p.model, &this.trial).is_none() {
-                f
-            } else {
-                f64::INFINITY
-            }
+        let (trial, p, d) = (&mut self.trial, self.p, &self.d);
+        let base: &[f64] = u;
+        let mut eval = |alpha: f64| {
+            trial.copy_from_slice(base);
+            p.scatter_add(d, alpha, trial);
+            let f = p.model.energies(trial, t).objective();
+            (f.is_finite() && super::collapsed(p.model, trial).is_none()).then_some((f, ()))
         };
-        let mut best = (0.0, f0 - noise);
-        let mut alpha = 1.0;
         // Backtrack until the energy falls, then extend while it keeps falling.
+        let mut alpha = 1.0;
+        let mut start = None;
         for _ in 0..30 {
-            let f = eval(self, alpha);
-            if f < best.1 {
-                best = (alpha, f);
-                break;
-            }
-            alpha *= 0.5;
-        }
-        if best.0 > 0.0 {
-            for _ in 0..8 {
-                let f = eval(self, 2.0 * best.0);
-                if f < best.1 {
-                    best = (2.0 * best.0, f);
-                } else {
+            match eval(alpha) {
+                Some((f, ())) if f < f0 - noise => {
+                    start = Some((alpha, f));
                     break;
                 }
+                _ => alpha *= 0.5,
             }
-            self.p.scatter_add(&self.d, best.0, u);
+        }
+        let moved = start.map(|s| extend_while_falling(s, f64::INFINITY, eval).0);
+        if let Some(alpha) = moved {
+            p.scatter_add(d, alpha, u);
         }
         timings.energy_ms += ms(t0);
-        (best.0 > 0.0).then_some(())
+        moved.map(|_| ())
     }
 
     /// Keeps the last three converged states for extrapolation.
@@ -556,6 +560,45 @@ impl<'a> Newton<'a> {
             }
         }
         timings.solve_ms += ms(t0);
+    }
+
+    /// After a whole `L|D|L^T` step was accepted, moves on along its
+    /// unstable part `w` (see [`Self::cap_unstable_part`]), doubling while
+    /// the energy falls and no node moves more than `UNSTABLE_MOVE` in all.
+    /// Away from a saddle along a mode of curvature `-|lambda|` the step
+    /// there is `|g_w| / |lambda|`, the distance already travelled: alone it
+    /// only doubles the distance per iteration (one factorisation each),
+    /// and a buckling member took ~10 iterations to leave its saddle.
+    /// Measured (`fibernet solve` on each spec, against no extension):
+    /// L = 64, kappa_tilde 1e-6 and 1e-4, p = 0.6-0.8, seeds 5-8 (24
+    /// scenes): 11 took fewer factorisations, 6 more; geometric mean 0.94x
+    /// iterations and 0.90x factorisations (p = 0.8: 0.72x; p = 0.6 and 0.7:
+    /// 1.0x). On the near-rigid grids (p = 0.35-0.67, L = 64 and 32), where
+    /// paths are chaotic: 1.00x iterations, 0.99x factorisations, one scene
+    /// gained at L = 64 and one lost to the iteration cap at L = 32.
+    fn extend_unstable_part(&mut self, u: &mut [f64], t: f64, timings: &mut Timings) {
+        let t0 = Instant::now();
+        let Some(e1) = self.accepted else { return };
+        let mut big: f64 = 0.0;
+        for k in 0..self.pattern.n {
+            self.acc[k] = self.d[k] - self.z[k];
+            big = big.max(self.acc[k].abs());
+        }
+        let (trial, p, w) = (&mut self.trial, self.p, &self.acc);
+        let base: &[f64] = u;
+        let (alpha, e) =
+            extend_while_falling((1.0, e1.objective()), UNSTABLE_MOVE / big, |alpha| {
+                trial.copy_from_slice(base);
+                p.scatter_add(w, alpha - 1.0, trial);
+                let e = p.model.energies(trial, t);
+                let ok = e.objective().is_finite() && super::collapsed(p.model, trial).is_none();
+                ok.then_some((e.objective(), e))
+            });
+        if let Some(e) = e {
+            p.scatter_add(w, alpha - 1.0, u);
+            self.accepted = Some(e);
+        }
+        timings.energy_ms += ms(t0);
     }
 
     /// `d = -F^-1 g` with the current factor.
@@ -649,6 +692,46 @@ impl<'a> Newton<'a> {
         timings.energy_ms += ms(t0);
         out
     }
+}
+
+/// Doubles the step length from `start = (alpha, objective)` while the
+/// objective keeps falling and `alpha <= max_alpha`, for at most 8
+/// doublings. `eval` gives the objective at a length and what to keep of it
+/// (None: not admissible). Returns the last length that lowered it, with
+/// its payload (None: `start` was best).
+fn extend_while_falling<T>(
+    start: (f64, f64),
+    max_alpha: f64,
+    mut eval: impl FnMut(f64) -> Option<(f64, T)>,
+) -> (f64, Option<T>) {
+    let (mut alpha, mut best) = start;
+    let mut kept = None;
+    for _ in 0..8 {
+        let next = 2.0 * alpha;
+        if !(next <= max_alpha) {
+            break;
+        }
+        match eval(next) {
+            Some((f, x)) if f < best => {
+                (alpha, best) = (next, f);
+                kept = Some(x);
+            }
+            _ => break,
+        }
+    }
+    (alpha, kept)
+}
+
+/// Whether a stale PCG solve at relative residual `q` after `probe`
+/// iterations should be given up: it has not halved the residual, or at its
+/// rate so far (taken as linear) it would reach `target` only after more
+/// than `STALE_SLACK` times its `limit`.
+fn stale_hopeless(q: f64, target: f64, probe: usize, limit: usize) -> bool {
+    if q > STALE_PROGRESS {
+        return true;
+    }
+    // q^(k / probe) = target at k = probe ln(target) / ln(q).
+    q > target && probe as f64 * (target.ln() / q.ln()) > STALE_SLACK * limit as f64
 }
 
 /// PCG iterations worth one factorisation of `chol`, from the operation
@@ -842,7 +925,13 @@ impl StepSolver for Newton<'_> {
                     self.direct(timings);
                     self.cap_unstable_part(timings);
                     let gd = dot(&self.gr, &self.d);
-                    if gd < 0.0 && self.line_search(u, t, &e0, gd, timings).is_some() {
+                    let alpha = (gd < 0.0)
+                        .then(|| self.line_search(u, t, &e0, gd, timings))
+                        .flatten();
+                    if let Some(alpha) = alpha {
+                        if alpha == 1.0 {
+                            self.extend_unstable_part(u, t, timings);
+                        }
                         self.refactor_next = true;
                         self.fresh = false;
                         break;
@@ -1068,5 +1157,61 @@ impl StepSolver for Newton<'_> {
             }),
             count,
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn extension_doubles_while_the_objective_falls() {
+        let parabola = |a: f64| Some(((a - 5.0) * (a - 5.0), a));
+        // 16 at 1, then 9 at 2, 1 at 4, 9 at 8: stops at 4 with its payload.
+        assert_eq!(
+            extend_while_falling((1.0, 16.0), f64::INFINITY, parabola),
+            (4.0, Some(4.0))
+        );
+        // The cap on the length.
+        assert_eq!(
+            extend_while_falling((1.0, 16.0), 3.0, parabola),
+            (2.0, Some(2.0))
+        );
+        // Rising at once: the start stands.
+        assert_eq!(
+            extend_while_falling((1.0, 0.0), f64::INFINITY, parabola),
+            (1.0, None)
+        );
+        // An inadmissible length (collapse, NaN) ends the search before it.
+        let fenced = |a: f64| (a < 4.0).then_some((-a, ()));
+        assert_eq!(
+            extend_while_falling((1.0, -1.0), f64::INFINITY, fenced).0,
+            2.0
+        );
+        // At most 8 doublings, however far it keeps falling.
+        let falling = |a: f64| Some((-a, ()));
+        assert_eq!(
+            extend_while_falling((1.0, -1.0), f64::INFINITY, falling).0,
+            256.0
+        );
+    }
+
+    /// Stale solves recorded on L = 64 p = 0.6 kappa_tilde = 1e-6 (limit 8,
+    /// probe 3): relative residual at the probe and the target.
+    #[test]
+    fn stale_probe_gives_up_only_solves_too_slow_to_finish() {
+        // Converged at iteration 8: 0.015 after 3 reaches 4.1e-5 by ~7.
+        assert!(!stale_hopeless(1.5e-2, 4.1e-5, 3, 8));
+        // Failed at 8 with 0.039: 0.16 after 3 would need ~15.
+        assert!(stale_hopeless(1.6e-1, 1.1e-4, 3, 8));
+        // Not halved: given up whatever the target.
+        assert!(stale_hopeless(0.6, 0.55, 3, 8));
+        // Already below the target (PCG stops before asking).
+        assert!(!stale_hopeless(1e-6, 1e-5, 3, 8));
+        // The slack: a projection of 9-12 iterations is still run out.
+        let q: f64 = 0.1;
+        let needs = |target: f64| 3.0 * target.ln() / q.ln();
+        assert!(needs(1e-4) <= STALE_SLACK * 8.0 && !stale_hopeless(q, 1e-4, 3, 8));
+        assert!(needs(1e-5) > STALE_SLACK * 8.0 && stale_hopeless(q, 1e-5, 3, 8));
     }
 }
