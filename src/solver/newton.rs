@@ -584,6 +584,9 @@ impl<'a> Newton<'a> {
             self.acc[k] = self.d[k] - self.z[k];
             big = big.max(self.acc[k].abs());
         }
+        if !(big > 0.0) {
+            return;
+        }
         let (trial, p, w) = (&mut self.trial, self.p, &self.acc);
         let base: &[f64] = u;
         let (alpha, e) =
