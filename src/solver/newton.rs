@@ -579,6 +579,10 @@ impl<'a> Newton<'a> {
     fn extend_unstable_part(&mut self, u: &mut [f64], t: f64, timings: &mut Timings) {
         let t0 = Instant::now();
         let Some(e1) = self.accepted else { return };
+        // `z` still holds the stable part from `cap_unstable_part`: the line
+        // search in between reads `d` alone (no acceleration under
+        // `L|D|L^T`, see `acceleration`).
+        debug_assert!(self.negatives > 0);
         let mut big: f64 = 0.0;
         for k in 0..self.pattern.n {
             self.acc[k] = self.d[k] - self.z[k];
