@@ -797,8 +797,9 @@ pub struct Cholesky {
     pub valid: bool,
     /// The factor is `L |D| L^T` ([`Cholesky::factor_abs`]), not `L L^T`.
     ldlt: bool,
-    /// Positions in `l_values` of the negative pivots `factor_abs` flipped,
-    /// with their (flipped) values.
+    /// Positions in `l_values` of the negative pivots `factor_abs` counted
+    /// (beyond its floor; those at the floor are flipped too but are zero
+    /// modes), with their flipped values.
     negative_pivots: Vec<(usize, f64)>,
 }
 

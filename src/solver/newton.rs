@@ -60,9 +60,10 @@ const STALE_PROGRESS: f64 = 0.5;
 /// reach the target only after more than this many times its limit.
 /// Over the L = 64 standard scenes and near-rigid grid (842 stale solves,
 /// 340 converged), 1.5 gives up 137 that were bound to fail, saving 657 of
-/// their PCG iterations (p = 0.6, kappa_tilde 1e-6: 178 -> 138, ~3 % of
-/// the solve), against 7 that would have converged; at L = 256 (probe 11)
-/// it gives up none. CG converges superlinearly, hence the slack.
+/// their PCG iterations (p = 0.6, kappa_tilde 1e-6: 178 -> 138, solve time
+/// 247 -> 196 ms of a 1 s solve), against 7 that would have converged; at
+/// L = 256 (p = 1 and 0.8, probe 11) it gives up none. CG converges
+/// superlinearly, hence the slack.
 const STALE_SLACK: f64 = 1.5;
 
 /// How a PCG solve ended.
@@ -396,6 +397,11 @@ impl<'a> Newton<'a> {
         chol.solve(&mut self.z);
         self.pv.copy_from_slice(&self.z);
         let mut rz = dot(&self.r, &self.z);
+        // Relative to the gradient, or absolutely below a tenth of the
+        // force tolerance: the last Newton step need not be solved to
+        // 1e-10 relative when 1e-2 already lands inside the tolerance.
+        let target = (eta * bnorm).max(0.1 * self.tol);
+        let probe = (self.refresh / 2).max(STALE_PROBE);
         while res.iterations < limit {
             self.pattern.matvec(&self.values, &self.pv, &mut self.hp);
             let php = dot(&self.pv, &self.hp);
@@ -409,23 +415,19 @@ impl<'a> Newton<'a> {
                 self.d[k] += alpha * self.pv[k];
                 self.r[k] -= alpha * self.hp[k];
             }
-            // Relative to the gradient, or absolutely below a tenth of the
-            // force tolerance: the last Newton step need not be solved to
-            // 1e-10 relative when 1e-2 already lands inside the tolerance.
             let rnorm = dot(&self.r, &self.r).sqrt();
-            if rnorm <= (eta * bnorm).max(0.1 * self.tol) {
+            if rnorm <= target {
                 res.converged = true;
                 break;
             }
-            let probe = (self.refresh / 2).max(STALE_PROBE);
-            if !self.fresh && res.iterations == probe {
-                // A stale factor that has not halved the residual by now, or
-                // whose rate would not reach the target in time, will not
-                // converge within its limit: stop paying for it.
-                let target = (eta * bnorm).max(0.1 * self.tol);
-                if stale_hopeless(rnorm / bnorm, target / bnorm, probe, limit) {
-                    break;
-                }
+            // A stale factor that has not halved the residual by now, or
+            // whose rate would not reach the target in time, will not
+            // converge within its limit: stop paying for it.
+            if !self.fresh
+                && res.iterations == probe
+                && stale_hopeless(rnorm / bnorm, target / bnorm, probe, limit)
+            {
+                break;
             }
             self.z.copy_from_slice(&self.r);
             chol.solve(&mut self.z);
@@ -567,8 +569,9 @@ impl<'a> Newton<'a> {
     /// the energy falls and no node moves more than `UNSTABLE_MOVE` in all.
     /// Away from a saddle along a mode of curvature `-|lambda|` the step
     /// there is `|g_w| / |lambda|`, the distance already travelled: alone it
-    /// only doubles the distance per iteration (one factorisation each),
-    /// and a buckling member took ~10 iterations to leave its saddle.
+    /// only doubles the distance per iteration (one factorisation each):
+    /// in load step 1 of L = 64 p = 0.8 kappa_tilde 1e-6 (seed 1) a buckling
+    /// member took 10 iterations to leave its saddle.
     /// Measured (`fibernet solve` on each spec, against no extension):
     /// L = 64, kappa_tilde 1e-6 and 1e-4, p = 0.6-0.8, seeds 5-8 (24
     /// scenes): 11 took fewer factorisations, 6 more; geometric mean 0.94x
