@@ -110,6 +110,10 @@ const SHIFT_MIN: f64 = 1e-10;
 const SHIFT_FIRST: f64 = 1e-4;
 /// Armijo constant.
 const C1: f64 = 1e-4;
+/// Smallest cosine between consecutive Newton displacements, and furthest
+/// extrapolation in chords, of a [`Newton::slide`].
+const SLIDE_COS: f64 = 0.99;
+const SLIDE_MAX: f64 = 64.0;
 
 pub struct Newton<'a> {
     p: &'a Problem<'a>,
@@ -134,6 +138,10 @@ pub struct Newton<'a> {
     stale_failed: bool,
     /// Last converged states `(t, u)`, oldest first (at most three).
     history: Vec<(f64, Vec<f64>)>,
+    /// The iterates after the last Newton steps of this load step, oldest
+    /// first (at most three), for [`Self::slide`]; cleared by a step of
+    /// another kind.
+    path: Vec<Vec<f64>>,
     /// PCG iterations with a stale factor beyond which it is renewed.
     refresh: usize,
     /// Diagonal shift of the current factor (0 unless H was indefinite).
@@ -223,6 +231,7 @@ impl<'a> Newton<'a> {
             shifted: Vec::new(),
             refresh,
             history: Vec::new(),
+            path: Vec::new(),
             g: vec![0.0; full],
             gr: vec![0.0; n],
             d: vec![0.0; n],
@@ -496,6 +505,47 @@ impl<'a> Newton<'a> {
         moved.map(|_| ())
     }
 
+    /// After a Newton step: if the last three iterates lie on a straight
+    /// enough path, jumps ahead along it (quadratic in chord length) by 1,
+    /// 2, 4, ... of its last chord while the energy falls; the next Newton
+    /// step corrects across the valley. Near rigidity Newton can crawl down
+    /// a long narrow valley (a floppy linkage swinging) for a hundred
+    /// iterations, one factorisation each, every step cut to about half
+    /// and all nearly parallel (L = 64 p = 0.67 kappa_tilde 1e-6 seed 1,
+    /// load step 8: 166 iterations, consecutive displacements at cosine
+    /// 0.9998; the quadratic 4 chords ahead had fallen as far as 3.5 more
+    /// Newton steps would). Chords that turn or shrink (the quadratic tail)
+    /// are left alone.
+    fn slide(&mut self, u: &mut [f64], t: f64, timings: &mut Timings) {
+        if self.path.len() == 3 {
+            let mut oldest = self.path.remove(0);
+            oldest.copy_from_slice(u);
+            self.path.push(oldest);
+        } else {
+            self.path.push(u.to_vec());
+        }
+        let Some(e1) = self.accepted else { return };
+        let [x0, x1, x2] = &self.path[..] else { return };
+        let Some(h) = slide_chords([x0, x1, x2]) else {
+            return;
+        };
+        let t0 = Instant::now();
+        let (p, trial) = (self.p, &mut self.trial);
+        let mut eval = |m: f64| {
+            path_ahead([x0, x1, x2], h, m, trial);
+            let e = p.model.energies(trial, t);
+            let ok = e.objective().is_finite() && super::collapsed(p.model, trial).is_none();
+            ok.then_some((e.objective(), e))
+        };
+        let f1 = e1.objective();
+        if let Some((f, e)) = eval(1.0).filter(|(f, _)| *f < f1 - energy_noise(&e1)) {
+            let (m, further) = extend_while_falling((1.0, f), SLIDE_MAX, eval);
+            path_ahead([x0, x1, x2], h, m, u);
+            self.accepted = Some(further.unwrap_or(e));
+        }
+        timings.energy_ms += ms(t0);
+    }
+
     /// Keeps the last three converged states for extrapolation.
     fn remember(&mut self, u: &[f64], t: f64) {
         if self.history.len() == 3 {
@@ -732,6 +782,36 @@ fn extend_while_falling<T>(
     (alpha, kept)
 }
 
+/// The chord lengths `(|x1 - x0|, |x2 - x1|)` of three consecutive
+/// iterates if they may be extrapolated: consecutive chords within
+/// `SLIDE_COS` of parallel and the last not below half the one before (a
+/// converging tail shrinks faster).
+fn slide_chords([x0, x1, x2]: [&[f64]; 3]) -> Option<(f64, f64)> {
+    let (mut s00, mut s11, mut s01) = (0.0, 0.0, 0.0);
+    for ((a, b), c) in x0.iter().zip(x1).zip(x2) {
+        let (d0, d1) = (b - a, c - b);
+        s00 += d0 * d0;
+        s11 += d1 * d1;
+        s01 += d0 * d1;
+    }
+    let (h0, h1) = (s00.sqrt(), s11.sqrt());
+    (h0 > 0.0 && h1 >= 0.5 * h0 && s01 >= SLIDE_COS * h0 * h1).then_some((h0, h1))
+}
+
+/// Writes to `out` the point `m` last chords past `x2` on the quadratic
+/// through `x0, x1, x2` at chord-length parameters `0, h0, h0 + h1`
+/// (Lagrange form).
+fn path_ahead(x: [&[f64]; 3], (h0, h1): (f64, f64), m: f64, out: &mut [f64]) {
+    let (tb, tc) = (h0, h0 + h1);
+    let tau = tc + m * h1;
+    let l0 = (tau - tb) * (tau - tc) / (tb * tc);
+    let l1 = -tau * (tau - tc) / (tb * h1);
+    let l2 = tau * (tau - tb) / (tc * h1);
+    for (i, o) in out.iter_mut().enumerate() {
+        *o = l0 * x[0][i] + l1 * x[1][i] + l2 * x[2][i];
+    }
+}
+
 /// Whether a stale PCG solve at relative residual `q` after `probe`
 /// iterations should be given up: it has not halved the residual, or at its
 /// rate so far (taken as linear) it would reach `target` only after more
@@ -786,6 +866,7 @@ impl StepSolver for Newton<'_> {
     ) -> StepOut {
         let mut out = StepOut::default();
         self.accepted = None;
+        self.path.clear();
         if let Some(e) = &self.setup_error {
             out.end = StepEnd::Failed(e.clone());
             return out;
@@ -942,6 +1023,7 @@ impl StepSolver for Newton<'_> {
                         if alpha == 1.0 {
                             self.extend_unstable_part(u, t, timings);
                         }
+                        self.path.clear();
                         self.refactor_next = true;
                         self.fresh = false;
                         break;
@@ -980,6 +1062,7 @@ impl StepSolver for Newton<'_> {
                     // unstable mode itself, a compressed 2-coordinated node
                     // buckling, say: follow it rather than damp it away.
                     if let Some(()) = self.curvature_step(u, t, &e0, timings) {
+                        self.path.clear();
                         self.refactor_next = true;
                         self.fresh = false;
                         break;
@@ -1039,6 +1122,7 @@ impl StepSolver for Newton<'_> {
                             self.refactor_next = true;
                         }
                         self.fresh = false;
+                        self.slide(u, t, timings);
                         break;
                     }
                 }
@@ -1053,6 +1137,7 @@ impl StepSolver for Newton<'_> {
                 }
                 let gd = dot(&self.gr, &self.d);
                 if self.line_search(u, t, &e0, gd, timings).is_some() {
+                    self.path.clear();
                     self.refactor_next = true;
                     self.fresh = false;
                     break;
@@ -1204,6 +1289,66 @@ mod tests {
             extend_while_falling((1.0, -1.0), f64::INFINITY, falling).0,
             256.0
         );
+    }
+
+    #[test]
+    fn slide_continues_smooth_paths_and_leaves_turns_and_tails() {
+        fn as3(x: &[Vec<f64>; 3]) -> [&[f64]; 3] {
+            [&x[0], &x[1], &x[2]]
+        }
+        let mut out = vec![0.0; 3];
+        // Unequal steps along a line are continued exactly.
+        let line = |s: f64| vec![1.0 + 0.6 * s, -2.0 + 0.8 * s, 0.5];
+        let x = [line(0.0), line(1.0), line(2.5)];
+        let h = slide_chords(as3(&x)).expect("a straight path");
+        assert!((h.0 - 1.0).abs() < 1e-14 && (h.1 - 1.5).abs() < 1e-14);
+        for m in [1.0, 4.0] {
+            path_ahead(as3(&x), h, m, &mut out);
+            let want = line(2.5 + 1.5 * m);
+            assert!(out.iter().zip(&want).all(|(a, b)| (a - b).abs() < 1e-12));
+        }
+        // An arc (radius 20, unit steps: chords at cosine 0.9988) is
+        // followed to third order, error ~ tau (tau - 1) (tau - 2) / (6 R^2)
+        // = 0.05 at tau = 6; continuing the last chord straight leaves it at
+        // second (~0.5).
+        let arc = |s: f64| {
+            vec![
+                20.0 * (s / 20.0).sin(),
+                20.0 * (1.0 - (s / 20.0).cos()),
+                0.0,
+            ]
+        };
+        let x = [arc(0.0), arc(1.0), arc(2.0)];
+        let h = slide_chords(as3(&x)).expect("a gently curved path");
+        path_ahead(as3(&x), h, 4.0, &mut out);
+        let want = arc(6.0);
+        let err = |y: &[f64]| {
+            y.iter()
+                .zip(&want)
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum::<f64>()
+                .sqrt()
+        };
+        let straight: Vec<f64> = (0..3)
+            .map(|i| x[2][i] + 4.0 * (x[2][i] - x[1][i]))
+            .collect();
+        assert!(
+            err(&out) < 0.06 && err(&out) < 0.2 * err(&straight),
+            "{} vs {}",
+            err(&out),
+            err(&straight)
+        );
+        // Turning (a zigzag across a valley), shrinking (Newton's converging
+        // tail), reversing or standing still: no slide.
+        let at = |pts: [[f64; 3]; 3]| pts.map(|p| p.to_vec());
+        for pts in [
+            [[0.0, 0.0, 0.0], [1.0, 0.2, 0.0], [2.0, 0.0, 0.0]],
+            [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.4, 0.0, 0.0]],
+            [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]],
+            [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0]],
+        ] {
+            assert_eq!(slide_chords(as3(&at(pts))), None, "{pts:?}");
+        }
     }
 
     /// Stale solves recorded on L = 64 p = 0.6 kappa_tilde = 1e-6 (limit 8,
