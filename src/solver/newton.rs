@@ -516,6 +516,13 @@ impl<'a> Newton<'a> {
     /// 0.9998; the quadratic 4 chords ahead had fallen as far as 3.5 more
     /// Newton steps would). Chords that turn or shrink (the quadratic tail)
     /// are left alone.
+    /// Measured (`fibernet solve` on each spec, against no slide): near-rigid
+    /// grids (L = 64, 32 scenes; L = 32, 24) 0.97x and 0.88x iterations
+    /// (geometric mean where both converge; 21 fewer, 2 more), converged
+    /// 26 -> 26 and 16 -> 19; 24 validation scenes (L = 64, p = 0.6-0.8,
+    /// kappa_tilde 1e-6 and 1e-4, seeds 5-8) 0.97x; the L = 64 standard
+    /// scenes p = 0.67 and 0.48 at kappa_tilde 1e-6 475 -> 394 and 381 -> 357
+    /// iterations, the others unchanged or one fewer.
     fn slide(&mut self, u: &mut [f64], t: f64, timings: &mut Timings) {
         if self.path.len() == 3 {
             let mut oldest = self.path.remove(0);
