@@ -549,6 +549,7 @@ impl<'a> Newton<'a> {
             let (m, further) = extend_while_falling((1.0, f), SLIDE_MAX, eval);
             path_ahead([x0, x1, x2], h, m, u);
             self.accepted = Some(further.unwrap_or(e));
+            tracing::trace!(target: "fibernet::newton", chords = m, chord = h.1, "slide");
         }
         timings.energy_ms += ms(t0);
     }
