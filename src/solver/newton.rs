@@ -138,10 +138,12 @@ pub struct Newton<'a> {
     stale_failed: bool,
     /// Last converged states `(t, u)`, oldest first (at most three).
     history: Vec<(f64, Vec<f64>)>,
-    /// The iterates after the last Newton steps of this load step, oldest
-    /// first (at most three), for [`Self::slide`]; cleared by a step of
-    /// another kind.
+    /// The iterates after the last `path_len` Newton steps of this load
+    /// step, oldest first (at most three), for [`Self::slide`]; a step of
+    /// another kind empties it. The buffers are kept: near rigidity it is
+    /// emptied most iterations.
     path: Vec<Vec<f64>>,
+    path_len: usize,
     /// PCG iterations with a stale factor beyond which it is renewed.
     refresh: usize,
     /// Diagonal shift of the current factor (0 unless H was indefinite).
@@ -232,6 +234,7 @@ impl<'a> Newton<'a> {
             refresh,
             history: Vec::new(),
             path: Vec::new(),
+            path_len: 0,
             g: vec![0.0; full],
             gr: vec![0.0; n],
             d: vec![0.0; n],
@@ -524,15 +527,20 @@ impl<'a> Newton<'a> {
     /// scenes p = 0.67 and 0.48 at kappa_tilde 1e-6 475 -> 394 and 381 -> 357
     /// iterations, the others unchanged or one fewer.
     fn slide(&mut self, u: &mut [f64], t: f64, timings: &mut Timings) {
-        if self.path.len() == 3 {
-            let mut oldest = self.path.remove(0);
-            oldest.copy_from_slice(u);
-            self.path.push(oldest);
+        if self.path_len == 3 {
+            self.path.rotate_left(1);
+            self.path[2].copy_from_slice(u);
+        } else if self.path_len < self.path.len() {
+            self.path[self.path_len].copy_from_slice(u);
+            self.path_len += 1;
         } else {
             self.path.push(u.to_vec());
+            self.path_len += 1;
         }
         let Some(e1) = self.accepted else { return };
-        let [x0, x1, x2] = &self.path[..] else { return };
+        let [x0, x1, x2] = &self.path[..self.path_len] else {
+            return;
+        };
         let Some(h) = slide_chords([x0, x1, x2]) else {
             return;
         };
@@ -874,7 +882,7 @@ impl StepSolver for Newton<'_> {
     ) -> StepOut {
         let mut out = StepOut::default();
         self.accepted = None;
-        self.path.clear();
+        self.path_len = 0;
         if let Some(e) = &self.setup_error {
             out.end = StepEnd::Failed(e.clone());
             return out;
@@ -1031,7 +1039,7 @@ impl StepSolver for Newton<'_> {
                         if alpha == 1.0 {
                             self.extend_unstable_part(u, t, timings);
                         }
-                        self.path.clear();
+                        self.path_len = 0;
                         self.refactor_next = true;
                         self.fresh = false;
                         break;
@@ -1070,7 +1078,7 @@ impl StepSolver for Newton<'_> {
                     // unstable mode itself, a compressed 2-coordinated node
                     // buckling, say: follow it rather than damp it away.
                     if let Some(()) = self.curvature_step(u, t, &e0, timings) {
-                        self.path.clear();
+                        self.path_len = 0;
                         self.refactor_next = true;
                         self.fresh = false;
                         break;
@@ -1145,7 +1153,7 @@ impl StepSolver for Newton<'_> {
                 }
                 let gd = dot(&self.gr, &self.d);
                 if self.line_search(u, t, &e0, gd, timings).is_some() {
-                    self.path.clear();
+                    self.path_len = 0;
                     self.refactor_next = true;
                     self.fresh = false;
                     break;
