@@ -113,7 +113,7 @@ const C1: f64 = 1e-4;
 /// Smallest cosine between consecutive Newton displacements, and furthest
 /// extrapolation in chords, of a [`Newton::slide`]. At 0.95 and 0.999
 /// iterations on the near-rigid grids and validation set were within 2 %
-/// of 0.99's (0.99x-1.01x), each with one scene fewer converged at L = 32.
+/// of 0.99's (0.98x-1.01x), each with one scene fewer converged at L = 32.
 const SLIDE_COS: f64 = 0.99;
 const SLIDE_MAX: f64 = 64.0;
 
