@@ -1483,6 +1483,123 @@ mod tests {
         }
     }
 
+    /// f64 against f32 numeric factorisation and solve on the same analysis
+    /// (nested dissection), and the f32 solve's relative difference: what
+    /// an f32 preconditioner would save (`... --ignored --nocapture
+    /// f32_table`). Measured L = 64 p = 1 exact: factor 48 -> 31 ms, solve
+    /// 3.0 -> 1.7 ms, difference 4e-4.
+    #[test]
+    #[ignore]
+    fn f32_table() {
+        println!("| L | p | sparsified | factor nnz | factor ms | solve ms | f32 difference |");
+        println!("|---|---|---|---|---|---|---|");
+        for &l in &[64usize, 128] {
+            for p in [1.0, 0.8] {
+                let (m, dof, n) = reduced(l, p);
+                for sparsified in [false, true] {
+                    let pat = Pattern::build(&m, &dof, n, sparsified);
+                    let mut h = vec![0.0; pat.nnz()];
+                    pat.assemble(&m, &vec![0.0; dof.len()], 0.0, &mut h);
+                    let shift = 1e-8 * pat.max_diag(&h);
+                    pat.shift_diag(&mut h, shift);
+                    let h32: Vec<f32> = h.iter().map(|&x| x as f32).collect();
+                    let perm = pat.node_order(Ordering::NestedDissection).unwrap();
+                    let sym = SymbolicSparseColMatRef::new_checked(
+                        pat.n,
+                        pat.n,
+                        &pat.col_ptr,
+                        None,
+                        &pat.row_idx,
+                    );
+                    let (fwd, inv) = expand(&perm, pat.n);
+                    let pr = faer::perm::PermRef::new_checked(&fwd, &inv, pat.n);
+                    let s = factorize_symbolic_cholesky(
+                        sym,
+                        Side::Lower,
+                        SymmetricOrdering::Custom(pr),
+                        Default::default(),
+                    )
+                    .unwrap();
+                    let mut buf = MemBuffer::new(
+                        s.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
+                    );
+                    let mut sbuf = MemBuffer::new(s.solve_in_place_scratch::<f64>(1, Par::Seq));
+                    let mut lv = vec![0.0f64; s.len_val()];
+                    let mut lv32 = vec![0.0f32; s.len_val()];
+                    let mat = SparseColMatRef::new(sym, &h);
+                    let mat32 = SparseColMatRef::new(sym, &h32);
+                    let reps = 5;
+                    let (mut f64t, mut f32t, mut s64, mut s32) =
+                        (f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY);
+                    let rhs: Vec<f64> = (0..pat.n)
+                        .map(|i| ((i * 7919) % 101) as f64 / 101.0 - 0.5)
+                        .collect();
+                    let mut x = rhs.clone();
+                    let mut x32: Vec<f32> = rhs.iter().map(|&v| v as f32).collect();
+                    for _ in 0..reps {
+                        let t0 = std::time::Instant::now();
+                        s.factorize_numeric_llt::<f64>(
+                            &mut lv,
+                            mat,
+                            Side::Lower,
+                            LltRegularization {
+                                dynamic_regularization_delta: shift,
+                                dynamic_regularization_epsilon: shift,
+                            },
+                            Par::Seq,
+                            MemStack::new(&mut buf),
+                            Default::default(),
+                        )
+                        .unwrap();
+                        f64t = f64t.min(t0.elapsed().as_secs_f64() * 1e3);
+                        let t0 = std::time::Instant::now();
+                        s.factorize_numeric_llt::<f32>(
+                            &mut lv32,
+                            mat32,
+                            Side::Lower,
+                            LltRegularization {
+                                dynamic_regularization_delta: shift as f32,
+                                dynamic_regularization_epsilon: shift as f32,
+                            },
+                            Par::Seq,
+                            MemStack::new(&mut buf),
+                            Default::default(),
+                        )
+                        .unwrap();
+                        f32t = f32t.min(t0.elapsed().as_secs_f64() * 1e3);
+                        x.copy_from_slice(&rhs);
+                        let t0 = std::time::Instant::now();
+                        LltRef::<'_, u32, f64>::new(&s, &lv).solve_in_place_with_conj(
+                            Conj::No,
+                            MatMut::from_column_major_slice_mut(&mut x, pat.n, 1),
+                            Par::Seq,
+                            MemStack::new(&mut sbuf),
+                        );
+                        s64 = s64.min(t0.elapsed().as_secs_f64() * 1e3);
+                        for (a, &b) in x32.iter_mut().zip(&rhs) {
+                            *a = b as f32;
+                        }
+                        let t0 = std::time::Instant::now();
+                        LltRef::<'_, u32, f32>::new(&s, &lv32).solve_in_place_with_conj(
+                            Conj::No,
+                            MatMut::from_column_major_slice_mut(&mut x32, pat.n, 1),
+                            Par::Seq,
+                            MemStack::new(&mut sbuf),
+                        );
+                        s32 = s32.min(t0.elapsed().as_secs_f64() * 1e3);
+                    }
+                    let err = x
+                        .iter()
+                        .zip(&x32)
+                        .map(|(a, &b)| (a - b as f64).abs())
+                        .fold(0.0, f64::max)
+                        / x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                    println!("| {l} | {p} | {sparsified} | {} | factor f64 {f64t:.2} f32 {f32t:.2} | solve f64 {s64:.3} f32 {s32:.3} | rel diff {err:.2e} |", s.len_val());
+                }
+            }
+        }
+    }
+
     /// Simplicial against supernodal numeric factorisation, nested
     /// dissection (`... --ignored --nocapture kind_table`). Also writes each
     /// system to `$FIBERNET_DUMP/` (when set) as little-endian u32/f64
