@@ -801,6 +801,11 @@ pub struct Cholesky {
     /// (beyond its floor; those at the floor are flipped too but are zero
     /// modes), with their flipped values.
     negative_pivots: Vec<(usize, f64)>,
+    /// An f32 copy of the factor for [`Cholesky::solve_single`],
+    /// made on first use (`single_valid`), and its right-hand side.
+    l_single: Vec<f32>,
+    rhs_single: Vec<f32>,
+    single_valid: bool,
 }
 
 /// How a numeric factorisation went.
@@ -847,6 +852,9 @@ impl Cholesky {
             valid: false,
             ldlt: false,
             negative_pivots: Vec::new(),
+            l_single: Vec::new(),
+            rhs_single: Vec::new(),
+            single_valid: false,
         })
     }
 
@@ -924,6 +932,7 @@ impl Cholesky {
             None => LltRegularization::default(),
         };
         self.negative_pivots.clear();
+        self.single_valid = false;
         let res = self.analysis.symbolic.factorize_numeric_llt::<f64>(
             &mut self.l_values,
             mat,
@@ -954,6 +963,7 @@ impl Cholesky {
     /// (up to the `eps` floor): it is returned, or None if the
     /// factorisation failed (non-finite pivots from growth).
     pub fn factor_abs(&mut self, p: &Pattern, values: &[f64], eps: f64) -> Option<usize> {
+        self.single_valid = false;
         let mat = matrix(&self.analysis, p, values, &mut self.permuted_values);
         let reg = LdltRegularization {
             dynamic_regularization_signs: None,
@@ -1022,6 +1032,66 @@ impl Cholesky {
         self.solve(rhs);
         for &(k, d) in &self.negative_pivots {
             self.l_values[k] = d;
+        }
+    }
+
+    /// Solves in place with an f32 copy of the current factor, made on
+    /// first use: the back-substitutions are memory-bound, and this
+    /// halves their traffic (L = 64 p = 1: 3.1 -> 1.8 ms; `f32_table`). For
+    /// a stale factor serving as a preconditioner, whose rounding (~4e-4
+    /// relative there) is far below its staleness.
+    pub fn solve_single(&mut self, rhs: &mut [f64]) {
+        debug_assert!(self.valid);
+        if !self.single_valid {
+            self.l_single.clear();
+            self.l_single
+                .extend(self.l_values.iter().map(|&x| x as f32));
+            self.single_valid = true;
+        }
+        let n = rhs.len();
+        self.rhs_single.resize(n, 0.0);
+        let fwd = self.analysis.permuted.as_ref().map(|pm| &pm.fwd);
+        match fwd {
+            Some(fwd) => {
+                for (x, &f) in self.rhs_single.iter_mut().zip(fwd) {
+                    *x = rhs[f as usize] as f32;
+                }
+            }
+            None => {
+                for (x, &r) in self.rhs_single.iter_mut().zip(rhs.iter()) {
+                    *x = r as f32;
+                }
+            }
+        }
+        let x = MatMut::from_column_major_slice_mut(&mut self.rhs_single[..], n, 1);
+        let stack = MemStack::new(&mut self.solve_buf);
+        let symbolic = &self.analysis.symbolic;
+        if self.ldlt {
+            LdltRef::<'_, u32, f32>::new(symbolic, &self.l_single).solve_in_place_with_conj(
+                Conj::No,
+                x,
+                Par::Seq,
+                stack,
+            );
+        } else {
+            LltRef::<'_, u32, f32>::new(symbolic, &self.l_single).solve_in_place_with_conj(
+                Conj::No,
+                x,
+                Par::Seq,
+                stack,
+            );
+        }
+        match fwd {
+            Some(fwd) => {
+                for (&x, &f) in self.rhs_single.iter().zip(fwd) {
+                    rhs[f as usize] = x as f64;
+                }
+            }
+            None => {
+                for (r, &x) in rhs.iter_mut().zip(&self.rhs_single) {
+                    *r = x as f64;
+                }
+            }
         }
     }
 
@@ -1237,9 +1307,13 @@ mod tests {
             let mut chol = Cholesky::new(&pat).unwrap();
             assert_eq!(chol.analysis.permuted.is_some(), paired);
             let b: Vec<f64> = (0..126).map(|k| (k as f64 * 0.7).cos()).collect();
-            let residual = |chol: &mut Cholesky| {
+            let solved = |chol: &mut Cholesky, single: bool| {
                 let mut x = b.clone();
-                chol.solve(&mut x);
+                if single {
+                    chol.solve_single(&mut x);
+                } else {
+                    chol.solve(&mut x);
+                }
                 let mut hx = vec![0.0; 126];
                 pat.matvec(&h, &x, &mut hx);
                 hx.iter()
@@ -1247,12 +1321,18 @@ mod tests {
                     .map(|(a, b)| (a - b).abs())
                     .fold(0.0, f64::max)
             };
+            // Each factor kind, in f64 and from its f32 copy (renewed with
+            // the factor: a stale copy of the other kind would not solve).
             assert_eq!(chol.factor(&pat, &h, None), Some(FactorKind::Exact));
-            let err = residual(&mut chol);
+            let err = solved(&mut chol, false);
             assert!(err < 1e-9, "paired {paired}: residual {err}");
+            let err = solved(&mut chol, true);
+            assert!(err < 1e-5, "paired {paired}, f32: residual {err}");
             assert_eq!(chol.factor_abs(&pat, &h, 1e-14), Some(0));
-            let err = residual(&mut chol);
+            let err = solved(&mut chol, false);
             assert!(err < 1e-9, "paired {paired}, L|D|L^T: residual {err}");
+            let err = solved(&mut chol, true);
+            assert!(err < 1e-5, "paired {paired}, L|D|L^T f32: residual {err}");
         }
     }
 

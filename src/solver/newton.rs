@@ -164,6 +164,8 @@ pub struct Newton<'a> {
     accepted: Option<crate::energy::Energies>,
     /// Unshifted factors are `L|D|L^T` (with bending; see `refactor`).
     abs: bool,
+    /// Stale factors precondition in f32 (strong bending; see `pcg`).
+    single: bool,
     shifted: Vec<f64>,
     // Scratch, sized once.
     g: Vec<f64>,
@@ -232,6 +234,7 @@ impl<'a> Newton<'a> {
             accepted: None,
             pre_current: false,
             abs: !p.model.triplets.is_empty(),
+            single: !sparsify,
             shifted: Vec::new(),
             refresh,
             history: Vec::new(),
@@ -407,8 +410,25 @@ impl<'a> Newton<'a> {
             timings.solve_ms += ms(t0);
             return res;
         }
+        // A stale factor only preconditions: its f32 copy (half the memory
+        // traffic) serves as well where bending is strong (kappa_tilde >=
+        // `SPARSIFY_BELOW`, H well conditioned). Measured against f64
+        // (`fibernet solve`), L = 64 at kappa_tilde 1e-2: p = 1 353 -> 308 ms,
+        // p = 0.8 346 -> 291, the same Newton and PCG iterations. At small
+        // bending it gained as much on p = 1 (L = 96: 692 -> 633 ms) but
+        // near rigidity, where stale solves end at their limit, it moved
+        // paths: p = 0.8 kappa_tilde 1e-6 26 -> 29 factorisations, the L = 32
+        // near-rigid grid 1.06x iterations, and one L = 32 hard case lost.
+        let single = !self.fresh && self.single;
+        let mut precondition = |z: &mut [f64]| {
+            if single {
+                chol.solve_single(z)
+            } else {
+                chol.solve(z)
+            }
+        };
         self.z.copy_from_slice(&self.r);
-        chol.solve(&mut self.z);
+        precondition(&mut self.z);
         self.pv.copy_from_slice(&self.z);
         let mut rz = dot(&self.r, &self.z);
         // Relative to the gradient, or absolutely below a tenth of the
@@ -444,7 +464,7 @@ impl<'a> Newton<'a> {
                 break;
             }
             self.z.copy_from_slice(&self.r);
-            chol.solve(&mut self.z);
+            precondition(&mut self.z);
             let rz_new = dot(&self.r, &self.z);
             let beta = rz_new / rz;
             rz = rz_new;
