@@ -1036,10 +1036,11 @@ impl Cholesky {
     }
 
     /// Solves in place with an f32 copy of the current factor, made on
-    /// first use: the back-substitutions are memory-bound, and this
-    /// halves their traffic (L = 64 p = 1: 3.1 -> 1.8 ms; `f32_table`). For
-    /// a stale factor serving as a preconditioner, whose rounding (~4e-4
-    /// relative there) is far below its staleness.
+    /// first use: the back-substitutions are memory-bound, and this halves
+    /// their traffic (L = 64 p = 1, exact pattern: 3.0 -> 1.8 ms, solutions
+    /// ~1e-6 apart, the copy 5 ms once; `f32_table`). For a stale factor
+    /// serving as a preconditioner, whose rounding is far below its
+    /// staleness.
     pub fn solve_single(&mut self, rhs: &mut [f64]) {
         debug_assert!(self.valid);
         if !self.single_valid {
@@ -1563,118 +1564,68 @@ mod tests {
         }
     }
 
-    /// f64 against f32 numeric factorisation and solve on the same analysis
-    /// (nested dissection), and the f32 solve's relative difference: what
-    /// an f32 preconditioner would save (`... --ignored --nocapture
-    /// f32_table`). Measured L = 64 p = 1 exact: factor 48 -> 31 ms, solve
-    /// 3.0 -> 1.7 ms, difference 4e-4.
+    /// The rest Hessian of `reduced(l, p)` in its exact or sparsified
+    /// pattern, shifted by 1e-8 of its largest diagonal (the rest state has
+    /// near-zero modes): the system the factorisation tables time.
+    fn rest_system(l: usize, p: f64, sparsified: bool) -> (Pattern, Vec<f64>, f64) {
+        let (m, dof, n) = reduced(l, p);
+        let pat = Pattern::build(&m, &dof, n, sparsified);
+        let mut h = vec![0.0; pat.nnz()];
+        pat.assemble(&m, &vec![0.0; dof.len()], 0.0, &mut h);
+        let shift = 1e-8 * pat.max_diag(&h);
+        pat.shift_diag(&mut h, shift);
+        (pat, h, shift)
+    }
+
+    /// [`Cholesky::solve`] against [`Cholesky::solve_single`] (the f32 copy
+    /// Newton preconditions from when a factor is stale), nested
+    /// dissection, with the copy's one-off cost and the f32 solution's
+    /// relative difference (`... --ignored --nocapture f32_table`).
     #[test]
     #[ignore]
     fn f32_table() {
-        println!("| L | p | sparsified | factor nnz | factor ms | solve ms | f32 difference |");
-        println!("|---|---|---|---|---|---|---|");
-        for &l in &[64usize, 128] {
+        println!("| L | p | pattern | factor nnz | factor ms | f32 copy ms | solve ms f64 | f32 | f32 difference |");
+        println!("|---|---|---|---|---|---|---|---|---|");
+        for l in [64usize, 128] {
             for p in [1.0, 0.8] {
-                let (m, dof, n) = reduced(l, p);
                 for sparsified in [false, true] {
-                    let pat = Pattern::build(&m, &dof, n, sparsified);
-                    let mut h = vec![0.0; pat.nnz()];
-                    pat.assemble(&m, &vec![0.0; dof.len()], 0.0, &mut h);
-                    let shift = 1e-8 * pat.max_diag(&h);
-                    pat.shift_diag(&mut h, shift);
-                    let h32: Vec<f32> = h.iter().map(|&x| x as f32).collect();
-                    let perm = pat.node_order(Ordering::NestedDissection).unwrap();
-                    let sym = SymbolicSparseColMatRef::new_checked(
-                        pat.n,
-                        pat.n,
-                        &pat.col_ptr,
-                        None,
-                        &pat.row_idx,
-                    );
-                    let (fwd, inv) = expand(&perm, pat.n);
-                    let pr = faer::perm::PermRef::new_checked(&fwd, &inv, pat.n);
-                    let s = factorize_symbolic_cholesky(
-                        sym,
-                        Side::Lower,
-                        SymmetricOrdering::Custom(pr),
-                        Default::default(),
-                    )
-                    .unwrap();
-                    let mut buf = MemBuffer::new(
-                        s.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
-                    );
-                    let mut sbuf = MemBuffer::new(s.solve_in_place_scratch::<f64>(1, Par::Seq));
-                    let mut lv = vec![0.0f64; s.len_val()];
-                    let mut lv32 = vec![0.0f32; s.len_val()];
-                    let mat = SparseColMatRef::new(sym, &h);
-                    let mat32 = SparseColMatRef::new(sym, &h32);
-                    let reps = 5;
-                    let (mut f64t, mut f32t, mut s64, mut s32) =
-                        (f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY);
+                    let (pat, h, shift) = rest_system(l, p, sparsified);
+                    let mut chol =
+                        Cholesky::with_ordering(&pat, Ordering::NestedDissection).unwrap();
+                    let t0 = std::time::Instant::now();
+                    chol.factor(&pat, &h, Some(shift)).unwrap();
+                    let factor_ms = t0.elapsed().as_secs_f64() * 1e3;
                     let rhs: Vec<f64> = (0..pat.n)
                         .map(|i| ((i * 7919) % 101) as f64 / 101.0 - 0.5)
                         .collect();
-                    let mut x = rhs.clone();
-                    let mut x32: Vec<f32> = rhs.iter().map(|&v| v as f32).collect();
-                    for _ in 0..reps {
-                        let t0 = std::time::Instant::now();
-                        s.factorize_numeric_llt::<f64>(
-                            &mut lv,
-                            mat,
-                            Side::Lower,
-                            LltRegularization {
-                                dynamic_regularization_delta: shift,
-                                dynamic_regularization_epsilon: shift,
-                            },
-                            Par::Seq,
-                            MemStack::new(&mut buf),
-                            Default::default(),
-                        )
-                        .unwrap();
-                        f64t = f64t.min(t0.elapsed().as_secs_f64() * 1e3);
-                        let t0 = std::time::Instant::now();
-                        s.factorize_numeric_llt::<f32>(
-                            &mut lv32,
-                            mat32,
-                            Side::Lower,
-                            LltRegularization {
-                                dynamic_regularization_delta: shift as f32,
-                                dynamic_regularization_epsilon: shift as f32,
-                            },
-                            Par::Seq,
-                            MemStack::new(&mut buf),
-                            Default::default(),
-                        )
-                        .unwrap();
-                        f32t = f32t.min(t0.elapsed().as_secs_f64() * 1e3);
+                    let (mut x, mut x32) = (rhs.clone(), rhs.clone());
+                    let t0 = std::time::Instant::now();
+                    chol.solve_single(&mut x32);
+                    let first_ms = t0.elapsed().as_secs_f64() * 1e3;
+                    let (mut s64, mut s32) = (f64::INFINITY, f64::INFINITY);
+                    for _ in 0..5 {
                         x.copy_from_slice(&rhs);
                         let t0 = std::time::Instant::now();
-                        LltRef::<'_, u32, f64>::new(&s, &lv).solve_in_place_with_conj(
-                            Conj::No,
-                            MatMut::from_column_major_slice_mut(&mut x, pat.n, 1),
-                            Par::Seq,
-                            MemStack::new(&mut sbuf),
-                        );
+                        chol.solve(&mut x);
                         s64 = s64.min(t0.elapsed().as_secs_f64() * 1e3);
-                        for (a, &b) in x32.iter_mut().zip(&rhs) {
-                            *a = b as f32;
-                        }
+                        x32.copy_from_slice(&rhs);
                         let t0 = std::time::Instant::now();
-                        LltRef::<'_, u32, f32>::new(&s, &lv32).solve_in_place_with_conj(
-                            Conj::No,
-                            MatMut::from_column_major_slice_mut(&mut x32, pat.n, 1),
-                            Par::Seq,
-                            MemStack::new(&mut sbuf),
-                        );
+                        chol.solve_single(&mut x32);
                         s32 = s32.min(t0.elapsed().as_secs_f64() * 1e3);
                     }
-                    let err = x
+                    let big = x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                    let diff = x
                         .iter()
                         .zip(&x32)
-                        .map(|(a, &b)| (a - b as f64).abs())
-                        .fold(0.0, f64::max)
-                        / x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-                    println!("| {l} | {p} | {sparsified} | {} | factor f64 {f64t:.2} f32 {f32t:.2} | solve f64 {s64:.3} f32 {s32:.3} | rel diff {err:.2e} |", s.len_val());
+                        .map(|(a, b)| (a - b).abs())
+                        .fold(0.0, f64::max);
+                    let name = if sparsified { "sparsified" } else { "exact" };
+                    println!(
+                        "| {l} | {p} | {name} | {} | {factor_ms:.2} | {:.2} | {s64:.3} | {s32:.3} | {:.2e} |",
+                        chol.factor_nnz(),
+                        first_ms - s32,
+                        diff / big
+                    );
                 }
             }
         }
@@ -1693,14 +1644,9 @@ mod tests {
         println!("|---|---|---|---|---|---|---|");
         for &l in &sizes {
             for p in [1.0, 0.8] {
-                let (m, dof, n) = reduced(l, p);
                 for sparsified in [false, true] {
-                    let pat = Pattern::build(&m, &dof, n, sparsified);
+                    let (pat, h, shift) = rest_system(l, p, sparsified);
                     let name = if sparsified { "sparsified" } else { "exact" };
-                    let mut h = vec![0.0; pat.nnz()];
-                    pat.assemble(&m, &vec![0.0; dof.len()], 0.0, &mut h);
-                    let shift = 1e-8 * pat.max_diag(&h);
-                    pat.shift_diag(&mut h, shift);
                     for o in [Ordering::Amd, Ordering::NestedDissection] {
                         let perm = pat.node_order(o).unwrap();
                         if let (Some(dir), Ordering::NestedDissection) = (&dump, o) {

@@ -507,8 +507,7 @@ impl<'a> Newton<'a> {
         let mut eval = |alpha: f64| {
             trial.copy_from_slice(base);
             p.scatter_add(d, alpha, trial);
-            let f = p.model.energies(trial, t).objective();
-            (f.is_finite() && super::collapsed(p.model, trial).is_none()).then_some((f, ()))
+            admissible(p.model, trial, t).map(|e| (e.objective(), ()))
         };
         // Backtrack until the energy falls, then extend while it keeps falling.
         let mut alpha = 1.0;
@@ -570,9 +569,7 @@ impl<'a> Newton<'a> {
         let (p, trial) = (self.p, &mut self.trial);
         let mut eval = |m: f64| {
             path_ahead([x0, x1, x2], h, m, trial);
-            let e = p.model.energies(trial, t);
-            let ok = e.objective().is_finite() && super::collapsed(p.model, trial).is_none();
-            ok.then_some((e.objective(), e))
+            admissible(p.model, trial, t).map(|e| (e.objective(), e))
         };
         let f1 = e1.objective();
         if let Some((f, e)) = eval(1.0).filter(|(f, _)| *f < f1 - energy_noise(&e1)) {
@@ -688,9 +685,7 @@ impl<'a> Newton<'a> {
             extend_while_falling((1.0, e1.objective()), UNSTABLE_MOVE / big, |alpha| {
                 trial.copy_from_slice(base);
                 p.scatter_add(w, alpha - 1.0, trial);
-                let e = p.model.energies(trial, t);
-                let ok = e.objective().is_finite() && super::collapsed(p.model, trial).is_none();
-                ok.then_some((e.objective(), e))
+                admissible(p.model, trial, t).map(|e| (e.objective(), e))
             });
         if let Some(e) = e {
             p.scatter_add(w, alpha - 1.0, u);
@@ -767,12 +762,9 @@ impl<'a> Newton<'a> {
                 self.p
                     .scatter_add(&self.acc, 0.5 * alpha * alpha, &mut self.trial);
             }
-            let e = self.p.model.energies(&self.trial, t);
-            let f = e.objective();
-            if f.is_finite()
-                && super::collapsed(self.p.model, &self.trial).is_none()
-                && f <= f0 + C1 * alpha * gd + noise
-            {
+            let accept = admissible(self.p.model, &self.trial, t)
+                .filter(|e| e.objective() <= f0 + C1 * alpha * gd + noise);
+            if let Some(e) = accept {
                 u.copy_from_slice(&self.trial);
                 self.accepted = Some(e);
                 tracing::trace!(
@@ -818,6 +810,13 @@ fn extend_while_falling<T>(
         }
     }
     (alpha, kept)
+}
+
+/// The energies at `x` if a step may land there: finite, and no dipole
+/// collapsed.
+fn admissible(model: &crate::energy::Model, x: &[f64], t: f64) -> Option<crate::energy::Energies> {
+    let e = model.energies(x, t);
+    (e.objective().is_finite() && super::collapsed(model, x).is_none()).then_some(e)
 }
 
 /// The chord lengths `(|x1 - x0|, |x2 - x1|)` of three consecutive
@@ -918,9 +917,8 @@ impl StepSolver for Newton<'_> {
             let mut best_f = model.energies(u, t).objective();
             let mut best_u: Option<Vec<f64>> = None;
             if let Some(x) = self.extrapolate(t) {
-                let f = model.energies(&x, t).objective();
-                if f.is_finite() && f < best_f && super::collapsed(model, &x).is_none() {
-                    best_f = f;
+                if let Some(e) = admissible(model, &x, t).filter(|e| e.objective() < best_f) {
+                    best_f = e.objective();
                     best_u = Some(x);
                 }
             }
@@ -932,8 +930,7 @@ impl StepSolver for Newton<'_> {
                 self.direct(timings);
                 self.trial.copy_from_slice(u);
                 self.p.scatter_add(&self.d, 1.0, &mut self.trial);
-                let f = model.energies(&self.trial, t).objective();
-                if f.is_finite() && f < best_f && super::collapsed(model, &self.trial).is_none() {
+                if admissible(model, &self.trial, t).is_some_and(|e| e.objective() < best_f) {
                     best_u = Some(self.trial.clone());
                 }
             }
