@@ -304,7 +304,17 @@ impl Pattern {
     /// Assembles the Hessian of `model` at `(u, t)` into `values`.
     pub fn assemble(&self, model: &Model, u: &[f64], t: f64, values: &mut [f64]) {
         values.iter_mut().for_each(|v| *v = 0.0);
-        model.for_each_hessian(u, t, |e, h| self.add_element(e, h, values));
+        model.for_each_hessian(u, t, |e, h| self.add_element(e, h, values, 1.0));
+    }
+
+    /// Assembles a matrix the Hessian dominates: on a sparsified pattern
+    /// each dropped block's `|B|_F` is *subtracted* from both ends'
+    /// diagonals, giving `H` minus the PSD `[[|B| I, B], [B^T, |B| I]]`;
+    /// on the exact pattern, `H` itself. A plain Cholesky of it succeeding
+    /// proves `H` positive definite.
+    pub fn assemble_below(&self, model: &Model, u: &[f64], t: f64, values: &mut [f64]) {
+        values.iter_mut().for_each(|v| *v = 0.0);
+        model.for_each_hessian(u, t, |e, h| self.add_element(e, h, values, -1.0));
     }
 
     /// Assembles into two patterns of the same model at once (each local
@@ -321,24 +331,25 @@ impl Pattern {
         values.iter_mut().for_each(|v| *v = 0.0);
         other_values.iter_mut().for_each(|v| *v = 0.0);
         model.for_each_hessian(u, t, |e, h| {
-            self.add_element(e, h, values);
-            other.add_element(e, h, other_values);
+            self.add_element(e, h, values, 1.0);
+            other.add_element(e, h, other_values, 1.0);
         });
     }
 
-    /// Adds element `e`'s local Hessian `h` into `values`.
+    /// Adds element `e`'s local Hessian `h` into `values`, a dropped
+    /// block's `|B|_F` onto its diagonals with the sign `compensate`.
     #[inline]
-    fn add_element(&self, e: usize, h: &[f64], values: &mut [f64]) {
+    fn add_element(&self, e: usize, h: &[f64], values: &mut [f64], compensate: f64) {
         for &(local, p) in &self.scatter[self.offset[e]..self.offset[e + 1]] {
             values[p as usize] += h[local as usize];
         }
         if self.dropped.contains(&e) {
-            // |B|_F of the dropped (j, k) block onto both diagonals.
+            // ±|B|_F of the dropped (j, k) block onto both diagonals.
             let b2: f64 = (0..2)
                 .flat_map(|a| (4..6).map(move |b| (a, b)))
                 .map(|(a, b)| h[6 * a + b] * h[6 * a + b])
                 .sum();
-            let fro = b2.sqrt();
+            let fro = compensate * b2.sqrt();
             for p in self.dropped_diag[e - self.dropped.start] {
                 if p != NONE {
                     values[p as usize] += fro;
@@ -1185,6 +1196,35 @@ mod tests {
             );
             assert!(xpx >= xhx - 1e-12 * xhx.abs(), "x.Px {xpx} < x.Hx {xhx}");
         }
+        // At any state, deformed and loaded too: Lo <= H <= P, where Lo is
+        // the dominated assembly (the Hessian check's certificate), and
+        // both gaps are real (the dropped blocks are not zero).
+        let mut lo = vec![0.0; sparse.nnz()];
+        exact.assemble(&m, &u, 1.0, &mut h);
+        sparse.assemble(&m, &u, 1.0, &mut p);
+        sparse.assemble_below(&m, &u, 1.0, &mut lo);
+        let mut lx = vec![0.0; 128];
+        let (mut gap_lo, mut gap_p) = (0.0f64, 0.0f64);
+        for s in 0..20 {
+            let x: Vec<f64> = (0..128)
+                .map(|k| (((k + 11 * s) * 2654435761usize) % 1000) as f64 / 500.0 - 1.0)
+                .collect();
+            exact.matvec(&h, &x, &mut hx);
+            sparse.matvec(&p, &x, &mut px);
+            sparse.matvec(&lo, &x, &mut lx);
+            let q = |y: &[f64]| -> f64 { x.iter().zip(y).map(|(a, b)| a * b).sum() };
+            let (xhx, xpx, xlx) = (q(&hx), q(&px), q(&lx));
+            let tol = 1e-12 * xhx.abs();
+            assert!(xpx >= xhx - tol, "deformed: x.Px {xpx} < x.Hx {xhx}");
+            assert!(xlx <= xhx + tol, "deformed: x.Lo x {xlx} > x.Hx {xhx}");
+            gap_lo = gap_lo.max(xhx - xlx);
+            gap_p = gap_p.max(xpx - xhx);
+        }
+        assert!(gap_lo > 1e-6 && gap_p > 1e-6, "gaps {gap_lo} {gap_p}");
+        // On the exact pattern nothing is dropped: the bound is H itself.
+        let mut hb = vec![0.0; exact.nnz()];
+        exact.assemble_below(&m, &u, 1.0, &mut hb);
+        assert_eq!(hb, h);
         // Away from rest the exact pattern's matvec equals the element sum.
         exact.assemble(&m, &u, 1.0, &mut h);
         let x: Vec<f64> = (0..128).map(|k| (k as f64).sin()).collect();
@@ -1206,6 +1246,44 @@ mod tests {
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
         assert!(err < 1e-12, "assembled matvec differs by {err}");
+    }
+
+    #[test]
+    fn the_dominated_bound_certifies_only_definite_hessians() {
+        // The Hessian check's certificate: a plain Cholesky of the dominated
+        // sparsified assembly succeeding must mean H's own succeeds. Both
+        // are shifted by -sigma, up past H's smallest eigenvalue, so that
+        // the scan meets all three cases the check can see.
+        let (m, _, u) = model();
+        let dof: Vec<u32> = (0..128u32)
+            .map(|k| if k < 2 { u32::MAX } else { k - 2 })
+            .collect();
+        let n = 126;
+        let exact = Pattern::new(&m, &dof, n);
+        let sparse = Pattern::sparsified(&m, &dof, n);
+        let (mut h, mut lo) = (vec![0.0; exact.nnz()], vec![0.0; sparse.nnz()]);
+        exact.assemble(&m, &u, 0.3, &mut h);
+        sparse.assemble_below(&m, &u, 0.3, &mut lo);
+        let mut ch = Cholesky::new(&exact).unwrap();
+        let mut cl = Cholesky::with_ordering(&sparse, Ordering::Amd).unwrap();
+        let (mut hs, mut ls) = (h.clone(), lo.clone());
+        let mut seen = [0usize; 3];
+        for k in 0..200 {
+            let sigma = 0.01 * k as f64 - 0.5;
+            hs.copy_from_slice(&h);
+            ls.copy_from_slice(&lo);
+            exact.shift_diag(&mut hs, -sigma);
+            sparse.shift_diag(&mut ls, -sigma);
+            let h_pd = ch.factor(&exact, &hs, None) == Some(FactorKind::Exact);
+            let lo_pd = cl.factor(&sparse, &ls, None) == Some(FactorKind::Exact);
+            assert!(
+                !lo_pd || h_pd,
+                "sigma {sigma}: bound certified an indefinite H"
+            );
+            seen[usize::from(h_pd) + usize::from(lo_pd)] += 1;
+        }
+        // Neither definite; H only (the bound is one-sided); both.
+        assert!(seen.iter().all(|&c| c > 0), "cases seen {seen:?}");
     }
 
     #[test]

@@ -1263,15 +1263,43 @@ impl StepSolver for Newton<'_> {
         t: f64,
         timings: &mut Timings,
     ) -> (Option<super::HessianCheck>, usize) {
+        let mut count = 0;
+        // First a matrix H dominates, over the sparsified analysis the solve
+        // already made: its plain Cholesky succeeding proves H positive
+        // definite at a quarter of the fill and with no second analysis
+        // (L = 64 p = 1 kappa_tilde 1e-6: ~15 ms against ~75 ms). It fails
+        // where bending alone holds a mode (its bound is off by ~kappa);
+        // then H itself decides.
+        if let (Some((q, v)), Some(chol)) = (self.pre.as_mut(), self.chol.as_mut()) {
+            let t0 = Instant::now();
+            q.assemble_below(self.p.model, u, t, v);
+            timings.assembly_ms += ms(t0);
+            let t0 = Instant::now();
+            let pd = chol.factor(q, v, None) == Some(FactorKind::Exact);
+            timings.factor_ms += ms(t0);
+            count += 1;
+            // The factor is of neither H nor its sparsified approximation.
+            self.pre_current = false;
+            self.refactor_next = true;
+            self.fresh = false;
+            self.negatives = 0;
+            if pd {
+                let check = super::HessianCheck {
+                    positive_definite: true,
+                    positive_semidefinite: true,
+                };
+                return (Some(check), count);
+            }
+        }
         self.use_exact(timings);
         if self.chol.is_none() {
-            return (None, 0);
+            return (None, count);
         }
         self.assemble(u, t, false, timings);
         let t0 = Instant::now();
         let chol = self.chol.as_mut().expect("factor");
         let pd = chol.factor(&self.pattern, &self.values, None) == Some(FactorKind::Exact);
-        let mut count = 1;
+        count += 1;
         let psd = pd || {
             count += 1;
             let scale = self.pattern.max_diag(&self.values).max(1e-300);
