@@ -130,6 +130,117 @@ pub struct SubSolve {
     pub corrected: Option<crate::energy::Energies>,
 }
 
+/// What one solve is posed on: the model of the loaded part of `net`
+/// and which of its nodes move.
+struct Setup {
+    model: Model,
+    /// Component of each node, and which components carry a dipole.
+    label: Vec<u32>,
+    ncomp: usize,
+    loaded: Vec<bool>,
+    /// A dipole whose nodes lie in different components.
+    split: Option<usize>,
+    path: Option<hinge::LoadPath>,
+    /// Solved, unpinned nodes.
+    free: Vec<bool>,
+    loaded_nodes: usize,
+}
+
+impl Setup {
+    fn new(spec: &SceneSpec, net: &Network, pairs: &[[usize; 2]], which: &[usize]) -> Setup {
+        let lat = net.lattice;
+        let mu = spec.network.mu;
+        let kappa = spec.network.kappa_tilde * mu; // r0 = 1
+        let dipoles: Vec<Dipole> = which
+            .iter()
+            .map(|&k| {
+                let d = &spec.dipoles[k];
+                Dipole::new(&lat, pairs[k][0], pairs[k][1], d.force, d.kind.sign())
+            })
+            .collect();
+        // Only components that carry a dipole take part; the rest stay at rest.
+        let (label, ncomp) = net.components();
+        let mut loaded = vec![false; ncomp];
+        for d in &dipoles {
+            loaded[label[d.m] as usize] = true;
+            loaded[label[d.n] as usize] = true;
+        }
+        let split = dipoles.iter().position(|d| label[d.m] != label[d.n]);
+        let mut model = Model::new(net, mu, kappa, dipoles, |node| loaded[label[node] as usize]);
+        // Parts hinged off the load path are at rest at every equilibrium: not
+        // solved, moved with their hinge afterwards (see `hinge`).
+        let path = (split.is_none() && !model.dipoles.is_empty()).then(|| hinge::load_path(&model));
+        if let Some(path) = &path {
+            let on = |v: usize| path.kept[v];
+            model.bonds.retain(|b| on(b.i) && on(b.j));
+            model.triplets.retain(|t| on(t.i) && on(t.j) && on(t.k));
+        }
+        // The load path lies within the loaded components.
+        let keep = |node: usize| match &path {
+            Some(p) => p.kept[node],
+            None => loaded[label[node] as usize],
+        };
+        // Pin the lowest solved node of each loaded component: periodic
+        // translation is a zero mode of every component.
+        let mut pinned = vec![false; ncomp];
+        let mut is_pinned = vec![false; lat.nodes()];
+        let mut loaded_nodes = 0;
+        for node in 0..lat.nodes() {
+            let c = label[node] as usize;
+            if loaded[c] {
+                loaded_nodes += 1;
+                if !pinned[c] && keep(node) {
+                    pinned[c] = true;
+                    is_pinned[node] = true;
+                }
+            }
+        }
+        let free = (0..lat.nodes()).map(|n| keep(n) && !is_pinned[n]).collect();
+        Setup {
+            model,
+            label,
+            ncomp,
+            loaded,
+            split,
+            path,
+            free,
+            loaded_nodes,
+        }
+    }
+
+    fn problem(&self) -> Problem<'_> {
+        Problem::new(&self.model, |n| self.free[n], self.loaded_nodes)
+    }
+}
+
+/// Wall time (ms, best of three) of one numeric Cholesky factorisation of
+/// the exact reduced Hessian of the scene with all its dipoles at the
+/// displacement `u` and full load: the floor of a direct method, against
+/// which the bench sets each Newton solve (whatever Newton factors itself).
+/// None when nothing is solved.
+pub fn exact_factor_ms(spec: &SceneSpec, u: &[f64]) -> Option<f64> {
+    let (net, _, pairs) = build_network(spec);
+    let all: Vec<usize> = (0..spec.dipoles.len()).collect();
+    let setup = Setup::new(spec, &net, &pairs, &all);
+    let problem = setup.problem();
+    if problem.n_free == 0 || u.len() != 2 * setup.model.nodes {
+        return None;
+    }
+    let pattern = crate::sparse::Pattern::new(&setup.model, &problem.dof, problem.n_free);
+    let mut values = vec![0.0; pattern.nnz()];
+    pattern.assemble(&setup.model, u, 1.0, &mut values);
+    let mut chol = crate::sparse::Cholesky::new(&pattern).ok()?;
+    let eps = 1e-12 * pattern.max_diag(&values).max(1e-300);
+    (0..3)
+        .map(|_| {
+            let t0 = std::time::Instant::now();
+            // L|D|L^T always completes: a saddle's factor costs the same.
+            chol.factor_abs(&pattern, &values, eps);
+            t0.elapsed().as_secs_f64() * 1e3
+        })
+        .reduce(f64::min)
+}
+
 /// Solves `net` loaded by the dipoles `which` (indices into `spec.dipoles`).
 pub fn solve_dipoles(
     spec: &SceneSpec,
@@ -141,53 +252,16 @@ pub fn solve_dipoles(
     solves: usize,
 ) -> SubSolve {
     let lat = net.lattice;
-    let mu = spec.network.mu;
-    let kappa = spec.network.kappa_tilde * mu; // r0 = 1
-    let dipoles: Vec<Dipole> = which
-        .iter()
-        .map(|&k| {
-            let d = &spec.dipoles[k];
-            Dipole::new(&lat, pairs[k][0], pairs[k][1], d.force, d.kind.sign())
-        })
-        .collect();
-    // Only components that carry a dipole take part; the rest stay at rest.
-    let (label, ncomp) = net.components();
-    let mut loaded = vec![false; ncomp];
-    for d in &dipoles {
-        loaded[label[d.m] as usize] = true;
-        loaded[label[d.n] as usize] = true;
-    }
-    let split = dipoles.iter().position(|d| label[d.m] != label[d.n]);
-    let mut model = Model::new(net, mu, kappa, dipoles, |node| loaded[label[node] as usize]);
-    // Parts hinged off the load path are at rest at every equilibrium: not
-    // solved, moved with their hinge afterwards (see `hinge`).
-    let path = (split.is_none() && !model.dipoles.is_empty()).then(|| hinge::load_path(&model));
-    if let Some(path) = &path {
-        let on = |v: usize| path.kept[v];
-        model.bonds.retain(|b| on(b.i) && on(b.j));
-        model.triplets.retain(|t| on(t.i) && on(t.j) && on(t.k));
-    }
-    // The load path lies within the loaded components.
-    let keep = |node: usize| match &path {
-        Some(p) => p.kept[node],
-        None => loaded[label[node] as usize],
-    };
-    // Pin the lowest solved node of each loaded component: periodic
-    // translation is a zero mode of every component.
-    let mut pinned = vec![false; ncomp];
-    let mut is_pinned = vec![false; lat.nodes()];
-    let mut loaded_nodes = 0;
-    for node in 0..lat.nodes() {
-        let c = label[node] as usize;
-        if loaded[c] {
-            loaded_nodes += 1;
-            if !pinned[c] && keep(node) {
-                pinned[c] = true;
-                is_pinned[node] = true;
-            }
-        }
-    }
-    let mut problem = Problem::new(&model, |n| keep(n) && !is_pinned[n], loaded_nodes);
+    let setup = Setup::new(spec, net, pairs, which);
+    let (label, ncomp, loaded, split, path) = (
+        &setup.label,
+        setup.ncomp,
+        &setup.loaded,
+        setup.split,
+        &setup.path,
+    );
+    let loaded_nodes = setup.loaded_nodes;
+    let mut problem = setup.problem();
     // Per-step observables come from the solve with all dipoles.
     problem.record_steps = spec.analysis.per_step && which.len() == spec.dipoles.len();
     let settings = spec.solver.resolved();

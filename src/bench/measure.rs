@@ -71,8 +71,14 @@ pub struct Measure {
     pub tensile_n: usize,
     /// Interaction energy `E_el(1+2) - E_el(1) - E_el(2)` (interaction jobs).
     pub e_int: Option<f64>,
-    /// Peak resident memory of the child process (kB, VmHWM).
+    /// Peak resident memory of the child process (kB, VmHWM), read before
+    /// `exact_factor_ms` is measured.
     pub peak_rss_kb: Option<u64>,
+    /// One numeric factorisation of the exact Hessian at the final state
+    /// (methods that factorise; ms, best of three): the floor of a direct
+    /// method, whatever the solver factored itself.
+    #[serde(default)]
+    pub exact_factor_ms: Option<f64>,
     /// Final mean-free displacement, 2 per node (when asked for).
     pub u: Option<Vec<f64>>,
 }
@@ -214,6 +220,12 @@ pub fn measure(job: &Job) -> Result<Measure, String> {
         e_int = Some(main.elastic - e_alone);
     }
     let r = &main.report;
+    let peak_rss_kb = vm_hwm_kb();
+    let exact_factor_ms = r
+        .system
+        .is_some()
+        .then(|| crate::scene::exact_factor_ms(&spec, &main.u))
+        .flatten();
     Ok(Measure {
         solve_ms,
         job_ms: start.elapsed().as_secs_f64() * 1e3,
@@ -233,7 +245,8 @@ pub fn measure(job: &Job) -> Result<Measure, String> {
         positive_definite: r.hessian.as_ref().map(|h| h.positive_definite),
         tensile_n: main.tensile_n,
         e_int,
-        peak_rss_kb: vm_hwm_kb(),
+        peak_rss_kb,
+        exact_factor_ms,
         u: job.want_u.then_some(main.u),
     })
 }

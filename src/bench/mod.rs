@@ -341,9 +341,13 @@ pub struct Row {
     pub tensile_n: usize,
     pub e_int: Option<f64>,
     pub errors: Errors,
-    /// Cost of one numeric factorisation (`factor_ms / factorizations`).
+    /// Mean cost of the solve's own numeric factorisations
+    /// (`factor_ms / factorizations`; sparsified or exact).
     pub one_factor_ms: Option<f64>,
-    /// Main solve wall time / one factorisation (methods that factorise).
+    /// One numeric factorisation of the exact Hessian at the final state.
+    #[serde(default)]
+    pub exact_factor_ms: Option<f64>,
+    /// Main solve wall time / `exact_factor_ms` (methods that factorise).
     pub factor_ratio: Option<f64>,
 }
 
@@ -376,6 +380,8 @@ pub struct ScalePoint {
     pub reason: Option<String>,
     pub time_ms: Option<Spread>,
     pub one_factor_ms: Option<f64>,
+    #[serde(default)]
+    pub exact_factor_ms: Option<f64>,
     pub factorizations: usize,
     pub iterations: usize,
     pub peak_rss_mb: Option<f64>,
@@ -478,7 +484,11 @@ pub fn row_from(
         e_int: m.e_int,
         errors: reference.map(|r| errors(m, r)).unwrap_or_default(),
         one_factor_ms: one_factor,
-        factor_ratio: one_factor.filter(|f| *f > 0.0).map(|f| m.main_solve_ms / f),
+        exact_factor_ms: m.exact_factor_ms,
+        factor_ratio: m
+            .exact_factor_ms
+            .filter(|f| *f > 0.0)
+            .map(|f| m.main_solve_ms / f),
     }
 }
 
@@ -504,6 +514,7 @@ pub fn skipped_row(scene: &str, c: &SolverCase, why: String) -> Row {
         e_int: None,
         errors: Errors::default(),
         one_factor_ms: None,
+        exact_factor_ms: None,
         factor_ratio: None,
     }
 }
@@ -644,6 +655,7 @@ fn scaling(plan: &Plan, log: &mut dyn FnMut(&str)) -> (Vec<ScalePoint>, Vec<Scal
                 time_ms: t,
                 one_factor_ms: (m.factorizations > 0)
                     .then(|| m.factor_ms / m.factorizations as f64),
+                exact_factor_ms: m.exact_factor_ms,
                 factorizations: m.factorizations,
                 iterations: m.iterations,
                 peak_rss_mb: mb(m.peak_rss_kb),

@@ -146,7 +146,7 @@ pub fn markdown(rep: &Report) -> String {
         p.hard_budget_s,
         p.reference_budget_s
     );
-    o.push_str("Errors are against a Newton reference of the same scene (tolerance and residual below). `max |F|` is the core's reported residual `max_i |dE/dr_i|` over all loaded nodes including the pinned one. `max |Δu|` is the largest per-node distance between the mean-free displacement fields. `ΔN`: change of the tensile-cluster size (eps > 0.003). `time/fact`: Newton's wall time over the cost of one numeric factorisation (`factor_ms / factorizations`).\n\n");
+    o.push_str("Errors are against a Newton reference of the same scene (tolerance and residual below). `max |F|` is the core's reported residual `max_i |dE/dr_i|` over all loaded nodes including the pinned one. `max |Δu|` is the largest per-node distance between the mean-free displacement fields. `ΔN`: change of the tensile-cluster size (eps > 0.003). `time/fact`: Newton's wall time over the cost of one numeric factorisation of the exact Hessian at the final state (timed after the solve, best of three): the floor of a direct method. Newton's own factorisations may be cheaper (at kappa_tilde < 2e-3 it factors a sparsified Hessian).\n\n");
 
     // Targets summary.
     o.push_str("## Newton against the iterative solvers\n\n");
@@ -299,11 +299,11 @@ pub fn markdown(rep: &Report) -> String {
     }
 
     // Scaling.
-    o.push_str("## Scaling of newton\n\n| L | p | dofs | factor nnz | conv | time ms | one factorisation ms | factorisations | iterations | peak MB |\n|---|---|---|---|---|---|---|---|---|---|\n");
+    o.push_str("## Scaling of newton\n\n| L | p | dofs | factor nnz | conv | time ms | own factorisation ms | exact factorisation ms | factorisations | iterations | peak MB |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
     for s in &rep.scaling {
         let _ = writeln!(
             o,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             s.size,
             s.p,
             s.dofs,
@@ -313,6 +313,7 @@ pub fn markdown(rep: &Report) -> String {
                 .map(|t| format!("{} [{}, {}]", num(t.median), num(t.min), num(t.max)))
                 .unwrap_or_else(|| "–".into()),
             opt(s.one_factor_ms),
+            opt(s.exact_factor_ms),
             s.factorizations,
             s.iterations,
             opt(s.peak_rss_mb)
