@@ -135,8 +135,13 @@ fn errors_against_a_reference_on_a_tiny_scene() {
     assert_eq!(row.repeats, 3);
     // The ratio's floor is one factorisation of the exact Hessian, timed
     // after the solve; cg factors nothing and has none.
-    let floor = newton.exact_factor_ms.expect("newton factorises: its floor is timed");
-    assert!(floor > 0.0 && floor < newton.main_solve_ms, "floor {floor} ms");
+    let floor = newton
+        .exact_factor_ms
+        .expect("newton factorises: its floor is timed");
+    assert!(
+        floor > 0.0 && floor < newton.main_solve_ms,
+        "floor {floor} ms"
+    );
     assert_eq!(row.factor_ratio, Some(newton.main_solve_ms / floor));
     assert_eq!(cg.exact_factor_ms, None);
     let row = bench::row_from("tiny", &cases[1], &cg, &[1.0], Some(&reference));
