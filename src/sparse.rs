@@ -427,6 +427,32 @@ fn expand(perm: &[u32], n: usize) -> (Vec<u32>, Vec<u32>) {
     (fwd, inv)
 }
 
+/// `x <- F^-1 x` for the factor values `l` over `symbolic`, `L D L^T` if
+/// `ldlt` else `L L^T`: one body for the f64 factor and its f32 copy.
+fn solve_factor<T: faer::traits::ComplexField>(
+    symbolic: &SymbolicCholesky<u32>,
+    ldlt: bool,
+    l: &[T],
+    x: MatMut<'_, T>,
+    stack: &mut MemStack,
+) {
+    if ldlt {
+        LdltRef::<'_, u32, T>::new(symbolic, l).solve_in_place_with_conj(
+            Conj::No,
+            x,
+            Par::Seq,
+            stack,
+        );
+    } else {
+        LltRef::<'_, u32, T>::new(symbolic, l).solve_in_place_with_conj(
+            Conj::No,
+            x,
+            Par::Seq,
+            stack,
+        );
+    }
+}
+
 /// A symbolic analysis and how a matrix over its pattern enters it.
 pub struct Analysis {
     symbolic: SymbolicCholesky<u32>,
@@ -1077,22 +1103,7 @@ impl Cholesky {
         }
         let x = MatMut::from_column_major_slice_mut(&mut self.rhs_single[..], n, 1);
         let stack = MemStack::new(&mut self.solve_buf);
-        let symbolic = &self.analysis.symbolic;
-        if self.ldlt {
-            LdltRef::<'_, u32, f32>::new(symbolic, &self.l_single).solve_in_place_with_conj(
-                Conj::No,
-                x,
-                Par::Seq,
-                stack,
-            );
-        } else {
-            LltRef::<'_, u32, f32>::new(symbolic, &self.l_single).solve_in_place_with_conj(
-                Conj::No,
-                x,
-                Par::Seq,
-                stack,
-            );
-        }
+        solve_factor(&self.analysis.symbolic, self.ldlt, &self.l_single, x, stack);
         match fwd {
             Some(fwd) => {
                 for (&x, &f) in self.rhs_single.iter().zip(fwd) {
@@ -1123,22 +1134,7 @@ impl Cholesky {
         };
         let x = MatMut::from_column_major_slice_mut(x, n, 1);
         let stack = MemStack::new(&mut self.solve_buf);
-        let symbolic = &self.analysis.symbolic;
-        if self.ldlt {
-            LdltRef::<'_, u32, f64>::new(symbolic, &self.l_values).solve_in_place_with_conj(
-                Conj::No,
-                x,
-                Par::Seq,
-                stack,
-            );
-        } else {
-            LltRef::<'_, u32, f64>::new(symbolic, &self.l_values).solve_in_place_with_conj(
-                Conj::No,
-                x,
-                Par::Seq,
-                stack,
-            );
-        }
+        solve_factor(&self.analysis.symbolic, self.ldlt, &self.l_values, x, stack);
         if let Some(fwd) = fwd {
             for (&x, &f) in self.permuted_rhs.iter().zip(fwd) {
                 rhs[f as usize] = x;

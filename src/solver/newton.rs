@@ -1267,7 +1267,7 @@ impl StepSolver for Newton<'_> {
         // First a matrix H dominates, over the sparsified analysis the solve
         // already made: its plain Cholesky succeeding proves H positive
         // definite at a quarter of the fill and with no second analysis
-        // (L = 64 p = 1 kappa_tilde 1e-6: ~15 ms against ~75 ms). It fails
+        // (L = 64 p = 1 kappa_tilde 1e-6: ~11 ms against ~77 ms). It fails
         // where bending alone holds a mode (its bound is off by ~kappa);
         // then H itself decides.
         if let (Some((q, v)), Some(chol)) = (self.pre.as_mut(), self.chol.as_mut()) {
