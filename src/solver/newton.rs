@@ -1266,9 +1266,10 @@ impl StepSolver for Newton<'_> {
         let mut count = 0;
         // First a matrix H dominates, over the sparsified analysis the solve
         // already made: its plain Cholesky succeeding proves H positive
-        // definite at a quarter of the fill and with no second analysis
-        // (L = 64 p = 1 kappa_tilde 1e-6: ~11 ms against ~77 ms). It fails
-        // where bending alone holds a mode (its bound is off by ~kappa);
+        // definite at a third of the fill and with no second analysis
+        // (L = 64 p = 1 kappa_tilde 1e-6: ~11 ms against ~77 ms). It can
+        // fail where H's margin is below the bound's, which is of the order
+        // of the bending stiffness (L = 256 p = 0.8 kappa_tilde 1e-6, say);
         // then H itself decides.
         if let (Some((q, v)), Some(chol)) = (self.pre.as_mut(), self.chol.as_mut()) {
             let t0 = Instant::now();
