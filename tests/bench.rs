@@ -19,6 +19,7 @@ fn run(spec: Value) -> Measure {
         spec,
         budget_s: 60.0,
         want_u: true,
+        time_floor: true,
     })
     .expect("valid spec")
 }
@@ -144,6 +145,15 @@ fn errors_against_a_reference_on_a_tiny_scene() {
     );
     assert_eq!(row.factor_ratio, Some(newton.main_solve_ms / floor));
     assert_eq!(cg.exact_factor_ms, None);
+    // Repeats and references do not ask for it, and get none.
+    let repeat = measure(&Job {
+        spec: tiny(json!({"method": "newton"})),
+        budget_s: 60.0,
+        want_u: false,
+        time_floor: false,
+    })
+    .expect("valid spec");
+    assert_eq!(repeat.exact_factor_ms, None);
     let row = bench::row_from("tiny", &cases[1], &cg, &[1.0], Some(&reference));
     assert!(row.factor_ratio.is_none());
 }

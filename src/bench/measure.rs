@@ -35,6 +35,10 @@ pub struct Job {
     pub budget_s: f64,
     /// Return the final displacement field (for the displacement error).
     pub want_u: bool,
+    /// Time the exact Hessian's factorisation after the solve
+    /// (`Measure::exact_factor_ms`); repeats and references do not use it.
+    #[serde(default)]
+    pub time_floor: bool,
 }
 
 /// What one job measured.
@@ -221,9 +225,7 @@ pub fn measure(job: &Job) -> Result<Measure, String> {
     }
     let r = &main.report;
     let peak_rss_kb = vm_hwm_kb();
-    let exact_factor_ms = r
-        .system
-        .is_some()
+    let exact_factor_ms = (job.time_floor && r.system.is_some())
         .then(|| crate::scene::exact_factor_ms(&spec, &main.u))
         .flatten();
     Ok(Measure {

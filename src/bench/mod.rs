@@ -439,12 +439,14 @@ fn repeated(spec: Value, budget_s: f64, want_u: bool, plan: &Plan) -> (Measure, 
         spec,
         budget_s,
         want_u,
+        time_floor: true,
     };
     let first = measure_in_child(&job);
     let mut times = vec![first.solve_ms];
     if first.converged && first.solve_ms < plan.repeat_below_ms {
         let job = Job {
             want_u: false,
+            time_floor: false,
             ..job
         };
         for _ in 1..plan.repeats {
@@ -542,6 +544,7 @@ fn reference(scene: &Scene, budget_s: f64) -> (Reference, Measure) {
                 budget_s
             },
             want_u: true,
+            time_floor: false,
         });
         if m.converged {
             best = Some((method, tol, m));
