@@ -1168,6 +1168,16 @@ mod tests {
         (m, dof, u)
     }
 
+    /// [`model`] with node 0 pinned (a reduced system, as a solve has):
+    /// `(model, dof, free dofs, u)`.
+    fn pinned_model() -> (Model, Vec<u32>, usize, Vec<f64>) {
+        let (m, _, u) = model();
+        let dof: Vec<u32> = (0..128u32)
+            .map(|k| if k < 2 { u32::MAX } else { k - 2 })
+            .collect();
+        (m, dof, 126, u)
+    }
+
     #[test]
     fn sparsified_hessian_dominates_the_exact_one() {
         let (m, dof, u) = model();
@@ -1250,11 +1260,7 @@ mod tests {
         // sparsified assembly succeeding must mean H's own succeeds. Both
         // are shifted by -sigma, up past H's smallest eigenvalue, so that
         // the scan meets all three cases the check can see.
-        let (m, _, u) = model();
-        let dof: Vec<u32> = (0..128u32)
-            .map(|k| if k < 2 { u32::MAX } else { k - 2 })
-            .collect();
-        let n = 126;
+        let (m, dof, n, u) = pinned_model();
         let exact = Pattern::new(&m, &dof, n);
         let sparse = Pattern::sparsified(&m, &dof, n);
         let (mut h, mut lo) = (vec![0.0; exact.nnz()], vec![0.0; sparse.nnz()]);
@@ -1284,11 +1290,7 @@ mod tests {
 
     #[test]
     fn abs_ldlt_counts_negative_eigenvalues_and_always_descends() {
-        let (m, _, u) = model();
-        let dof: Vec<u32> = (0..128u32)
-            .map(|k| if k < 2 { u32::MAX } else { k - 2 })
-            .collect();
-        let n = 126;
+        let (m, dof, n, u) = pinned_model();
         let pat = Pattern::new(&m, &dof, n);
         let mut h = vec![0.0; pat.nnz()];
         pat.assemble(&m, &u, 0.3, &mut h);
