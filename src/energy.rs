@@ -449,6 +449,103 @@ fn triplet_hessian(out: &mut [f64; 36], a: [f64; 2], c: [f64; 2], kappa: f64) {
     }
 }
 
+/// The elements touching one node: indices into [`Model::bonds`] and
+/// [`Model::triplets`] (dipoles are left out: see [`Model::node_terms`]).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct NodeElements {
+    pub bonds: Vec<u32>,
+    pub triplets: Vec<u32>,
+}
+
+/// The objective as a function of one node's displacement alone, the rest
+/// held: the sum of the terms that involve it, with its gradient and 2x2
+/// Hessian with respect to that node.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NodeTerms {
+    pub energy: f64,
+    pub gradient: [f64; 2],
+    pub hessian: [[f64; 2]; 2],
+}
+
+impl Model {
+    /// The bonds and triplets touching each node in `nodes`, in that order.
+    pub fn node_elements(&self, nodes: &[usize]) -> Vec<NodeElements> {
+        let mut slot = vec![u32::MAX; self.nodes];
+        for (s, &a) in nodes.iter().enumerate() {
+            slot[a] = s as u32;
+        }
+        let mut out = vec![NodeElements::default(); nodes.len()];
+        for (e, b) in self.bonds.iter().enumerate() {
+            for a in [b.i, b.j] {
+                if let Some(el) = out.get_mut(slot[a] as usize) {
+                    el.bonds.push(e as u32);
+                }
+            }
+        }
+        for (e, t) in self.triplets.iter().enumerate() {
+            for a in [t.j, t.i, t.k] {
+                if let Some(el) = out.get_mut(slot[a] as usize) {
+                    el.triplets.push(e as u32);
+                }
+            }
+        }
+        out
+    }
+
+    /// The terms of node `a`'s elements `el` ([`Model::node_elements`]) at
+    /// `u`. A dipole's node is not asked for: its term would be missing.
+    pub fn node_terms(&self, el: &NodeElements, a: usize, u: &[f64]) -> NodeTerms {
+        let mut out = NodeTerms {
+            energy: 0.0,
+            gradient: [0.0; 2],
+            hessian: [[0.0; 2]; 2],
+        };
+        for &b in &el.bonds {
+            let b = &self.bonds[b as usize];
+            let v = add(b.e0, disp(u, b.i, b.j));
+            let (r, dr) = stretch_of(b.e0, disp(u, b.i, b.j));
+            out.energy += 0.5 * self.mu * dr * dr;
+            let c = self.mu * dr / r;
+            let s = if a == b.j { c } else { -c };
+            out.gradient = add(out.gradient, scale(v, s));
+            add_block(&mut out.hessian, central_block(v, r, self.mu, c));
+        }
+        let mut h6 = [0.0; 36];
+        for &tr in &el.triplets {
+            let tr = &self.triplets[tr as usize];
+            let av = add(tr.e0, disp(u, tr.i, tr.j));
+            let cv = add(neg(tr.e0), disp(u, tr.i, tr.k));
+            out.energy += self.kappa * one_plus_cos(av, cv);
+            let (ga, gc) = bend_grad(av, cv);
+            // The node's slot in the local order (j, i, k).
+            let (g, x) = if a == tr.j {
+                (ga, 0)
+            } else if a == tr.k {
+                (gc, 2)
+            } else {
+                (neg(add(ga, gc)), 1)
+            };
+            out.gradient = add(out.gradient, scale(g, self.kappa));
+            triplet_hessian(&mut h6, av, cv, self.kappa);
+            let block = |p: usize, q: usize| h6[6 * (2 * x + p) + 2 * x + q];
+            add_block(
+                &mut out.hessian,
+                [[block(0, 0), block(0, 1)], [block(1, 0), block(1, 1)]],
+            );
+        }
+        out
+    }
+}
+
+#[inline]
+fn add_block(h: &mut [[f64; 2]; 2], k: [[f64; 2]; 2]) {
+    for p in 0..2 {
+        for q in 0..2 {
+            h[p][q] += k[p][q];
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -610,6 +707,53 @@ mod tests {
                 assert!(
                     err < 1e-6,
                     "kappa {kappa} |d| {amp}: relative T[d,d] error {err}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn node_terms_are_the_objective_as_a_function_of_one_node() {
+        // What the solver's node relaxation minimises: for every node off
+        // the dipoles, moving it alone changes the objective exactly as its
+        // terms say, and their gradient and Hessian are that node's rows of
+        // the global ones (both finite-difference checked above).
+        for kappa in [0.0, 0.01, 0.7] {
+            let (m, u) = setup(0.2, kappa);
+            let t = 0.7;
+            let on_dipole = |a: usize| m.dipoles.iter().any(|d| d.m == a || d.n == a);
+            let nodes: Vec<usize> = (0..m.nodes).filter(|&a| !on_dipole(a)).collect();
+            assert!(nodes.len() > 50);
+            let els = m.node_elements(&nodes);
+            let mut g = vec![0.0; u.len()];
+            m.gradient(&u, t, &mut g);
+            let gmax = g.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+            let mut rng = ChaCha8Rng::seed_from_u64(21);
+            for (&a, el) in nodes.iter().zip(&els) {
+                let here = m.node_terms(el, a, &u);
+                for p in 0..2 {
+                    assert!((here.gradient[p] - g[2 * a + p]).abs() <= 1e-13 * gmax);
+                    let mut x = vec![0.0; u.len()];
+                    x[2 * a + p] = 1.0;
+                    let col = hess_vec(&m, &u, t, &x);
+                    for q in 0..2 {
+                        let want = col[2 * a + q];
+                        assert!(
+                            (here.hessian[q][p] - want).abs() <= 1e-12 * want.abs().max(1.0),
+                            "kappa {kappa} node {a}: H[{q}][{p}] {} vs {want}",
+                            here.hessian[q][p]
+                        );
+                    }
+                }
+                let mut moved = u.clone();
+                moved[2 * a] += 0.05 * rand_unit(&mut rng);
+                moved[2 * a + 1] += 0.05 * rand_unit(&mut rng);
+                let there = m.node_terms(el, a, &moved);
+                let global = m.energies(&moved, t).objective() - m.energies(&u, t).objective();
+                let local = there.energy - here.energy;
+                assert!(
+                    (global - local).abs() <= 1e-12 * (m.energies(&u, t).objective().abs() + 1e-3),
+                    "kappa {kappa} node {a}: dE {global} vs terms {local}"
                 );
             }
         }

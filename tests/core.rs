@@ -341,11 +341,70 @@ fn slow_creep_near_rigidity_runs_on_instead_of_stalling() {
 
 #[test]
 fn a_saddle_at_the_final_load_is_left_for_a_minimum() {
-    // A straight fibre segment through a 2-coordinated node, compressed by a
-    // dipole across it, in a network mirror-symmetric about the fibre: the
-    // symmetric path ends on the straight state, a saddle (the node's
-    // sideways mode is unstable), which Newton leaves along negative
-    // curvature for the buckled minimum.
+    // A straight fibre segment through two 2-coordinated nodes a, b,
+    // compressed by a dipole on its ends, in a network mirror-symmetric
+    // about the fibre: the symmetric path ends on the straight state. With
+    // bending between about 0.4 and 1 times the segment's compression, each
+    // node alone is stable sideways (its own block of H is definite, so no
+    // node relaxation) but the two moving to one side together are not: a
+    // saddle, which the final check finds and Newton leaves along negative
+    // curvature for the buckled minimum. kappa_tilde 1.5e-3 factors the
+    // sparsified Hessian, 2e-3 the exact one.
+    let l = 16;
+    let (a, b) = (node(l, 7, 8), node(l, 8, 8));
+    let cut: Vec<[usize; 2]> = [
+        [a, node(l, 7, 9)],
+        [a, node(l, 6, 9)],
+        [a, node(l, 6, 7)],
+        [a, node(l, 7, 7)],
+        [b, node(l, 8, 9)],
+        [b, node(l, 7, 9)],
+        [b, node(l, 7, 7)],
+        [b, node(l, 8, 7)],
+    ]
+    .to_vec();
+    for kt in [1.5e-3, 2e-3] {
+        let scene = |steps: usize, check: bool| {
+            hard(json!({
+                "network": {"size": l, "kappa_tilde": kt, "removed_bonds": cut},
+                "dipoles": [{"nodes": [node(l, 6, 8), node(l, 9, 8)], "force": 0.01}],
+                "loading": {"steps": steps},
+                "solver": {"check_minimum": check}
+            }))
+        };
+        let straight = scene(1, false);
+        let one = scene(1, true);
+        let ten = scene(10, true);
+        for out in [&one, &ten] {
+            let s = &out.result.solver;
+            assert!(s.converged, "kappa {kt}: {:?}", s.reason);
+            assert!(s.hessian.as_ref().is_some_and(|h| h.positive_definite));
+            // Buckled: both nodes left the fibre's line, to the same side.
+            let (ya, yb) = (out.displacement[2 * a + 1], out.displacement[2 * b + 1]);
+            assert!(ya.abs() > 1e-2 && ya * yb > 0.0, "kappa {kt}: {ya} {yb}");
+        }
+        // Unchecked, the solve stops on the straight saddle.
+        assert!(straight.displacement[2 * a + 1].abs() < 1e-8);
+        assert!(straight.displacement[2 * b + 1].abs() < 1e-8);
+        let (e_saddle, e_min) = (straight.result.energy.total, one.result.energy.total);
+        assert!(e_min < e_saddle - 1e-8, "kappa {kt}: {e_min} vs {e_saddle}");
+        // One minimum (up to its mirror image), whichever load path.
+        assert_rel(
+            ten.result.energy.total,
+            e_min,
+            1e-9,
+            "ten steps against one",
+        );
+    }
+}
+
+#[test]
+fn a_node_that_buckles_alone_leaves_the_line_without_the_check() {
+    // One 2-coordinated node on a straight segment, compressed by a dipole
+    // across it, the network mirror-symmetric about the fibre: the
+    // symmetric path leads onto the straight saddle, but the node's own
+    // block of H is indefinite there, so node relaxation moves it off the
+    // line even with the final check off, to the minimum the check certifies.
     let l = 16;
     let m = node(l, 7, 8);
     let cut: Vec<[usize; 2]> = [node(l, 7, 9), node(l, 6, 9), node(l, 6, 7), node(l, 7, 7)]
@@ -361,28 +420,22 @@ fn a_saddle_at_the_final_load_is_left_for_a_minimum() {
                 "solver": {"check_minimum": check}
             }))
         };
-        let straight = scene(1, false);
-        let one = scene(1, true);
+        let unchecked = scene(1, false);
+        let checked = scene(1, true);
         let ten = scene(10, true);
-        for out in [&one, &ten] {
+        for out in [&unchecked, &checked, &ten] {
             let s = &out.result.solver;
             assert!(s.converged, "kappa {kt}: {:?}", s.reason);
-            assert!(s.hessian.as_ref().is_some_and(|h| h.positive_definite));
-            // Buckled: the node left the fibre's line.
             let uy = out.displacement[2 * m + 1];
             assert!(uy.abs() > 1e-2, "kappa {kt}: u_y = {uy}");
         }
-        // Unchecked, the solve stops on the straight saddle.
-        assert!(straight.displacement[2 * m + 1].abs() < 1e-8);
-        let (e_saddle, e_min) = (straight.result.energy.total, one.result.energy.total);
-        assert!(e_min < e_saddle - 1e-8, "kappa {kt}: {e_min} vs {e_saddle}");
-        // One minimum, whichever load path reached it.
-        assert_rel(
-            ten.result.energy.total,
-            e_min,
-            1e-9,
-            "ten steps against one",
-        );
+        for out in [&checked, &ten] {
+            let h = out.result.solver.hessian.as_ref();
+            assert!(h.is_some_and(|h| h.positive_definite), "kappa {kt}");
+        }
+        let e = checked.result.energy.total;
+        assert_rel(unchecked.result.energy.total, e, 1e-9, "unchecked");
+        assert_rel(ten.result.energy.total, e, 1e-9, "ten steps against one");
     }
 }
 

@@ -9,6 +9,7 @@ mod cg;
 mod fire;
 mod linear;
 mod newton;
+mod relax;
 
 use serde::Serialize;
 use std::time::Instant;

@@ -23,11 +23,15 @@
 //! factor without negative pivots (below the floor), or a failed step, falls
 //! back to `H + shift I`, the shift remembered and decayed by 3 per
 //! iteration (IPOPT's inertia correction).
+//! Nodes that buckle alone (all bonds on one line, their own block of H
+//! indefinite) are moved to their own minimum before each iteration, without
+//! a factorisation (`relax`).
 //! Steepest descent is the last resort. A stall at the dipole-collapse
 //! threshold is reported as the collapse.
 
 use std::time::Instant;
 
+use super::relax::Relax;
 use super::{
     dot, energy_noise, ms, rel_change, residual, Problem, StepEnd, StepOut, StepSolver, Timings,
     Tracker,
@@ -167,6 +171,8 @@ pub struct Newton<'a> {
     /// Stale factors precondition in f32 (strong bending; see `pcg`).
     single: bool,
     shifted: Vec<f64>,
+    /// The nodes that can buckle alone, relaxed before each iteration.
+    relax: Relax,
     // Scratch, sized once.
     g: Vec<f64>,
     gr: Vec<f64>,
@@ -236,6 +242,7 @@ impl<'a> Newton<'a> {
             abs: !p.model.triplets.is_empty(),
             single: !sparsify,
             shifted: Vec::new(),
+            relax: Relax::new(p.model, |a| p.dof[2 * a] != u32::MAX),
             refresh,
             history: Vec::new(),
             path: Vec::new(),
@@ -944,6 +951,17 @@ impl StepSolver for Newton<'_> {
         let mut window_f = f64::INFINITY;
         let mut prev_rmax = f64::INFINITY;
         loop {
+            // Buckled-alone nodes leave their saddles here, without a
+            // factorisation (see `relax`).
+            let t0 = Instant::now();
+            let moved = self.relax.sweep(model, u);
+            timings.energy_ms += ms(t0);
+            if moved > 0 {
+                tracing::trace!(target: "fibernet::newton", moved, "relaxed nodes");
+                self.accepted = None;
+                self.path_len = 0;
+                self.refactor_next = true;
+            }
             model.gradient(u, t, &mut self.g);
             let (rmax, _) = residual(&self.g, self.p.loaded_nodes);
             // The line search evaluated the energies at this very `u`.
