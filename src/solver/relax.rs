@@ -12,6 +12,14 @@
 //! Here each such node is moved to the minimum of the objective over its own
 //! position, the rest held: two unknowns, a few local Newton steps, exact
 //! energy descent, no factorisation.
+//! Measured (`fibernet solve`, iterations / factorisations before -> after):
+//! L = 256 p = 0.8 kappa_tilde 1e-6 107 / 91 -> 78 / 61, L = 128 64 / 40 ->
+//! 55 / 28, L = 64 46 / 26 -> 39 / 20; L = 64 p = 0.67 and 0.48 at 1e-6
+//! 394 / 371 -> 354 / 334 and 357 / 359 -> 276 / 279, p = 0.6 77 / 74 ->
+//! 80 / 81; p = 1 and kappa_tilde 1e-2 unchanged; the near-rigid grids
+//! (L = 64, 32 scenes; L = 32, 24) 0.95x and 1.00x iterations, 0.93x and
+//! 1.00x factorisations, none lost; 24 validation scenes (p = 0.6-0.8,
+//! kappa_tilde 1e-6 and 1e-4) 0.94x and 0.88x.
 //!
 //! Nodes with bonds in two directions are left out: their block is
 //! `mu sum n n^T` plus tension terms of order `mu * strain`, definite unless
