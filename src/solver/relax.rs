@@ -26,7 +26,7 @@
 //! strains reach about -1/4, far beyond this model's. Dipole nodes too (they
 //! are protected and well coordinated, and the collapse check watches them).
 
-use crate::energy::{Model, NodeElements};
+use crate::energy::{Model, NodeElements, NodeTerms};
 
 /// A candidate is relaxed when its block's lowest eigenvalue is below
 /// `-UNSTABLE * mu` (far above roundoff, far below any bending stiffness).
@@ -80,8 +80,10 @@ impl Relax {
         for _ in 0..SWEEPS {
             let mut this = 0;
             for (&a, el) in self.nodes.iter().zip(&self.elements) {
-                let h = model.node_terms(el, a, u).hessian;
-                if lowest(h).0 < -UNSTABLE * model.mu && relax_node(model, el, a, u) {
+                let here = model.node_terms(el, a, u);
+                if lowest(here.hessian).0 < -UNSTABLE * model.mu
+                    && relax_node(model, el, a, here, u)
+                {
                     this += 1;
                 }
             }
@@ -97,11 +99,20 @@ impl Relax {
 /// Minimises node `a`'s terms over its displacement by Newton steps along
 /// the eigenvectors of its 2x2 block (a negative eigenvalue: a step of
 /// `LOCAL_MOVE` downhill along it), each capped at `LOCAL_MOVE` and halved
-/// until the energy falls. Returns whether the node moved.
-fn relax_node(model: &Model, el: &NodeElements, a: usize, u: &mut [f64]) -> bool {
+/// until the energy falls. `here` is the node's terms at `u`. Returns
+/// whether the node moved.
+fn relax_node(
+    model: &Model,
+    el: &NodeElements,
+    a: usize,
+    mut here: NodeTerms,
+    u: &mut [f64],
+) -> bool {
     let mut moved = false;
-    for _ in 0..LOCAL_STEPS {
-        let here = model.node_terms(el, a, u);
+    for step in 0..LOCAL_STEPS {
+        if step > 0 {
+            here = model.node_terms(el, a, u);
+        }
         let (l1, v1) = lowest(here.hessian);
         let v2 = [-v1[1], v1[0]];
         let l2 = here.hessian[0][0] + here.hessian[1][1] - l1;
