@@ -339,42 +339,41 @@ fn slow_creep_near_rigidity_runs_on_instead_of_stalling() {
     );
 }
 
+/// A straight fibre segment along row 8 of an L = 16 lattice, compressed by
+/// a dipole of force 0.01 on its ends, nodes (6, 8) and (`end`, 8): every
+/// node between them keeps only its two bonds along the row, so the network
+/// stays mirror-symmetric about the fibre. Solved in `steps` load steps.
+fn compressed_segment(end: usize, kt: f64, steps: usize, check: bool) -> Outcome {
+    let l = 16;
+    let cut: Vec<[usize; 2]> = (7..end)
+        .flat_map(|c| {
+            let m = node(l, c, 8);
+            [(c, 9), (c - 1, 9), (c - 1, 7), (c, 7)].map(|(x, y)| [m, node(l, x, y)])
+        })
+        .collect();
+    hard(json!({
+        "network": {"size": l, "kappa_tilde": kt, "removed_bonds": cut},
+        "dipoles": [{"nodes": [node(l, 6, 8), node(l, end, 8)], "force": 0.01}],
+        "loading": {"steps": steps},
+        "solver": {"check_minimum": check}
+    }))
+}
+
 #[test]
 fn a_saddle_at_the_final_load_is_left_for_a_minimum() {
-    // A straight fibre segment through two 2-coordinated nodes a, b,
-    // compressed by a dipole on its ends, in a network mirror-symmetric
-    // about the fibre: the symmetric path ends on the straight state. With
-    // bending between about 0.4 and 1 times the segment's compression, each
-    // node alone is stable sideways (its own block of H is definite, so no
-    // node relaxation) but the two moving to one side together are not: a
-    // saddle, which the final check finds and Newton leaves along negative
-    // curvature for the buckled minimum. kappa_tilde 1.5e-3 factors the
-    // sparsified Hessian, 2e-3 the exact one.
-    let l = 16;
-    let (a, b) = (node(l, 7, 8), node(l, 8, 8));
-    let cut: Vec<[usize; 2]> = [
-        [a, node(l, 7, 9)],
-        [a, node(l, 6, 9)],
-        [a, node(l, 6, 7)],
-        [a, node(l, 7, 7)],
-        [b, node(l, 8, 9)],
-        [b, node(l, 7, 9)],
-        [b, node(l, 7, 7)],
-        [b, node(l, 8, 7)],
-    ]
-    .to_vec();
+    // A segment through two 2-coordinated nodes a, b: the symmetric path
+    // ends on the straight state. With bending between about 0.4 and 1
+    // times the segment's compression, each node alone is stable sideways
+    // (its own block of H is definite, so no node relaxation) but the two
+    // moving to one side together are not: a saddle, which the final check
+    // finds and Newton leaves along negative curvature for the buckled
+    // minimum. kappa_tilde 1.5e-3 factors the sparsified Hessian, 2e-3 the
+    // exact one.
+    let (a, b) = (node(16, 7, 8), node(16, 8, 8));
     for kt in [1.5e-3, 2e-3] {
-        let scene = |steps: usize, check: bool| {
-            hard(json!({
-                "network": {"size": l, "kappa_tilde": kt, "removed_bonds": cut},
-                "dipoles": [{"nodes": [node(l, 6, 8), node(l, 9, 8)], "force": 0.01}],
-                "loading": {"steps": steps},
-                "solver": {"check_minimum": check}
-            }))
-        };
-        let straight = scene(1, false);
-        let one = scene(1, true);
-        let ten = scene(10, true);
+        let straight = compressed_segment(9, kt, 1, false);
+        let one = compressed_segment(9, kt, 1, true);
+        let ten = compressed_segment(9, kt, 10, true);
         for out in [&one, &ten] {
             let s = &out.result.solver;
             assert!(s.converged, "kappa {kt}: {:?}", s.reason);
@@ -400,29 +399,15 @@ fn a_saddle_at_the_final_load_is_left_for_a_minimum() {
 
 #[test]
 fn a_node_that_buckles_alone_leaves_the_line_without_the_check() {
-    // One 2-coordinated node on a straight segment, compressed by a dipole
-    // across it, the network mirror-symmetric about the fibre: the
-    // symmetric path leads onto the straight saddle, but the node's own
-    // block of H is indefinite there, so node relaxation moves it off the
-    // line even with the final check off, to the minimum the check certifies.
-    let l = 16;
-    let m = node(l, 7, 8);
-    let cut: Vec<[usize; 2]> = [node(l, 7, 9), node(l, 6, 9), node(l, 6, 7), node(l, 7, 7)]
-        .iter()
-        .map(|&o| [m, o])
-        .collect();
+    // A segment through one 2-coordinated node: the symmetric path leads
+    // onto the straight saddle, but the node's own block of H is indefinite
+    // there, so node relaxation moves it off the line even with the final
+    // check off, to the minimum the check certifies.
+    let m = node(16, 7, 8);
     for kt in [0.0, 1e-4] {
-        let scene = |steps: usize, check: bool| {
-            hard(json!({
-                "network": {"size": l, "kappa_tilde": kt, "removed_bonds": cut},
-                "dipoles": [{"nodes": [node(l, 6, 8), node(l, 8, 8)], "force": 0.01}],
-                "loading": {"steps": steps},
-                "solver": {"check_minimum": check}
-            }))
-        };
-        let unchecked = scene(1, false);
-        let checked = scene(1, true);
-        let ten = scene(10, true);
+        let unchecked = compressed_segment(8, kt, 1, false);
+        let checked = compressed_segment(8, kt, 1, true);
+        let ten = compressed_segment(8, kt, 10, true);
         for out in [&unchecked, &checked, &ten] {
             let s = &out.result.solver;
             assert!(s.converged, "kappa {kt}: {:?}", s.reason);

@@ -21,9 +21,11 @@
 //! 1.00x factorisations, none lost; 24 validation scenes (p = 0.6-0.8,
 //! kappa_tilde 1e-6 and 1e-4) 0.94x and 0.88x.
 //!
-//! Nodes with bonds in two directions are left out: their block is
-//! `mu sum n n^T` plus tension terms of order `mu * strain`, definite unless
-//! strains reach about -1/4, far beyond this model's. Dipole nodes too (they
+//! Nodes with bonds in two directions are left out: with tension `T` in
+//! each, their block is `(mu - T) sum n n^T + 2 T I`, whose lowest
+//! eigenvalue for the weakest case (two bonds 60 or 120 degrees apart, where
+//! `n1 n1^T + n2 n2^T` has eigenvalues 1/2 and 3/2) is `mu/2 + 3T/2`:
+//! definite unless strains reach -1/3, far beyond this model's. Dipole nodes too (they
 //! are protected and well coordinated, and the collapse check watches them).
 
 use crate::energy::{Model, NodeElements, NodeTerms};
@@ -49,23 +51,22 @@ pub struct Relax {
 impl Relax {
     /// The candidates among the nodes with `free(node)`.
     pub fn new(model: &Model, free: impl Fn(usize) -> bool) -> Relax {
-        let mut dirs: Vec<Vec<[f64; 2]>> = vec![Vec::new(); model.nodes];
+        // Each node's first bond direction, and whether all its bonds are
+        // parallel to it.
+        let mut first: Vec<Option<[f64; 2]>> = vec![None; model.nodes];
+        let mut on_line = vec![true; model.nodes];
         for b in &model.bonds {
-            dirs[b.i].push(b.e0);
-            dirs[b.j].push(b.e0);
+            for a in [b.i, b.j] {
+                let e = *first[a].get_or_insert(b.e0);
+                on_line[a] &= (b.e0[0] * e[1] - b.e0[1] * e[0]).abs() < 1e-9;
+            }
         }
         for d in &model.dipoles {
-            dirs[d.m].clear();
-            dirs[d.n].clear();
+            on_line[d.m] = false;
+            on_line[d.n] = false;
         }
         let nodes: Vec<usize> = (0..model.nodes)
-            .filter(|&a| {
-                let d = &dirs[a];
-                free(a)
-                    && !d.is_empty()
-                    && d.iter()
-                        .all(|e| (e[0] * d[0][1] - e[1] * d[0][0]).abs() < 1e-9)
-            })
+            .filter(|&a| free(a) && first[a].is_some() && on_line[a])
             .collect();
         let elements = model.node_elements(&nodes);
         Relax { nodes, elements }
@@ -73,8 +74,8 @@ impl Relax {
 
     /// Moves every candidate whose block is unstable at `u` to a local
     /// minimum over its own position (sweeping in node order, so the result
-    /// is deterministic). Returns the number of nodes moved; the objective
-    /// fell by the sum of their local drops.
+    /// is deterministic). Returns the number of node moves (a node may move
+    /// in more than one sweep); the objective fell by the sum of their drops.
     pub fn sweep(&self, model: &Model, u: &mut [f64]) -> usize {
         let mut moved = 0;
         for _ in 0..SWEEPS {
@@ -109,10 +110,7 @@ fn relax_node(
     u: &mut [f64],
 ) -> bool {
     let mut moved = false;
-    for step in 0..LOCAL_STEPS {
-        if step > 0 {
-            here = model.node_terms(el, a, u);
-        }
+    for _ in 0..LOCAL_STEPS {
         let (l1, v1) = lowest(here.hessian);
         let v2 = [-v1[1], v1[0]];
         let l2 = here.hessian[0][0] + here.hessian[1][1] - l1;
@@ -137,21 +135,24 @@ fn relax_node(
         let x0 = [u[2 * a], u[2 * a + 1]];
         let floor = here.energy - 1e-15 * here.energy.abs();
         let mut alpha = 1.0;
-        let mut fell = false;
+        // The accepted trial's terms are the next step's `here`.
+        let mut fell = None;
         for _ in 0..30 {
             u[2 * a] = x0[0] + alpha * d[0];
             u[2 * a + 1] = x0[1] + alpha * d[1];
-            if model.node_terms(el, a, u).energy < floor {
-                fell = true;
+            let there = model.node_terms(el, a, u);
+            if there.energy < floor {
+                fell = Some(there);
                 break;
             }
             alpha *= 0.5;
         }
-        if !fell {
+        let Some(there) = fell else {
             u[2 * a] = x0[0];
             u[2 * a + 1] = x0[1];
             break;
-        }
+        };
+        here = there;
         moved = true;
         if alpha * len.min(LOCAL_MOVE) < 1e-10 {
             break;
