@@ -17,10 +17,12 @@ use crate::observer::Observer;
 use crate::solver::{self, EnergyReport, Problem, Solution, SolveReport};
 use crate::spec::{DipoleKind, SceneSpec};
 
-/// Provenance recorded with every result: same spec + same version => same numbers.
+/// Provenance recorded with every result: same spec + same commit => same numbers.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct Provenance {
     pub version: &'static str,
+    /// The commit the binary was built from, if known ([`crate::COMMIT`]).
+    pub commit: Option<&'static str>,
     /// SHA-256 of the canonical spec.
     pub spec_hash: String,
     pub rng: &'static str,
@@ -393,6 +395,7 @@ pub fn run_with(spec: &SceneSpec, obs: &mut dyn Observer, solver: &mut dyn SubSo
     let result_without_analyses = |clusters| SceneResult {
         fibernet: Provenance {
             version: crate::VERSION,
+            commit: crate::COMMIT,
             spec_hash: spec.hash(),
             rng: RNG_NAME,
             seed: spec.network.seed,

@@ -40,6 +40,20 @@ async fn submit_poll_result_matches_cli() {
         .starts_with("application/json"));
     let mut served: Value = serde_json::from_str(&r.text().await.unwrap()).unwrap();
     assert_eq!(served["fibernet"]["spec_hash"], job["spec_hash"]);
+    // The result names the commit built (build.rs), as git sees the checkout.
+    let head = std::process::Command::new("git")
+        .args(["rev-parse", "--short=12", "HEAD"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
+    assert_eq!(
+        served["fibernet"]["commit"],
+        json!(head),
+        "{}",
+        served["fibernet"]
+    );
     let mut cli = solve_cli(&spec);
     strip_timing(&mut served);
     strip_timing(&mut cli);

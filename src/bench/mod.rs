@@ -697,7 +697,12 @@ fn cpu_model() -> String {
         .unwrap_or_else(|| "unknown".into())
 }
 
+/// The commit the binary was built from; failing that (built outside a
+/// checkout), that of the working directory.
 fn git_commit() -> Option<String> {
+    if let Some(c) = crate::COMMIT {
+        return Some(c.to_string());
+    }
     let out = std::process::Command::new("git")
         .args(["rev-parse", "HEAD"])
         .output()
