@@ -90,6 +90,20 @@ const REFRESH: usize = 6;
 /// ratio ~6). The ratio grows with L (L = 256: ~90), so a fixed refresh
 /// count refactored too eagerly there.
 const FLOPS_PER_PCG_TIME: f64 = 4.0;
+/// How much more one fresh-factor iteration with the exact pattern may cost
+/// than one with the sparsified pattern before the switch to it is
+/// declined ([`Newton::use_exact_if_cheaper`]). Above 1: the exact factor
+/// also serves the next iterations better as a stale preconditioner, which
+/// the one-iteration estimate does not count. Measured (`fibernet solve`,
+/// against switching whenever the fresh sparsified factor needed more PCG
+/// iterations than a factorisation is worth): L = 128 p = 0.8
+/// kappa_tilde 1e-6 4.8 -> 2.4 s, the same 55 iterations (the exact
+/// pattern costs 3.4x there, so it stays sparsified); on 40 scenes at
+/// L = 64 (p = 0.6-0.8, kappa_tilde 1e-6 and 1e-4, seeds 1-4), where it
+/// costs ~2x, 1.01x iterations, 1.09x factorisations and 0.98x the time.
+/// With 1 instead (switch only when cheaper outright) that grid took 1.08x
+/// iterations and 1.32x factorisations.
+const EXACT_WORTH: f64 = 2.5;
 /// kappa_tilde from which the exact Hessian is factored from the start:
 /// the sparsified factor drops each triplet's end-to-end block, an error
 /// of relative size ~kappa_tilde, and above this it preconditioned too
@@ -168,8 +182,9 @@ pub struct Newton<'a> {
     accepted: Option<crate::energy::Energies>,
     /// Unshifted factors are `L|D|L^T` (with bending; see `refactor`).
     abs: bool,
-    /// Stale factors precondition in f32 (strong bending; see `pcg`).
-    single: bool,
+    /// Flops and nonzeros of the exact pattern's factor, once analysed
+    /// (see [`Self::use_exact_if_cheaper`]).
+    exact_cost: Option<(f64, usize)>,
     shifted: Vec<f64>,
     /// The nodes that can buckle alone, relaxed before each iteration.
     relax: Relax,
@@ -240,7 +255,7 @@ impl<'a> Newton<'a> {
             accepted: None,
             pre_current: false,
             abs: !p.model.triplets.is_empty(),
-            single: !sparsify,
+            exact_cost: None,
             shifted: Vec::new(),
             relax: Relax::new(p.model, |a| p.dof[2 * a] != u32::MAX),
             refresh,
@@ -309,6 +324,44 @@ impl<'a> Newton<'a> {
             timings.symbolic_ms += ms(t0);
             self.refactor_next = true;
         }
+    }
+
+    /// Switches from the sparsified factor to the exact one if an iteration
+    /// with a fresh exact factor (its factorisation and ~2 PCG iterations)
+    /// costs less than [`EXACT_WORTH`] times one with a fresh sparsified
+    /// factor that needed `k` PCG iterations (infinite: it failed). Costs
+    /// are operation counts (deterministic), in PCG-iteration flops as in
+    /// [`refresh_for`]. The exact pattern's analysis is made once, when
+    /// first asked; a declined factor is dropped (at L = 256 it would hold
+    /// 30M nonzeros), its counts kept.
+    fn use_exact_if_cheaper(&mut self, k: f64, timings: &mut Timings) {
+        let Some(sparse) = self.chol.as_ref().filter(|_| self.pre.is_some()) else {
+            return;
+        };
+        let hnnz = self.pattern.nnz();
+        let sparse = (sparse.factor_flops(), sparse.factor_nnz());
+        if let Some(exact) = self.exact_cost {
+            if !exact_pays(sparse, exact, hnnz, k) {
+                return;
+            }
+        }
+        let t0 = Instant::now();
+        match Cholesky::new(&self.pattern) {
+            Ok(c) => {
+                let exact = (c.factor_flops(), c.factor_nnz());
+                self.exact_cost = Some(exact);
+                let pays = exact_pays(sparse, exact, hnnz, k);
+                tracing::trace!(target: "fibernet::newton", k, pays, "exact pattern?");
+                if pays {
+                    self.pre = None;
+                    self.chol = Some(c);
+                    self.refresh = refresh_for(self.chol.as_ref(), &self.pattern);
+                    self.refactor_next = true;
+                }
+            }
+            Err(e) => self.setup_error = Some(e),
+        }
+        timings.symbolic_ms += ms(t0);
     }
 
     /// Factors the assembled `values` plus `shift` on the diagonal. With no
@@ -417,16 +470,25 @@ impl<'a> Newton<'a> {
             timings.solve_ms += ms(t0);
             return res;
         }
-        // A stale factor only preconditions: its f32 copy (half the memory
-        // traffic) serves as well where bending is strong (kappa_tilde >=
-        // `SPARSIFY_BELOW`, H well conditioned). Measured against f64
-        // (`fibernet solve`), L = 64 at kappa_tilde 1e-2: p = 1 353 -> 308 ms,
-        // p = 0.8 346 -> 291, the same Newton and PCG iterations. At small
-        // bending it gained as much on p = 1 (L = 96: 692 -> 633 ms) but
-        // near rigidity, where stale solves end at their limit, it moved
-        // paths: p = 0.8 kappa_tilde 1e-6 26 -> 29 factorisations, the L = 32
-        // near-rigid grid 1.06x iterations, and one L = 32 hard case lost.
-        let single = !self.fresh && self.single;
+        // A stale factor only preconditions, and the sparsified one, fresh
+        // or stale, is of an approximation of H (error ~kappa_tilde): PCG
+        // corrects either, so their f32 copies serve, at half the memory
+        // traffic of the triangular solves, which are memory-bound (at
+        // L = 256 p = 0.8 kappa_tilde 1e-6 one took 26 ms against ~170 ms
+        // per factorisation; 541 of them were 14 of the 32 s). Only a fresh
+        // exact factor, whose solve is the Newton step, stays f64.
+        // Measured (`fibernet solve`) against f32 for stale factors at
+        // kappa_tilde >= `SPARSIFY_BELOW` only: that scene 32.9 -> 26.4 s
+        // (78 / 61 -> 77 / 61 iterations / factorisations); 40 scenes at
+        // L = 64 (p = 0.6-0.8, kappa_tilde 1e-6 and 1e-4, seeds 1-4) 0.87x
+        // the time, 0.99x iterations, 1.00x factorisations. Near rigidity
+        // it moves paths without a gain in time: 20 scenes at kappa_tilde
+        // 1e-6 (L = 32, p = 0.44-0.55; L = 64, p = 0.44-0.48; seeds 1-4),
+        // with `EXACT_WORTH`, 1.00x the time, 1.08x iterations, the same
+        // 10 converged. (At
+        // strong bending: L = 64 kappa_tilde 1e-2, p = 1 353 -> 308 ms,
+        // p = 0.8 346 -> 291, the same iterations.)
+        let single = self.pre.is_some() || !self.fresh;
         let mut precondition = |z: &mut [f64]| {
             if single {
                 chol.solve_single(z)
@@ -878,6 +940,19 @@ fn refresh_for(chol: Option<&Cholesky>, exact: &Pattern) -> usize {
     (ratio.round() as usize).clamp(REFRESH, 50)
 }
 
+/// Whether an iteration with a fresh exact factor (its factorisation and
+/// ~2 PCG iterations) costs less than [`EXACT_WORTH`] times one with a
+/// fresh sparsified factor that needs `k` PCG iterations. Factors are given
+/// as (flops, nonzeros); `hnnz` is the exact Hessian's, which every PCG
+/// iteration multiplies by. Costs in PCG-iteration flops, as in
+/// [`refresh_for`].
+fn exact_pays(sparse: (f64, usize), exact: (f64, usize), hnnz: usize, k: f64) -> bool {
+    let cost = |(flops, fnnz): (f64, usize), k: f64| {
+        flops / FLOPS_PER_PCG_TIME + k * 4.0 * (fnnz + hnnz) as f64
+    };
+    cost(exact, 2.0) < EXACT_WORTH * cost(sparse, k)
+}
+
 /// The matrix the factor is of: the sparsified Hessian while it serves,
 /// else the exact one (fields, not `&self`, so the factor can be borrowed
 /// mutably beside it).
@@ -1159,8 +1234,15 @@ impl StepSolver for Newton<'_> {
                     // (fails, or costs more PCG iterations than a
                     // factorisation is worth — and staleness is not why, so
                     // renewing it would not help): bending matters here.
-                    // Factor the exact Hessian, which can then be reused.
-                    self.use_exact(timings);
+                    // Factor the exact Hessian, which can then be reused,
+                    // unless that costs more still (large L: its fill grows
+                    // faster than the sparsified one's).
+                    let k = if pcg.converged {
+                        pcg.iterations as f64
+                    } else {
+                        f64::INFINITY
+                    };
+                    self.use_exact_if_cheaper(k, timings);
                 }
                 let gd = dot(&self.gr, &self.d);
                 if gd < 0.0 {
@@ -1340,6 +1422,26 @@ impl StepSolver for Newton<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_exact_pattern_is_taken_only_where_it_pays() {
+        // About the numbers of L = 64 p = 0.67 (the exact pattern ~2x the
+        // sparsified cost) and L = 128 p = 0.8 (~3.4x) at kappa_tilde 1e-6.
+        let (s64, e64, h64) = ((1.6e7, 348_000), (9.5e7, 696_784), 67_060);
+        assert!(exact_pays(s64, e64, h64, 7.0));
+        let (s128, e128, h128) = ((3.70e8, 2_112_264), (2.3e9, 6_371_920), 332_862);
+        assert!(!exact_pays(s128, e128, h128, 10.0));
+        // A sparsified factor that fails PCG is given up at any price...
+        assert!(exact_pays(s128, e128, h128, f64::INFINITY));
+        // ...and one that needs many iterations, once they cost more.
+        assert!(exact_pays(s128, e128, h128, 200.0));
+        // Cost is monotone in k: there is one threshold.
+        let first = (1..400)
+            .map(f64::from)
+            .find(|&k| exact_pays(s128, e128, h128, k))
+            .unwrap();
+        assert!((first as usize..400).all(|k| exact_pays(s128, e128, h128, k as f64)));
+    }
 
     #[test]
     fn extension_doubles_while_the_objective_falls() {
