@@ -485,9 +485,9 @@ impl<'a> Newton<'a> {
         // it moves paths without a gain in time: 20 scenes at kappa_tilde
         // 1e-6 (L = 32, p = 0.44-0.55; L = 64, p = 0.44-0.48; seeds 1-4),
         // with `EXACT_WORTH`, 1.00x the time, 1.08x iterations, the same
-        // 10 converged. (At
-        // strong bending: L = 64 kappa_tilde 1e-2, p = 1 353 -> 308 ms,
-        // p = 0.8 346 -> 291, the same iterations.)
+        // 10 converged. (At strong bending, stale only, against f64: L = 64
+        // kappa_tilde 1e-2, p = 1 353 -> 308 ms, p = 0.8 346 -> 291, the
+        // same iterations.)
         let single = self.pre.is_some() || !self.fresh;
         let mut precondition = |z: &mut [f64]| {
             if single {
