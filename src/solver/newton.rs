@@ -92,7 +92,7 @@ const REFRESH: usize = 6;
 const FLOPS_PER_PCG_TIME: f64 = 4.0;
 /// How much more one fresh-factor iteration with the exact pattern may cost
 /// than one with the sparsified pattern before the switch to it is
-/// declined ([`Newton::use_exact_if_cheaper`]). Above 1: the exact factor
+/// declined ([`Newton::use_exact`]). Above 1: the exact factor
 /// also serves the next iterations better as a stale preconditioner, which
 /// the one-iteration estimate does not count. Measured (`fibernet solve`,
 /// against switching whenever the fresh sparsified factor needed more PCG
@@ -183,7 +183,7 @@ pub struct Newton<'a> {
     /// Unshifted factors are `L|D|L^T` (with bending; see `refactor`).
     abs: bool,
     /// Flops and nonzeros of the exact pattern's factor, once analysed
-    /// (see [`Self::use_exact_if_cheaper`]).
+    /// (see [`Self::use_exact`]).
     exact_cost: Option<(f64, usize)>,
     shifted: Vec<f64>,
     /// The nodes that can buckle alone, relaxed before each iteration.
@@ -312,45 +312,30 @@ impl<'a> Newton<'a> {
     }
 
     /// Drops the sparsified preconditioner for the exact Hessian's factor
-    /// (when bending carries the structure, near rigidity).
-    fn use_exact(&mut self, timings: &mut Timings) {
-        if self.pre.take().is_some() {
-            let t0 = Instant::now();
-            match Cholesky::new(&self.pattern) {
-                Ok(c) => self.chol = Some(c),
-                Err(e) => self.setup_error = Some(e),
-            }
-            self.refresh = refresh_for(self.chol.as_ref(), &self.pattern);
-            timings.symbolic_ms += ms(t0);
-            self.refactor_next = true;
-        }
-    }
-
-    /// Switches from the sparsified factor to the exact one if an iteration
-    /// with a fresh exact factor (its factorisation and ~2 PCG iterations)
-    /// costs less than [`EXACT_WORTH`] times one with a fresh sparsified
-    /// factor that needed `k` PCG iterations (infinite: it failed). Costs
-    /// are operation counts (deterministic), in PCG-iteration flops as in
-    /// [`refresh_for`]. The exact pattern's analysis is made once, when
-    /// first asked; a declined factor is dropped (at L = 256 it would hold
-    /// 30M nonzeros), its counts kept.
-    fn use_exact_if_cheaper(&mut self, k: f64, timings: &mut Timings) {
+    /// (when bending carries the structure, near rigidity). With `k`, the
+    /// PCG iterations a fresh sparsified factor needed (infinite: it
+    /// failed), only if that pays ([`exact_pays`]): at large L the exact
+    /// pattern's fill grows faster than the sparsified one's. The exact
+    /// analysis is made once, when first asked; a declined factor is
+    /// dropped (at L = 256 it would hold 30M nonzeros), its counts kept.
+    /// If the analysis fails, the sparsified factor stays and the error is
+    /// kept for the next load step to report.
+    fn use_exact(&mut self, k: Option<f64>, timings: &mut Timings) {
         let Some(sparse) = self.chol.as_ref().filter(|_| self.pre.is_some()) else {
             return;
         };
-        let hnnz = self.pattern.nnz();
         let sparse = (sparse.factor_flops(), sparse.factor_nnz());
-        if let Some(exact) = self.exact_cost {
-            if !exact_pays(sparse, exact, hnnz, k) {
-                return;
-            }
+        let hnnz = self.pattern.nnz();
+        let pays = |exact| k.is_none_or(|k| exact_pays(sparse, exact, hnnz, k));
+        if self.exact_cost.is_some_and(|e| !pays(e)) {
+            return;
         }
         let t0 = Instant::now();
         match Cholesky::new(&self.pattern) {
             Ok(c) => {
                 let exact = (c.factor_flops(), c.factor_nnz());
                 self.exact_cost = Some(exact);
-                let pays = exact_pays(sparse, exact, hnnz, k);
+                let pays = pays(exact);
                 tracing::trace!(target: "fibernet::newton", k, pays, "exact pattern?");
                 if pays {
                     self.pre = None;
@@ -1242,7 +1227,7 @@ impl StepSolver for Newton<'_> {
                     } else {
                         f64::INFINITY
                     };
-                    self.use_exact_if_cheaper(k, timings);
+                    self.use_exact(Some(k), timings);
                 }
                 let gd = dot(&self.gr, &self.d);
                 if gd < 0.0 {
@@ -1392,8 +1377,8 @@ impl StepSolver for Newton<'_> {
                 return (Some(check), count);
             }
         }
-        self.use_exact(timings);
-        if self.chol.is_none() {
+        self.use_exact(None, timings);
+        if self.pre.is_some() || self.chol.is_none() {
             return (None, count);
         }
         self.assemble(u, t, false, timings);
