@@ -920,9 +920,16 @@ fn stale_hopeless(q: f64, target: f64, probe: usize, limit: usize) -> bool {
 /// one PCG iteration (two triangular solves, one matvec with `exact`).
 fn refresh_for(chol: Option<&Cholesky>, exact: &Pattern) -> usize {
     let Some(c) = chol else { return REFRESH };
-    let per_iteration = 4.0 * c.factor_nnz() as f64 + 4.0 * exact.nnz() as f64;
+    let per_iteration = pcg_iteration_flops(c.factor_nnz(), exact.nnz());
     let ratio = c.factor_flops() / per_iteration.max(1.0) / FLOPS_PER_PCG_TIME;
     (ratio.round() as usize).clamp(REFRESH, 50)
+}
+
+/// Flops of one PCG iteration: two triangular solves with a factor of
+/// `factor_nnz` nonzeros and one product with the exact Hessian's
+/// `hessian_nnz` (the cost model of [`refresh_for`] and [`exact_pays`]).
+fn pcg_iteration_flops(factor_nnz: usize, hessian_nnz: usize) -> f64 {
+    4.0 * factor_nnz as f64 + 4.0 * hessian_nnz as f64
 }
 
 /// Whether an iteration with a fresh exact factor (its factorisation and
@@ -933,7 +940,7 @@ fn refresh_for(chol: Option<&Cholesky>, exact: &Pattern) -> usize {
 /// [`refresh_for`].
 fn exact_pays(sparse: (f64, usize), exact: (f64, usize), hnnz: usize, k: f64) -> bool {
     let cost = |(flops, fnnz): (f64, usize), k: f64| {
-        flops / FLOPS_PER_PCG_TIME + k * 4.0 * (fnnz + hnnz) as f64
+        flops / FLOPS_PER_PCG_TIME + k * pcg_iteration_flops(fnnz, hnnz)
     };
     cost(exact, 2.0) < EXACT_WORTH * cost(sparse, k)
 }
