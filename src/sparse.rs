@@ -870,6 +870,23 @@ impl Cholesky {
     /// fewer operations ([`Cholesky::factor_flops`]).
     pub fn with_ordering(p: &Pattern, ordering: Ordering) -> Result<Cholesky, String> {
         let analysis = shared::get_or_insert(p, ordering, || Self::analyse(p, ordering))?;
+        Ok(Self::from_analysis(p, analysis))
+    }
+
+    /// The factor with AMD, its analysis neither taken from nor put in the
+    /// shared store: the solver's patches (`solver::patch`) are many small
+    /// one-off patterns that would only crowd out the networks' entries.
+    pub fn unshared_amd(p: &Pattern) -> Result<Cholesky, String> {
+        let order = if p.node_of.is_empty() {
+            None
+        } else {
+            Some(p.node_order(Ordering::Amd)?)
+        };
+        let analysis = analysis(p, order.as_deref(), Ordering::Amd)?;
+        Ok(Self::from_analysis(p, std::sync::Arc::new(analysis)))
+    }
+
+    fn from_analysis(p: &Pattern, analysis: std::sync::Arc<Analysis>) -> Cholesky {
         let symbolic = &analysis.symbolic;
         let factor_buf = MemBuffer::new(
             symbolic
@@ -879,7 +896,7 @@ impl Cholesky {
         let solve_buf = MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq));
         let l_values = vec![0.0; symbolic.len_val()];
         let permuted = analysis.permuted.is_some();
-        Ok(Cholesky {
+        Cholesky {
             l_values,
             permuted_values: vec![0.0; if permuted { p.nnz() } else { 0 }],
             permuted_rhs: vec![0.0; if permuted { p.n } else { 0 }],
@@ -892,7 +909,7 @@ impl Cholesky {
             l_single: Vec::new(),
             rhs_single: Vec::new(),
             single_valid: false,
-        })
+        }
     }
 
     /// The ordering and symbolic analysis of `p` (see [`Cholesky::with_ordering`]).

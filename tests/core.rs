@@ -311,12 +311,14 @@ fn slow_creep_near_rigidity_runs_on_instead_of_stalling() {
     // over tens of Newton iterations in a load step, in which the residual
     // wanders while the energy falls steadily. A residual-only stall rule
     // (no halving in 40 iterations) would cut such a step; it converges.
-    // (Seed 3 stalled at 63 iterations under that rule; since the unstable
-    // part of a buckling step is extended its longest step takes 39.)
+    // (p = 0.67 seed 3 stalled at 63 iterations under that rule. Since
+    // patches are solved alone, p = 0.67 seed 2 takes 25 at most; here, at
+    // p = 0.44, load step 5 takes 123, 81 of them in a row without halving
+    // the residual.)
     let l = 32;
     let scene = |solver: serde_json::Value| {
         hard(json!({
-            "network": {"size": l, "p": 0.67, "seed": 2, "kappa_tilde": 1e-6},
+            "network": {"size": l, "p": 0.44, "seed": 1, "kappa_tilde": 1e-6},
             "dipoles": [{"nodes": [node(l, 16, 16), node(l, 20, 16)]}],
             "solver": solver
         }))
@@ -337,6 +339,34 @@ fn slow_creep_near_rigidity_runs_on_instead_of_stalling() {
             && reason.contains("solver.max_iterations"),
         "{reason}"
     );
+}
+
+#[test]
+fn near_rigidity_newton_solves_the_patches_it_fails_on_alone() {
+    // L = 32 p = 0.67 seed 2 at kappa_tilde 1e-6: buckling leaves spots
+    // whose forces Newton's quadratic model misses, and the solver minimises
+    // over the patches around them alone (`patch_steps`). Measured: 81
+    // iterations, at most 25 per load step; without, 39 in one step.
+    let l = 32;
+    let out = hard(json!({
+        "network": {"size": l, "p": 0.67, "seed": 2, "kappa_tilde": 1e-6},
+        "dipoles": [{"nodes": [node(l, 16, 16), node(l, 20, 16)]}]
+    }));
+    let s = &out.result.solver;
+    assert!(s.converged, "{:?}", s.reason);
+    assert!(s.hessian.as_ref().is_some_and(|h| h.positive_semidefinite));
+    assert!(s.patch_steps > 0 && s.timings.patch_ms > 0.0);
+    let longest = s.steps.iter().map(|st| st.iterations).max().unwrap();
+    assert!(longest <= 30, "longest load step {longest}");
+    // Where Newton's model holds (the full lattice, quadratic convergence
+    // in every load step) no patch is solved: no work no result needs.
+    let out = hard(json!({
+        "network": {"size": l, "kappa_tilde": 1e-6},
+        "dipoles": [{"nodes": [node(l, 16, 16), node(l, 20, 16)]}]
+    }));
+    let s = &out.result.solver;
+    assert!(s.converged, "{:?}", s.reason);
+    assert_eq!((s.patch_steps, s.timings.patch_ms), (0, 0.0));
 }
 
 /// A straight fibre segment along row 8 of an L = 16 lattice, compressed by

@@ -9,6 +9,7 @@ mod cg;
 mod fire;
 mod linear;
 mod newton;
+mod patch;
 mod relax;
 
 use serde::Serialize;
@@ -181,6 +182,8 @@ pub struct Timings {
     pub factor_ms: f64,
     pub solve_ms: f64,
     pub energy_ms: f64,
+    /// Patches solved alone (`newton`): their assembly, factors and steps.
+    pub patch_ms: f64,
 }
 
 /// The whole solve.
@@ -197,6 +200,9 @@ pub struct SolveReport {
     pub factorizations: usize,
     /// Inner linear iterations (PCG) summed over the solve, where used.
     pub linear_iterations: usize,
+    /// Newton steps on patches solved alone (`newton`; each factors a
+    /// small sparse matrix of a few hundred unknowns).
+    pub patch_steps: usize,
     pub wall_ms: f64,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub hessian: Option<HessianCheck>,
@@ -317,7 +323,7 @@ pub fn solve(
     let mut logs = Vec::with_capacity(steps);
     let mut timings = Timings::default();
     let mut failure = None;
-    let mut totals = (0usize, 0usize, 0usize); // iterations, factorisations, linear its
+    let mut totals = (0usize, 0usize, 0usize, 0usize); // iterations, factorisations, linear its, patch steps
     let mut hessian = None;
     let mut engine: Box<dyn StepSolver + '_> = match settings.method {
         Method::Newton => Box::new(newton::Newton::new(problem, settings, &mut timings)),
@@ -346,6 +352,7 @@ pub fn solve(
         totals.0 += out.iterations;
         totals.1 += out.factorizations;
         totals.2 += out.linear_iterations;
+        totals.3 += out.patch_steps;
         let converged = matches!(out.end, StepEnd::Converged);
         logs.push(StepLog {
             step,
@@ -388,6 +395,8 @@ pub fn solve(
             totals.0 += out.iterations;
             totals.1 += out.factorizations;
             totals.2 += out.linear_iterations;
+            totals.3 += out.patch_steps;
+            totals.3 += out.patch_steps;
             if let Some(last) = logs.last_mut() {
                 let (e, max_force, rms_force) = state_at(problem, engine.as_ref(), &u, prev_t);
                 (last.energy, last.max_force, last.rms_force) = (e.into(), max_force, rms_force);
@@ -437,6 +446,7 @@ pub fn solve(
         iterations: totals.0,
         factorizations: totals.1,
         linear_iterations: totals.2,
+        patch_steps: totals.3,
         wall_ms: ms(start),
         hessian,
         system: engine.system(),
@@ -462,6 +472,7 @@ pub(crate) struct StepOut {
     pub iterations: usize,
     pub factorizations: usize,
     pub linear_iterations: usize,
+    pub patch_steps: usize,
     pub rel_energy_change: f64,
 }
 
@@ -472,6 +483,7 @@ impl Default for StepOut {
             iterations: 0,
             factorizations: 0,
             linear_iterations: 0,
+            patch_steps: 0,
             rel_energy_change: 0.0,
         }
     }

@@ -31,6 +31,7 @@
 
 use std::time::Instant;
 
+use super::patch::{self, Patches};
 use super::relax::Relax;
 use super::{
     dot, energy_noise, ms, rel_change, residual, Problem, StepEnd, StepOut, StepSolver, Timings,
@@ -112,6 +113,10 @@ const EXACT_WORTH: f64 = 2.5;
 /// exact saved 5-20 % (p = 1, 1e-2: 490 -> 388 ms); at 1e-3 it served
 /// p = 1 throughout, and starting exact cost 30 % more (312 -> 411 ms).
 const SPARSIFY_BELOW: f64 = 2e-3;
+/// Patches solved alone per Newton iteration at most, each around the
+/// largest force left (L = 64 kappa_tilde 1e-6, radius 8: one patch left
+/// p = 0.67 at 207 iterations and p = 0.48 at 156, four at 149 and 111).
+const PATCHES: usize = 4;
 /// Iterations without halving the residual after which a step is stalled.
 const STALL: usize = 40;
 /// Largest node move of the unstable part of an `L|D|L^T` step (units r0).
@@ -188,6 +193,8 @@ pub struct Newton<'a> {
     shifted: Vec<f64>,
     /// The nodes that can buckle alone, relaxed before each iteration.
     relax: Relax,
+    /// The network's patches, solved alone where Newton's model fails.
+    patches: Patches,
     // Scratch, sized once.
     g: Vec<f64>,
     gr: Vec<f64>,
@@ -258,6 +265,12 @@ impl<'a> Newton<'a> {
             exact_cost: None,
             shifted: Vec::new(),
             relax: Relax::new(p.model, |a| p.dof[2 * a] != u32::MAX),
+            patches: Patches::new(
+                p.model,
+                patch::RADIUS,
+                (patch::SHARE * (n / 2) as f64) as usize,
+                |a| p.dof[2 * a] != u32::MAX,
+            ),
             refresh,
             history: Vec::new(),
             path: Vec::new(),
@@ -1030,9 +1043,35 @@ impl StepSolver for Newton<'_> {
                 self.refactor_next = true;
             }
             model.gradient(u, t, &mut self.g);
-            let (rmax, _) = residual(&self.g, self.p.loaded_nodes);
+            let (mut rmax, _) = residual(&self.g, self.p.loaded_nodes);
             // The line search evaluated the energies at this very `u`.
-            let e0 = self.accepted.take().unwrap_or_else(|| model.energies(u, t));
+            let mut e0 = self.accepted.take().unwrap_or_else(|| model.energies(u, t));
+            // The last step did not quarter the residual: Newton's model
+            // failed somewhere. Solve the patches around the largest forces
+            // alone first (see `patch`), while that leaves the residual
+            // above a quarter.
+            if out.iterations > 0 && rmax > self.tol && rmax > 0.25 * prev_rmax {
+                let t0 = Instant::now();
+                let mut centers = Vec::with_capacity(PATCHES);
+                while centers.len() < PATCHES && rmax > 0.25 * prev_rmax {
+                    let w = super::worst_node(&self.g);
+                    if centers.contains(&w) {
+                        break;
+                    }
+                    centers.push(w);
+                    let done = self.patches.eliminate(model, u, t, w, &self.g, self.tol);
+                    tracing::trace!(target: "fibernet::newton", node = w, nodes = done.nodes, steps = done.steps, "patch");
+                    if done.steps == 0 {
+                        break;
+                    }
+                    model.gradient(u, t, &mut self.g);
+                    rmax = residual(&self.g, self.p.loaded_nodes).0;
+                    out.patch_steps += done.steps;
+                    self.path_len = 0;
+                    e0 = model.energies(u, t);
+                }
+                timings.patch_ms += ms(t0);
+            }
             if tr.tick_e(out.iterations, rmax, e0.objective()) {
                 out.end = StepEnd::Failed("stopped by request".into());
                 return out;
@@ -1075,7 +1114,12 @@ impl StepSolver for Newton<'_> {
             }
             if out.iterations >= self.max_it {
                 let node = super::worst_node(&self.g);
-                let why = if progressed {
+                // Still converging unless stalled as the detector above
+                // defines it: the residual halved within `STALL`
+                // iterations, or the energy still falls. (The residual
+                // halving one iteration before the limit, with the energy
+                // flat at roundoff near the tolerance, is convergence.)
+                let why = if progressed || out.iterations < best.1 + STALL {
                     "still converging: near-floppy networks can take hundreds of iterations per load step; a larger solver.max_iterations may reach the tolerance".to_string()
                 } else {
                     format!("energy flat to roundoff since iteration {}: ill-conditioned, near-floppy network", best.1)
