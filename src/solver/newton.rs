@@ -193,8 +193,10 @@ pub struct Newton<'a> {
     shifted: Vec<f64>,
     /// The nodes that can buckle alone, relaxed before each iteration.
     relax: Relax,
-    /// The network's patches, solved alone where Newton's model fails.
-    patches: Patches,
+    /// The network's patches, solved alone where Newton's model fails;
+    /// built when first needed (a rigid network never needs one, and at
+    /// L = 256 its incidence lists take ~10 MB).
+    patches: Option<Patches>,
     // Scratch, sized once.
     g: Vec<f64>,
     gr: Vec<f64>,
@@ -265,12 +267,7 @@ impl<'a> Newton<'a> {
             exact_cost: None,
             shifted: Vec::new(),
             relax: Relax::new(p.model, |a| p.dof[2 * a] != u32::MAX),
-            patches: Patches::new(
-                p.model,
-                patch::RADIUS,
-                (patch::SHARE * (n / 2) as f64) as usize,
-                |a| p.dof[2 * a] != u32::MAX,
-            ),
+            patches: None,
             refresh,
             history: Vec::new(),
             path: Vec::new(),
@@ -1059,7 +1056,14 @@ impl StepSolver for Newton<'_> {
                         break;
                     }
                     centers.push(w);
-                    let done = self.patches.eliminate(model, u, t, w, &self.g, self.tol);
+                    let p = self.p;
+                    let patches = self.patches.get_or_insert_with(|| {
+                        let cap = patch::SHARE * (p.n_free / 2) as f64;
+                        Patches::new(model, patch::RADIUS, cap as usize, |a| {
+                            p.dof[2 * a] != u32::MAX
+                        })
+                    });
+                    let done = patches.eliminate(model, u, t, w, &self.g, self.tol);
                     tracing::trace!(target: "fibernet::newton", node = w, nodes = done.nodes, steps = done.steps, "patch");
                     if done.steps == 0 {
                         break;
