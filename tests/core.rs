@@ -356,6 +356,13 @@ fn near_rigidity_newton_solves_the_patches_it_fails_on_alone() {
     assert!(s.converged, "{:?}", s.reason);
     assert!(s.hessian.as_ref().is_some_and(|h| h.positive_semidefinite));
     assert!(s.patch_steps > 0 && s.timings.patch_ms > 0.0);
+    // The total is the load steps' sum (as for iterations).
+    let per_step: usize = s.steps.iter().map(|st| st.patch_steps).sum();
+    assert_eq!(s.patch_steps, per_step);
+    assert_eq!(
+        s.iterations,
+        s.steps.iter().map(|st| st.iterations).sum::<usize>()
+    );
     let longest = s.steps.iter().map(|st| st.iterations).max().unwrap();
     assert!(longest <= 30, "longest load step {longest}");
     // Where Newton's model holds (the full lattice, quadratic convergence
@@ -408,6 +415,11 @@ fn a_saddle_at_the_final_load_is_left_for_a_minimum() {
             let s = &out.result.solver;
             assert!(s.converged, "kappa {kt}: {:?}", s.reason);
             assert!(s.hessian.as_ref().is_some_and(|h| h.positive_definite));
+            // The re-solve after leaving the saddle counts once, in the
+            // last load step's entry.
+            let steps: usize = s.steps.iter().map(|st| st.iterations).sum();
+            let patches: usize = s.steps.iter().map(|st| st.patch_steps).sum();
+            assert_eq!((s.iterations, s.patch_steps), (steps, patches));
             // Buckled: both nodes left the fibre's line, to the same side.
             let (ya, yb) = (out.displacement[2 * a + 1], out.displacement[2 * b + 1]);
             assert!(ya.abs() > 1e-2 && ya * yb > 0.0, "kappa {kt}: {ya} {yb}");

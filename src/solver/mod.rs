@@ -149,6 +149,8 @@ pub struct StepLog {
     pub rel_energy_change: f64,
     pub iterations: usize,
     pub factorizations: usize,
+    /// Newton steps on patches solved alone in this load step.
+    pub patch_steps: usize,
     pub converged: bool,
     pub wall_ms: f64,
 }
@@ -363,6 +365,7 @@ pub fn solve(
             rel_energy_change: out.rel_energy_change,
             iterations: out.iterations,
             factorizations: out.factorizations,
+            patch_steps: out.patch_steps,
             converged,
             wall_ms: ms(step_start),
         });
@@ -396,12 +399,12 @@ pub fn solve(
             totals.1 += out.factorizations;
             totals.2 += out.linear_iterations;
             totals.3 += out.patch_steps;
-            totals.3 += out.patch_steps;
             if let Some(last) = logs.last_mut() {
                 let (e, max_force, rms_force) = state_at(problem, engine.as_ref(), &u, prev_t);
                 (last.energy, last.max_force, last.rms_force) = (e.into(), max_force, rms_force);
                 last.iterations += out.iterations;
                 last.factorizations += out.factorizations;
+                last.patch_steps += out.patch_steps;
                 last.rel_energy_change = out.rel_energy_change;
                 last.converged = matches!(out.end, StepEnd::Converged);
                 last.wall_ms += ms(step_start);

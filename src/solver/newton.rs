@@ -25,7 +25,10 @@
 //! iteration (IPOPT's inertia correction).
 //! Nodes that buckle alone (all bonds on one line, their own block of H
 //! indefinite) are moved to their own minimum before each iteration, without
-//! a factorisation (`relax`).
+//! a factorisation (`relax`). After an iteration that did not quarter the
+//! residual, the patches around the largest forces are solved alone first
+//! (`patch`: nonlinear elimination of a local nonlinearity the global
+//! quadratic model misses).
 //! Steepest descent is the last resort. A stall at the dipole-collapse
 //! threshold is reported as the collapse.
 
