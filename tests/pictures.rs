@@ -516,11 +516,13 @@ async fn sweep_picture_errors_are_json() {
     for path in ["pictures", "interaction.svg", "interaction.png"] {
         let (s, body) = error_of(&api, &format!("/v1/sweeps/{id}/{path}")).await;
         assert_error(s, &body, 409, "conflict", None);
+        // Queued as a rule, or running if the one worker looked for a
+        // sweep after finding no job: both are unfinished. (Asking for
+        // "queued" alone failed once on a loaded machine; the message was
+        // not kept.)
+        let message = body["error"]["message"].as_str().unwrap();
         assert!(
-            body["error"]["message"]
-                .as_str()
-                .unwrap()
-                .contains("queued"),
+            message.contains("is queued") || message.contains("is running"),
             "{body}"
         );
     }
