@@ -345,7 +345,7 @@ fn slow_creep_near_rigidity_runs_on_instead_of_stalling() {
 fn near_rigidity_newton_solves_the_patches_it_fails_on_alone() {
     // L = 32 p = 0.67 seed 2 at kappa_tilde 1e-6: buckling leaves spots
     // whose forces Newton's quadratic model misses, and the solver minimises
-    // over the patches around them alone (`patch_steps`). Measured: 81
+    // over the patches around them alone (`patch_steps`). Measured: 78
     // iterations, at most 25 per load step; without, 39 in one step.
     let l = 32;
     let out = hard(json!({

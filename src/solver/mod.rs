@@ -81,6 +81,13 @@ impl<'a> Problem<'a> {
     }
 }
 
+/// The energies at `x` if a step may land there: finite, and no dipole
+/// collapsed.
+pub(crate) fn admissible(model: &Model, x: &[f64], t: f64) -> Option<Energies> {
+    let e = model.energies(x, t);
+    (e.objective().is_finite() && collapsed(model, x).is_none()).then_some(e)
+}
+
 /// Residual forces of a full gradient: `(max_i |g_i|, rms over loaded nodes)`.
 pub fn residual(g: &[f64], loaded_nodes: usize) -> (f64, f64) {
     let mut max: f64 = 0.0;

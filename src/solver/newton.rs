@@ -37,8 +37,8 @@ use std::time::Instant;
 use super::patch::{self, Patches};
 use super::relax::Relax;
 use super::{
-    dot, energy_noise, ms, rel_change, residual, Problem, StepEnd, StepOut, StepSolver, Timings,
-    Tracker,
+    admissible, dot, energy_noise, ms, rel_change, residual, Problem, StepEnd, StepOut, StepSolver,
+    Timings, Tracker,
 };
 use crate::sparse::{Cholesky, FactorKind, Ordering, Pattern};
 use crate::spec::ResolvedSolver;
@@ -879,13 +879,6 @@ fn extend_while_falling<T>(
     (alpha, kept)
 }
 
-/// The energies at `x` if a step may land there: finite, and no dipole
-/// collapsed.
-fn admissible(model: &crate::energy::Model, x: &[f64], t: f64) -> Option<crate::energy::Energies> {
-    let e = model.energies(x, t);
-    (e.objective().is_finite() && super::collapsed(model, x).is_none()).then_some(e)
-}
-
 /// The chord lengths `(|x1 - x0|, |x2 - x1|)` of three consecutive
 /// iterates if they may be extrapolated: consecutive chords within
 /// `SLIDE_COS` of parallel and the last not below half the one before (a
@@ -1052,6 +1045,7 @@ impl StepSolver for Newton<'_> {
             // above a quarter.
             if out.iterations > 0 && rmax > self.tol && rmax > 0.25 * prev_rmax {
                 let t0 = Instant::now();
+                let steps_before = out.patch_steps;
                 let mut centers = Vec::with_capacity(PATCHES);
                 while centers.len() < PATCHES && rmax > 0.25 * prev_rmax {
                     let w = super::worst_node(&self.g);
@@ -1074,6 +1068,8 @@ impl StepSolver for Newton<'_> {
                     model.gradient(u, t, &mut self.g);
                     rmax = residual(&self.g, self.p.loaded_nodes).0;
                     out.patch_steps += done.steps;
+                }
+                if out.patch_steps > steps_before {
                     self.path_len = 0;
                     e0 = model.energies(u, t);
                 }

@@ -338,6 +338,8 @@ impl Local {
         let mut d = vec![0.0; n];
         let mut trial = x.clone();
         let mut steps = 0;
+        // The objective at `x`: the accepted trial's, after the first step.
+        let mut f0 = sub.energies(&x, t).objective();
         for _ in 0..LOCAL_STEPS {
             sub.gradient(&x, t, &mut g);
             let worst = g[..n]
@@ -375,26 +377,27 @@ impl Local {
             if gd >= 0.0 {
                 break;
             }
-            let f0 = sub.energies(&x, t).objective();
             // The patch's objective is a sum over its few elements: its
             // roundoff is that of f0, not of the whole network's.
             let noise = 1e-14 * f0.abs();
             let mut alpha = 1.0;
-            let mut accepted = false;
+            let mut accepted = None;
             for _ in 0..30 {
                 for k in 0..n {
                     trial[k] = x[k] + alpha * d[k];
                 }
-                let f = sub.energies(&trial, t).objective();
-                if f <= f0 + 1e-4 * alpha * gd + noise && super::collapsed(sub, &trial).is_none() {
-                    accepted = true;
+                accepted = super::admissible(sub, &trial, t)
+                    .map(|e| e.objective())
+                    .filter(|&f| f <= f0 + 1e-4 * alpha * gd + noise);
+                if accepted.is_some() {
                     break;
                 }
                 alpha *= 0.5;
             }
-            if !accepted {
+            let Some(f) = accepted else {
                 break;
-            }
+            };
+            f0 = f;
             x[..n].copy_from_slice(&trial[..n]);
             steps += 1;
         }
