@@ -178,7 +178,12 @@ impl Patches {
             return none;
         }
         let k = match self.cache.iter().position(|l| l.center == center) {
-            Some(k) => k,
+            Some(k) => {
+                // Least recently used last out.
+                let hit = self.cache.remove(k);
+                self.cache.push(hit);
+                self.cache.len() - 1
+            }
             None => {
                 let (sub, nodes) = self.restrict(model, &patch);
                 let n = 2 * patch.len();
