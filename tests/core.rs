@@ -346,7 +346,8 @@ fn near_rigidity_newton_solves_the_patches_it_fails_on_alone() {
     // L = 32 p = 0.67 seed 2 at kappa_tilde 1e-6: buckling leaves spots
     // whose forces Newton's quadratic model misses, and the solver minimises
     // over the patches around them alone (`patch_steps`). Measured: 78
-    // iterations, at most 25 per load step; without, 39 in one step.
+    // iterations, at most 25 per load step; without (at `c46c4c6`), 150,
+    // and 46 in the first load step.
     let l = 32;
     let out = hard(json!({
         "network": {"size": l, "p": 0.67, "seed": 2, "kappa_tilde": 1e-6},
