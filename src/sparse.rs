@@ -359,19 +359,22 @@ impl Pattern {
     }
 
     /// `y = H x` for the symmetric matrix whose lower triangle is `values`.
+    /// Each column's diagonal is its first entry (`build`), so the inner
+    /// loop has no test; slices fix the bounds once per column (at L = 256
+    /// this product is ~8 % of a diluted solve).
     pub fn matvec(&self, values: &[f64], x: &[f64], y: &mut [f64]) {
-        y.iter_mut().for_each(|v| *v = 0.0);
-        for c in 0..self.n {
+        let n = self.n;
+        let (x, y) = (&x[..n], &mut y[..n]);
+        y.fill(0.0);
+        for c in 0..n {
             let (lo, hi) = (self.col_ptr[c] as usize, self.col_ptr[c + 1] as usize);
+            debug_assert_eq!(self.row_idx[lo] as usize, c);
             let xc = x[c];
-            let mut acc = 0.0;
-            for k in lo..hi {
-                let r = self.row_idx[k] as usize;
-                let v = values[k];
+            let mut acc = values[lo] * xc;
+            for (&r, &v) in self.row_idx[lo + 1..hi].iter().zip(&values[lo + 1..hi]) {
+                let r = r as usize;
                 y[r] += v * xc;
-                if r != c {
-                    acc += v * x[r];
-                }
+                acc += v * x[r];
             }
             y[c] += acc;
         }
