@@ -120,6 +120,16 @@ const SPARSIFY_BELOW: f64 = 2e-3;
 /// largest force left (L = 64 kappa_tilde 1e-6, radius 8: one patch left
 /// p = 0.67 at 207 iterations and p = 0.48 at 156, four at 149 and 111).
 const PATCHES: usize = 4;
+/// Converged states the load-step predictor extrapolates through (degree
+/// `HISTORY - 1`). Along a smooth path the error of a degree-k
+/// extrapolation is O(dt^(k+1)): at L = 64 p = 0.8 kappa_tilde 1e-2 the
+/// residual at the start of load step 6 is 2.2e-5 from three states,
+/// 1.9e-6 from four and 3.3e-7 from five, and from step 4 on one Newton
+/// iteration lands within 1e-10 (20 -> 13 iterations; p = 1 17 -> 14,
+/// L = 96 17 -> 14, E_int 18 -> 14). Across a buckling the polynomial is
+/// poor; the tangent predictor, or the rejection of a higher energy,
+/// takes over.
+const HISTORY: usize = 5;
 /// Iterations without halving the residual after which a step is stalled.
 const STALL: usize = 40;
 /// Largest node move of the unstable part of an `L|D|L^T` step (units r0).
@@ -164,7 +174,7 @@ pub struct Newton<'a> {
     /// iterate is factored outright (in a nonlinear stretch consecutive
     /// attempts fail alike, and each costs about one factorisation).
     stale_failed: bool,
-    /// Last converged states `(t, u)`, oldest first (at most three).
+    /// Last converged states `(t, u)`, oldest first (at most `HISTORY`).
     history: Vec<(f64, Vec<f64>)>,
     /// The iterates after the last `path_len` Newton steps of this load
     /// step, oldest first (at most three), for [`Self::slide`]; a step of
@@ -648,43 +658,16 @@ impl<'a> Newton<'a> {
         timings.energy_ms += ms(t0);
     }
 
-    /// Keeps the last three converged states for extrapolation.
+    /// Keeps the last `HISTORY` converged states for extrapolation.
     fn remember(&mut self, u: &[f64], t: f64) {
-        if self.history.len() == 3 {
+        if self.history.len() == HISTORY {
             self.history.remove(0);
         }
         self.history.push((t, u.to_vec()));
     }
 
-    /// Lagrange extrapolation of the converged path to load `t` (linear
-    /// from two states, the rest state at t = 0 counting as one; quadratic
-    /// from three).
     fn extrapolate(&self, t: f64) -> Option<Vec<f64>> {
-        let zero = (0.0, vec![0.0; 2 * self.p.model.nodes]);
-        let mut pts: Vec<&(f64, Vec<f64>)> = self.history.iter().collect();
-        if pts.len() < 3 {
-            pts.insert(0, &zero);
-        }
-        if pts.len() < 2 {
-            return None;
-        }
-        let k = pts.len().min(3);
-        let pts = &pts[pts.len() - k..];
-        let w: Vec<f64> = (0..k)
-            .map(|a| {
-                (0..k)
-                    .filter(|&b| b != a)
-                    .map(|b| (t - pts[b].0) / (pts[a].0 - pts[b].0))
-                    .product()
-            })
-            .collect();
-        let mut x = vec![0.0; zero.1.len()];
-        for (wa, (_, ua)) in w.iter().zip(pts) {
-            for (xi, ui) in x.iter_mut().zip(ua) {
-                *xi += wa * ui;
-            }
-        }
-        Some(x)
+        extrapolate(&self.history, 2 * self.p.model.nodes, t)
     }
 
     /// Splits the `L|D|L^T` step `d` into its stable part (the Newton step
@@ -931,6 +914,31 @@ fn refresh_for(chol: Option<&Cholesky>, exact: &Pattern) -> usize {
     (ratio.round() as usize).clamp(REFRESH, 50)
 }
 
+/// Lagrange extrapolation to load `t` of a path of `n`-vectors through its
+/// last `HISTORY` points: the converged states `history` (oldest first),
+/// preceded by the rest state (0 at t = 0) while there are fewer than
+/// `HISTORY` of them. Linear at the second load step, degree 4 from the
+/// fifth on; None before the first state.
+fn extrapolate(history: &[(f64, Vec<f64>)], n: usize, t: f64) -> Option<Vec<f64>> {
+    let rest = (history.len() < HISTORY).then(|| (0.0, vec![0.0; n]));
+    let pts: Vec<&(f64, Vec<f64>)> = rest.iter().chain(history).collect();
+    if pts.len() < 2 {
+        return None;
+    }
+    let pts = &pts[pts.len().saturating_sub(HISTORY)..];
+    let mut x = vec![0.0; n];
+    for (a, (_, ua)) in pts.iter().enumerate() {
+        let w: f64 = (0..pts.len())
+            .filter(|&b| b != a)
+            .map(|b| (t - pts[b].0) / (pts[a].0 - pts[b].0))
+            .product();
+        for (xi, ui) in x.iter_mut().zip(ua) {
+            *xi += w * ui;
+        }
+    }
+    Some(x)
+}
+
 /// Flops of one PCG iteration: two triangular solves with a factor of
 /// `factor_nnz` nonzeros and one product with the exact Hessian's
 /// `hessian_nnz` (the cost model of [`refresh_for`] and [`exact_pays`]).
@@ -990,7 +998,7 @@ impl StepSolver for Newton<'_> {
         }
         let model = self.p.model;
         // Predictors, the lower energy wins: polynomial extrapolation of the
-        // converged path (exact states, error O(dt^3) from three of them), and
+        // converged path (exact states, degree up to `HISTORY - 1`), and
         // the tangent K du/dt = -dg/dt solved with the factor in hand (the
         // only one available at the second step).
         if self.predictor && t_prev > 0.0 && t > t_prev {
@@ -1480,6 +1488,41 @@ mod tests {
             .find(|&k| exact_pays(s128, e128, h128, k))
             .unwrap();
         assert!((first as usize..400).all(|k| exact_pays(s128, e128, h128, k as f64)));
+    }
+
+    #[test]
+    fn the_predictor_extrapolates_through_the_rest_state_to_degree_four() {
+        // A path with u(0) = 0: components t, t^2, t^3, t^4 and t^5.
+        let path = |t: f64| (1..=5).map(|k| t.powi(k)).collect::<Vec<f64>>();
+        let mut history = Vec::new();
+        assert!(extrapolate(&history, 5, 0.1).is_none());
+        for step in 1..=8 {
+            let t = 0.1 * step as f64;
+            history.push((t, path(t)));
+            if history.len() > HISTORY {
+                history.remove(0);
+            }
+            let next = t + 0.1;
+            let x = extrapolate(&history, 5, next).unwrap();
+            let err: Vec<f64> = x
+                .iter()
+                .zip(path(next))
+                .map(|(a, b)| (a - b).abs())
+                .collect();
+            // Points: the rest state and `step` states, at most HISTORY.
+            let degree = (step + 1).min(HISTORY) - 1;
+            for (k, e) in err.iter().enumerate() {
+                if k < degree {
+                    assert!(*e < 1e-12, "step {step}: t^{} off by {e}", k + 1);
+                } else {
+                    assert!(
+                        *e > 1e-8,
+                        "step {step}: t^{} exact at degree {degree}",
+                        k + 1
+                    );
+                }
+            }
+        }
     }
 
     #[test]
