@@ -824,3 +824,27 @@ fn factorisations_are_reused_across_load_steps_at_any_bending() {
         );
     }
 }
+
+#[test]
+fn the_predictor_leaves_one_newton_iteration_per_load_step_on_a_smooth_path() {
+    // Along a path without buckling the extrapolation through the rest
+    // state and the last converged states (degree up to 4) is accurate to
+    // O(dt^5): from the fourth load step on, one Newton iteration lands
+    // within the force tolerance. (With degree 2 every step took two at
+    // p = 0.8, kappa_tilde 1e-2.)
+    let l = 32;
+    for (p, kt) in [(1.0, 1e-6), (1.0, 1e-2), (0.8, 1e-2)] {
+        let out = run(json!({
+            "network": {"size": l, "p": p, "kappa_tilde": kt},
+            "dipoles": [{"nodes": [node(l, 16, 16), node(l, 20, 16)]}]
+        }));
+        let s = &out.result.solver;
+        assert!(s.converged, "p {p} kt {kt}: {:?}", s.reason);
+        let per_step: Vec<usize> = s.steps.iter().map(|st| st.iterations).collect();
+        assert_eq!(per_step.len(), 10, "p {p} kt {kt}");
+        assert!(
+            per_step[3..].iter().all(|&k| k == 1),
+            "p {p} kt {kt}: iterations per load step {per_step:?}"
+        );
+    }
+}
