@@ -176,6 +176,11 @@ pub struct Newton<'a> {
     stale_failed: bool,
     /// Last converged states `(t, u)`, oldest first (at most `HISTORY`).
     history: Vec<(f64, Vec<f64>)>,
+    /// This load step started from the extrapolation of the path.
+    extrapolated: bool,
+    /// The last load step started from the extrapolation and converged in
+    /// one iteration: the path is smooth, the tangent predictor is skipped.
+    smooth: bool,
     /// The iterates after the last `path_len` Newton steps of this load
     /// step, oldest first (at most three), for [`Self::slide`]; a step of
     /// another kind empties it. The buffers are kept: near rigidity it is
@@ -283,6 +288,8 @@ impl<'a> Newton<'a> {
             patches: None,
             refresh,
             history: Vec::new(),
+            extrapolated: false,
+            smooth: false,
             path: Vec::new(),
             path_len: 0,
             g: vec![0.0; full],
@@ -1000,7 +1007,14 @@ impl StepSolver for Newton<'_> {
         // Predictors, the lower energy wins: polynomial extrapolation of the
         // converged path (exact states, degree up to `HISTORY - 1`), and
         // the tangent K du/dt = -dg/dt solved with the factor in hand (the
-        // only one available at the second step).
+        // only one available at the second step). Along a smooth path the
+        // extrapolation wins every step; once it has started a step that
+        // then converged in one iteration the tangent (a gradient, a
+        // back-substitution and an energy, ~2 ms at L = 64) is not computed
+        // until a step takes more (L = 64 p = 0.8 kappa_tilde 1e-2: solve
+        // time 79-105 -> 65 ms of ~170, the same iterations). On buckling
+        // paths the tangent wins most steps and is always computed.
+        self.extrapolated = false;
         if self.predictor && t_prev > 0.0 && t > t_prev {
             let mut best_f = model.energies(u, t).objective();
             let mut best_u: Option<Vec<f64>> = None;
@@ -1008,9 +1022,11 @@ impl StepSolver for Newton<'_> {
                 if let Some(e) = admissible(model, &x, t).filter(|e| e.objective() < best_f) {
                     best_f = e.objective();
                     best_u = Some(x);
+                    self.extrapolated = true;
                 }
             }
-            if self.chol.as_ref().is_some_and(|c| c.valid) {
+            let skip_tangent = self.smooth && self.extrapolated;
+            if !skip_tangent && self.chol.as_ref().is_some_and(|c| c.valid) {
                 model.gradient_dt(u, &mut self.g);
                 self.p.gather(&self.g, &mut self.gr);
                 let dt = t - t_prev;
@@ -1020,8 +1036,10 @@ impl StepSolver for Newton<'_> {
                 self.p.scatter_add(&self.d, 1.0, &mut self.trial);
                 if admissible(model, &self.trial, t).is_some_and(|e| e.objective() < best_f) {
                     best_u = Some(self.trial.clone());
+                    self.extrapolated = false;
                 }
             }
+            tracing::trace!(target: "fibernet::newton", extrapolated = self.extrapolated, tangent = !skip_tangent, "predictor");
             if let Some(x) = best_u {
                 u.copy_from_slice(&x);
             }
@@ -1093,6 +1111,7 @@ impl StepSolver for Newton<'_> {
             }
             if rmax <= self.tol {
                 self.remember(u, t);
+                self.smooth = self.extrapolated && out.iterations <= 1;
                 return out;
             }
             // Stall detector: neither a halving of the residual nor an energy
