@@ -361,7 +361,7 @@ impl Pattern {
     /// `y = H x` for the symmetric matrix whose lower triangle is `values`.
     /// Each column's diagonal is its first entry (`build`), so the inner
     /// loop has no test; slices fix the bounds once per column (at L = 256
-    /// this product is ~8 % of a diluted solve).
+    /// p = 0.8 this product was ~8 % of the solve's perf samples).
     pub fn matvec(&self, values: &[f64], x: &[f64], y: &mut [f64]) {
         let n = self.n;
         let (x, y) = (&x[..n], &mut y[..n]);
