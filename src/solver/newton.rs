@@ -1011,7 +1011,7 @@ impl StepSolver for Newton<'_> {
         // extrapolation wins every step; once it has started a step that
         // then converged in one iteration the tangent (a gradient, a
         // back-substitution and an energy, ~2 ms at L = 64) is not computed
-        // until a step takes more (L = 96 p = 1: 7 of 10 skipped, solve time
+        // until a step takes more (L = 96 p = 1: 6 of 10 skipped, solve time
         // 119-162 -> 96-99 ms of ~300, the same iterations and energies).
         // On buckling paths the tangent wins most steps and is computed.
         self.extrapolated = false;
