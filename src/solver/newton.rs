@@ -1009,18 +1009,23 @@ impl StepSolver for Newton<'_> {
         // the tangent K du/dt = -dg/dt solved with the factor in hand (the
         // only one available at the second step). Along a smooth path the
         // extrapolation wins every step; once it has started a step that
-        // then converged in one iteration the tangent (a gradient, a
-        // back-substitution and an energy, ~2 ms at L = 64) is not computed
-        // until a step takes more (L = 96 p = 1: 6 of 10 skipped, solve time
-        // 119-162 -> 96-99 ms of ~300, the same iterations and energies).
-        // On buckling paths the tangent wins most steps and is computed.
+        // then converged in one iteration, the tangent (a gradient, an
+        // energy and a back-substitution, the last 1.0-1.4 ms alone at
+        // L = 64 p = 1 in `f32_table`) is not computed until a step takes
+        // more (L = 96 p = 1: 6 of 10 skipped, solve time 119-162 -> 96-99
+        // ms of ~300, the same iterations and energies). On buckling paths
+        // the tangent wins most steps and is computed.
         self.extrapolated = false;
         if self.predictor && t_prev > 0.0 && t > t_prev {
-            let mut best_f = model.energies(u, t).objective();
+            // The winner's energies start the first iteration (not
+            // evaluated again there).
+            let mut best_e = model.energies(u, t);
             let mut best_u: Option<Vec<f64>> = None;
             if let Some(x) = self.extrapolate(t) {
-                if let Some(e) = admissible(model, &x, t).filter(|e| e.objective() < best_f) {
-                    best_f = e.objective();
+                if let Some(e) =
+                    admissible(model, &x, t).filter(|e| e.objective() < best_e.objective())
+                {
+                    best_e = e;
                     best_u = Some(x);
                     self.extrapolated = true;
                 }
@@ -1034,7 +1039,10 @@ impl StepSolver for Newton<'_> {
                 self.direct(timings);
                 self.trial.copy_from_slice(u);
                 self.p.scatter_add(&self.d, 1.0, &mut self.trial);
-                if admissible(model, &self.trial, t).is_some_and(|e| e.objective() < best_f) {
+                if let Some(e) =
+                    admissible(model, &self.trial, t).filter(|e| e.objective() < best_e.objective())
+                {
+                    best_e = e;
                     best_u = Some(self.trial.clone());
                     self.extrapolated = false;
                 }
@@ -1043,6 +1051,7 @@ impl StepSolver for Newton<'_> {
             if let Some(x) = best_u {
                 u.copy_from_slice(&x);
             }
+            self.accepted = Some(best_e);
             self.fresh = false;
         }
         let mut best = (f64::INFINITY, 0usize);
