@@ -313,8 +313,8 @@ fn slow_creep_near_rigidity_runs_on_instead_of_stalling() {
     // (no halving in 40 iterations) would cut such a step; it converges.
     // (p = 0.67 seed 3 stalled at 63 iterations under that rule. Since
     // patches are solved alone, p = 0.67 seed 2 takes 25 at most; here, at
-    // p = 0.44, load step 5 takes 123, 81 of them in a row without halving
-    // the residual.)
+    // p = 0.44, load step 1 takes 84, 50 of them in a row without halving
+    // the residual, and load step 5 91; measured at `e0d7823`.)
     let l = 32;
     let scene = |solver: serde_json::Value| {
         hard(json!({
@@ -345,9 +345,9 @@ fn slow_creep_near_rigidity_runs_on_instead_of_stalling() {
 fn near_rigidity_newton_solves_the_patches_it_fails_on_alone() {
     // L = 32 p = 0.67 seed 2 at kappa_tilde 1e-6: buckling leaves spots
     // whose forces Newton's quadratic model misses, and the solver minimises
-    // over the patches around them alone (`patch_steps`). Measured: 78
-    // iterations, at most 25 per load step; without (at `c46c4c6`), 150,
-    // and 46 in the first load step.
+    // over the patches around them alone (`patch_steps`). Measured: 76
+    // iterations, at most 25 per load step (at `e0d7823`); without (at
+    // `c46c4c6`), 150, and 46 in the first load step.
     let l = 32;
     let out = hard(json!({
         "network": {"size": l, "p": 0.67, "seed": 2, "kappa_tilde": 1e-6},
