@@ -293,8 +293,25 @@ fn markdown_tables_have_consistent_columns() {
         rows,
         scaling: vec![],
         scaling_fits: vec![],
+        calibration: ["start", "A", "B"]
+            .iter()
+            .zip([(100.0, 50.0), (150.0, 50.0), (120.0, 100.0)])
+            .map(|(a, (n, f))| bench::Calibration {
+                after: a.to_string(),
+                elapsed_s: 1.0,
+                newton_ms: n,
+                fire_ms: f,
+            })
+            .collect(),
     };
+    // Drift over a scene: its calibration over the one before it.
+    assert_eq!(report::drift_over(&rep.calibration, "A"), Some((1.5, 1.0)));
+    assert_eq!(report::drift_over(&rep.calibration, "B"), Some((0.8, 2.0)));
+    assert_eq!(report::drift_over(&rep.calibration, "start"), None);
+    assert_eq!(report::drift_over(&rep.calibration, "C"), None);
     let md = report::markdown(&rep);
+    assert!(md.contains("## Host speed during the run"));
+    assert!(md.contains("newton 100-150 ms (slowest / fastest 1.500), fire 50.000-100 ms (2.000)"));
     assert!(md.contains("## Hard cases"));
     assert!(md.contains("## Scaling of newton"));
     assert!(md.contains("## Newton across dilution seeds"));
@@ -370,6 +387,26 @@ fn quick_bench_writes_its_three_outputs() {
     assert!(!json["hard"].as_array().unwrap().is_empty());
     assert!(!json["seeds"].as_array().unwrap().is_empty());
     assert!(!json["scaling"].as_array().unwrap().is_empty());
+    // The host's speed was taken at the start and after every standard
+    // scene, both sections and every scaling point; both calibration jobs
+    // ran (a FIRE run that stopped short of its iterations records null).
+    let cal = json["calibration"].as_array().unwrap();
+    let mut scenes: Vec<&str> = Vec::new();
+    for r in rows {
+        let s = r["scene"].as_str().unwrap();
+        if !scenes.contains(&s) {
+            scenes.push(s);
+        }
+    }
+    let points = json["scaling"].as_array().unwrap().len();
+    assert_eq!(cal.len(), 1 + scenes.len() + 2 + points);
+    assert_eq!(cal[0]["after"], json!("start"));
+    assert_eq!(cal[1]["after"], json!(scenes[0]));
+    assert_eq!(cal[scenes.len() + 1]["after"], json!("hard cases"));
+    for c in cal {
+        assert!(c["newton_ms"].as_f64().unwrap_or(0.0) > 0.0, "{c}");
+        assert!(c["fire_ms"].as_f64().unwrap_or(0.0) > 0.0, "{c}");
+    }
     // Every row ran in a child that reported its own peak memory.
     assert!(rows
         .iter()

@@ -286,6 +286,10 @@ pub struct Plan {
     pub scaling_sizes: Vec<usize>,
     pub iteration_cap: usize,
     pub repeat_below_ms: f64,
+    /// Runs of each calibration job per calibration point (the fastest is
+    /// kept); 0 in reports from before calibration existed.
+    #[serde(default)]
+    pub calibration_repeats: usize,
 }
 
 impl Plan {
@@ -309,6 +313,9 @@ impl Plan {
             },
             iteration_cap: ITERATION_CAP,
             repeat_below_ms: REPEAT_BELOW_MS,
+            // A single ~0.1 s run on this shared host varies by up to 1.5x
+            // from one to the next; the fastest of five is steadier.
+            calibration_repeats: if quick { 1 } else { 5 },
         }
     }
 }
@@ -395,6 +402,93 @@ pub struct ScaleFit {
     pub memory_vs_dofs: Option<PowerFit>,
 }
 
+/// The host's speed at one moment of the run: the fastest of a few runs
+/// of each [`calibration_specs`] job, timed between measurements. The
+/// machine is shared, and its speed drifts (up to 2x within half an hour
+/// on the bench host); two rows are only comparable as far as the
+/// calibration times around them agree.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Calibration {
+    /// What had just been measured: `start`, a standard scene's name,
+    /// `hard cases`, `seeds`, or a scaling point.
+    pub after: String,
+    /// Seconds since the bench started.
+    pub elapsed_s: f64,
+    /// Newton calibration solve, ms (NaN when it did not converge).
+    #[serde(deserialize_with = "stats::f64_or_nan")]
+    pub newton_ms: f64,
+    /// FIRE calibration run, ms (NaN when it did not run its
+    /// [`FIRE_CALIBRATION_ITERATIONS`]).
+    #[serde(deserialize_with = "stats::f64_or_nan")]
+    pub fire_ms: f64,
+}
+
+/// Iterations of the FIRE calibration job.
+pub const FIRE_CALIBRATION_ITERATIONS: usize = 1500;
+
+/// The two calibration jobs, each a fixed amount of one kind of work:
+/// Newton on L = 48, p = 1, kappa_tilde 1e-2 (analysis, factorisations,
+/// triangular solves; ~0.1 s), and FIRE on L = 32, p = 1 stopped by its
+/// iteration cap in load step 1 (a `force_tol` no run reaches: gradient
+/// sweeps only; ~0.1 s).
+pub fn calibration_specs() -> [Value; 2] {
+    [
+        with_solver(&std_scene(48, 1.0, 1e-2).spec, &json!({"method": "newton"})),
+        with_solver(
+            &std_scene(32, 1.0, 1e-6).spec,
+            &json!({"method": "fire", "force_tol": 1e-300,
+                    "max_iterations": FIRE_CALIBRATION_ITERATIONS}),
+        ),
+    ]
+}
+
+/// Times the calibration jobs `plan.calibration_repeats` times each (in
+/// children, like every measurement) and keeps the fastest of each: the
+/// least disturbed.
+fn calibrate(after: &str, start: std::time::Instant, plan: &Plan) -> Calibration {
+    let [newton, fire] = calibration_specs();
+    let fastest = |spec: &Value, ok: &dyn Fn(&Measure) -> bool| {
+        let times: Vec<f64> = (0..plan.calibration_repeats.max(1))
+            .map(|_| {
+                let m = measure_in_child(&Job {
+                    spec: spec.clone(),
+                    budget_s: 30.0,
+                    want_u: false,
+                    time_floor: false,
+                });
+                if ok(&m) {
+                    m.solve_ms
+                } else {
+                    f64::NAN
+                }
+            })
+            .collect();
+        spread(&times).map_or(f64::NAN, |s| s.min)
+    };
+    Calibration {
+        after: after.to_string(),
+        elapsed_s: start.elapsed().as_secs_f64(),
+        newton_ms: fastest(&newton, &|m| m.converged),
+        fire_ms: fastest(&fire, &|m| m.iterations == FIRE_CALIBRATION_ITERATIONS),
+    }
+}
+
+/// [`calibrate`], logged and appended to `into`.
+fn calibrate_into(
+    into: &mut Vec<Calibration>,
+    after: &str,
+    start: std::time::Instant,
+    plan: &Plan,
+    log: &mut dyn FnMut(&str),
+) {
+    let c = calibrate(after, start, plan);
+    log(&format!(
+        "  calibration after {after}: newton {:.1} ms, fire {:.1} ms",
+        c.newton_ms, c.fire_ms
+    ));
+    into.push(c);
+}
+
 /// Where and how the bench ran.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct Machine {
@@ -420,6 +514,10 @@ pub struct Report {
     pub seeds: Vec<Row>,
     pub scaling: Vec<ScalePoint>,
     pub scaling_fits: Vec<ScaleFit>,
+    /// The host's speed through the run, in order (empty in reports from
+    /// before it existed).
+    #[serde(default)]
+    pub calibration: Vec<Calibration>,
 }
 
 pub fn with_solver(spec: &Value, solver: &Value) -> Value {
@@ -633,7 +731,12 @@ fn run_scene(
     rows
 }
 
-fn scaling(plan: &Plan, log: &mut dyn FnMut(&str)) -> (Vec<ScalePoint>, Vec<ScaleFit>) {
+fn scaling(
+    plan: &Plan,
+    log: &mut dyn FnMut(&str),
+    calibration: &mut Vec<Calibration>,
+    start: std::time::Instant,
+) -> (Vec<ScalePoint>, Vec<ScaleFit>) {
     let mut pts = Vec::new();
     let mut fits = Vec::new();
     for p in [1.0, 0.8] {
@@ -665,6 +768,13 @@ fn scaling(plan: &Plan, log: &mut dyn FnMut(&str)) -> (Vec<ScalePoint>, Vec<Scal
             };
             series.push(pt.clone());
             pts.push(pt);
+            calibrate_into(
+                calibration,
+                &format!("scaling L={l} p={p}"),
+                start,
+                plan,
+                log,
+            );
         }
         let ok: Vec<&ScalePoint> = series.iter().filter(|s| s.converged).collect();
         let x: Vec<f64> = ok.iter().map(|s| s.dofs as f64).collect();
@@ -715,6 +825,8 @@ fn git_commit() -> Option<String> {
 /// Runs the whole bench.
 pub fn run(plan: &Plan, command: String, log: &mut dyn FnMut(&str)) -> Report {
     let start = std::time::Instant::now();
+    let mut calibration = Vec::new();
+    calibrate_into(&mut calibration, "start", start, plan, log);
     let mut references = Vec::new();
     let mut rows = Vec::new();
     let cases = solver_cases(&plan.tolerances, true);
@@ -734,13 +846,14 @@ pub fn run(plan: &Plan, command: String, log: &mut dyn FnMut(&str)) -> Report {
         ));
         references.push(r);
         rows.extend(run_scene(&sc, &cases, Some(&m), plan.budget_s, plan, log));
+        calibrate_into(&mut calibration, &sc.name, start, plan, log);
     }
     // Hard cases and the seed scan: one run each, at the hard-case budget.
     let hplan = Plan {
         repeats: 1,
         ..plan.clone()
     };
-    let mut once = |scenes: Vec<Scene>, cases: &[SolverCase], what: &str| {
+    let once = |scenes: Vec<Scene>, cases: &[SolverCase], what: &str, log: &mut dyn FnMut(&str)| {
         let mut out = Vec::new();
         for sc in scenes.into_iter().filter(|s| keep(&s.name)) {
             log(&format!("{what} {}", sc.name));
@@ -748,12 +861,14 @@ pub fn run(plan: &Plan, command: String, log: &mut dyn FnMut(&str)) -> Report {
         }
         out
     };
-    let hard = once(hard_scenes(plan.quick), &hard_solvers(), "hard case");
+    let hard = once(hard_scenes(plan.quick), &hard_solvers(), "hard case", log);
+    calibrate_into(&mut calibration, "hard cases", start, plan, log);
     let newton = case("newton", "newton", Some(1e-10), json!({"method": "newton"}));
-    let seeds = once(seed_scenes(plan.quick), &[newton], "seed");
+    let seeds = once(seed_scenes(plan.quick), &[newton], "seed", log);
+    calibrate_into(&mut calibration, "seeds", start, plan, log);
     let (scaling, scaling_fits) = if only.is_none() {
         log("scaling");
-        scaling(plan, log)
+        scaling(plan, log, &mut calibration, start)
     } else {
         (Vec::new(), Vec::new())
     };
@@ -776,6 +891,7 @@ pub fn run(plan: &Plan, command: String, log: &mut dyn FnMut(&str)) -> Report {
         seeds,
         scaling,
         scaling_fits,
+        calibration,
     }
 }
 

@@ -2,7 +2,7 @@
 
 use std::fmt::Write;
 
-use super::{Report, Row};
+use super::{Calibration, Report, Row};
 
 /// A Markdown table cell: pipes escaped, newlines flattened.
 pub fn cell(s: &str) -> String {
@@ -119,6 +119,63 @@ fn speedup(newton: &Row, other: Option<&Row>) -> String {
     }
 }
 
+/// How the host's speed changed over the measurement that ended at the
+/// calibration point `after`: (newton, fire) calibration time at that
+/// point over the one before it (> 1: the host got slower). `None` without
+/// such a point.
+pub fn drift_over(cal: &[Calibration], after: &str) -> Option<(f64, f64)> {
+    let i = cal.iter().position(|c| c.after == after)?;
+    let (a, b) = (cal.get(i.checked_sub(1)?)?, &cal[i]);
+    Some((b.newton_ms / a.newton_ms, b.fire_ms / a.fire_ms))
+}
+
+fn drift_cell(cal: &[Calibration], after: &str) -> String {
+    drift_over(cal, after)
+        .map(|(n, f)| format!("{} / {}", num(n), num(f)))
+        .unwrap_or_else(|| "–".into())
+}
+
+/// The calibration section: every point, and the spread over the run.
+fn calibration_section(o: &mut String, cal: &[Calibration], runs: usize) {
+    if cal.is_empty() {
+        return;
+    }
+    let _ = write!(o, "## Host speed during the run\n\nThe same two jobs, timed (fastest of {runs} runs) at the start and after each measurement: Newton on L=48 p=1 k=1e-2, and 1500 FIRE iterations on L=32 p=1. The machine is shared; a row's times compare with another's only as far as these agree. `drift` in the table above is the calibration after a scene over the one before it.\n\n");
+    let range = |f: &dyn Fn(&Calibration) -> f64| {
+        let v: Vec<f64> = cal.iter().map(f).filter(|x| x.is_finite()).collect();
+        let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        (lo, hi)
+    };
+    let (nlo, nhi) = range(&|c| c.newton_ms);
+    let (flo, fhi) = range(&|c| c.fire_ms);
+    let _ = writeln!(
+        o,
+        "Over the run: newton {}-{} ms (slowest / fastest {}), fire {}-{} ms ({}).\n",
+        num(nlo),
+        num(nhi),
+        num(nhi / nlo),
+        num(flo),
+        num(fhi),
+        num(fhi / flo)
+    );
+    o.push_str("| after | elapsed s | newton ms | fire ms | newton / first | fire / first |\n|---|---|---|---|---|---|\n");
+    let first = &cal[0];
+    for c in cal {
+        let _ = writeln!(
+            o,
+            "| {} | {:.0} | {} | {} | {} | {} |",
+            cell(&c.after),
+            c.elapsed_s,
+            num(c.newton_ms),
+            num(c.fire_ms),
+            num(c.newton_ms / first.newton_ms),
+            num(c.fire_ms / first.fire_ms)
+        );
+    }
+    o.push('\n');
+}
+
 /// The whole Markdown report.
 pub fn markdown(rep: &Report) -> String {
     let mut o = String::new();
@@ -150,8 +207,8 @@ pub fn markdown(rep: &Report) -> String {
 
     // Targets summary.
     o.push_str("## Newton against the iterative solvers\n\n");
-    o.push_str("| scene | newton ms | time/fact | cg f<=1e-10 | fire f<=1e-10 | cg 2e-6 \\|l\\| | rel err E_el: newton / cg 2e-6 \\|l\\| / cg 2e-6 \\|l\\|-l0 |\n");
-    o.push_str("|---|---|---|---|---|---|---|\n");
+    o.push_str("| scene | newton ms | time/fact | cg f<=1e-10 | fire f<=1e-10 | cg 2e-6 \\|l\\| | rel err E_el: newton / cg 2e-6 \\|l\\| / cg 2e-6 \\|l\\|-l0 | drift newton / fire |\n");
+    o.push_str("|---|---|---|---|---|---|---|---|\n");
     for r in &rep.references {
         let rows: Vec<&Row> = rep.rows.iter().filter(|x| x.scene == r.scene).collect();
         let get = |label: &str| rows.iter().copied().find(|x| x.solver == label);
@@ -169,7 +226,7 @@ pub fn markdown(rep: &Report) -> String {
         let err = |x: Option<&Row>| opt(x.and_then(|x| x.errors.rel_energy));
         let _ = writeln!(
             o,
-            "| {} | {} | {} | {} | {} | {} | {} / {} / {} |",
+            "| {} | {} | {} | {} | {} | {} | {} / {} / {} | {} |",
             cell(&r.scene),
             opt(median(nt)),
             opt(nt.factor_ratio),
@@ -179,9 +236,15 @@ pub fn markdown(rep: &Report) -> String {
             err(Some(nt)),
             err(get("cg 2e-6 |l|")),
             err(get("cg 2e-6 |l|-l0")),
+            drift_cell(&rep.calibration, &r.scene),
         );
     }
     o.push('\n');
+    calibration_section(
+        &mut o,
+        &rep.calibration,
+        rep.plan.calibration_repeats.max(1),
+    );
 
     o.push_str("## All standard scenes\n\n");
     for r in &rep.references {
