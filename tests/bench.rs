@@ -336,6 +336,28 @@ fn markdown_tables_have_consistent_columns() {
 }
 
 #[test]
+fn iterative_runs_may_last_long_enough_to_show_the_target_ratio() {
+    let full = Plan::new(false, None);
+    let b = |ms| bench::ratio_budget(full.budget_s, ms, &full);
+    // 120x newton's 0.4 s, within the minute.
+    assert!((b(Some(400.0)) - 48.0).abs() < 1e-9);
+    // Never below the plain budget...
+    assert_eq!(b(Some(100.0)), full.budget_s);
+    // ...nor stretched where even a minute cannot show the ratio, or
+    // without a converged newton time.
+    assert_eq!(b(Some(600.0)), full.budget_s);
+    assert_eq!(b(None), full.budget_s);
+    // The quick plan never extends.
+    let quick = Plan::new(true, None);
+    for ms in [1.0, 10.0, 100.0, 1000.0] {
+        assert_eq!(
+            bench::ratio_budget(quick.budget_s, Some(ms), &quick),
+            quick.budget_s
+        );
+    }
+}
+
+#[test]
 fn svg_has_one_path_per_series() {
     let rows = fake_rows();
     let series = report::series(&rows);

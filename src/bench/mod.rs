@@ -286,6 +286,15 @@ pub struct Plan {
     pub scaling_sizes: Vec<usize>,
     pub iteration_cap: usize,
     pub repeat_below_ms: f64,
+    /// On the standard scenes a cg or fire run to a force tolerance may run
+    /// until it is this many times slower than newton there (so a target
+    /// ratio can be shown, or shown to be missed), when that stays within
+    /// `long_budget_s`; otherwise it has `budget_s`. 0 in reports from
+    /// before the rule.
+    #[serde(default)]
+    pub ratio_budget: f64,
+    #[serde(default)]
+    pub long_budget_s: f64,
     /// Runs of each calibration job per calibration point (the fastest is
     /// kept); 0 in reports from before calibration existed.
     #[serde(default)]
@@ -316,6 +325,9 @@ impl Plan {
             // A single ~0.1 s run on this shared host varies by up to 1.5x
             // from one to the next; the fastest of five is steadier.
             calibration_repeats: if quick { 1 } else { 5 },
+            // Above the 100x; the quick plan never extends.
+            ratio_budget: 120.0,
+            long_budget_s: if quick { 2.0 } else { 60.0 },
         }
     }
 }
@@ -675,6 +687,20 @@ fn reference(scene: &Scene, budget_s: f64) -> (Reference, Measure) {
     )
 }
 
+/// The wall budget (s) of a cg or fire run on a standard scene where newton
+/// took `newton_ms`: long enough to be `plan.ratio_budget` times slower
+/// than newton, if that is at most `plan.long_budget_s`; else `budget_s`.
+/// (Where even the long budget cannot show the ratio, spending it would
+/// only lengthen the bench.)
+pub fn ratio_budget(budget_s: f64, newton_ms: Option<f64>, plan: &Plan) -> f64 {
+    match newton_ms {
+        Some(t) if plan.ratio_budget * t / 1e3 <= plan.long_budget_s => {
+            budget_s.max(plan.ratio_budget * t / 1e3)
+        }
+        _ => budget_s,
+    }
+}
+
 /// Runs every solver case on `scene`; returns the rows.
 fn run_scene(
     scene: &Scene,
@@ -687,6 +713,7 @@ fn run_scene(
     let mut rows = Vec::new();
     // family -> (tolerance, failure class) of a failure that bars tighter runs
     let mut barred: Vec<(String, f64, String)> = Vec::new();
+    let mut newton_ms: Option<f64> = None;
     for c in cases {
         if let Some(t) = c.force_tol {
             if let Some((_, t0, why)) = barred.iter().find(|(f, _, _)| *f == c.family) {
@@ -705,11 +732,16 @@ fn run_scene(
         // its own, not the hard-case budget's.
         let b = if c.family == "newton" {
             budget_s.max(plan.reference_budget_s)
+        } else if c.force_tol.is_some() && reference.is_some() {
+            ratio_budget(budget_s, newton_ms, plan)
         } else {
             budget_s
         };
         let (m, times) = repeated(spec, b, reference.is_some(), plan);
         let row = row_from(&scene.name, c, &m, &times, reference);
+        if c.family == "newton" && m.converged {
+            newton_ms = row.time_ms.map(|t| t.median);
+        }
         log(&format!(
             "  {:<16} {:>10.1} ms  conv={} its={} {}",
             c.label,

@@ -195,13 +195,15 @@ pub fn markdown(rep: &Report) -> String {
     let p = &rep.plan;
     let _ = writeln!(
         o,
-        "- plan: {} repeats (a first run slower than {} ms or failed is not repeated); cg/fire iteration cap {} per load step; wall budget {} s per run ({} s for cg/fire on hard cases, newton at least {} s); time = solver wall time (E_int scenes: the whole three-solve scene); peak MB = VmHWM of the child process running that one measurement\n",
+        "- plan: {} repeats (a first run slower than {} ms or failed is not repeated); cg/fire iteration cap {} per load step; wall budget {} s per run ({} s for cg/fire on hard cases, newton at least {} s; on a standard scene cg/fire to a force tolerance may take up to {}x newton's time there, if that is at most {} s); time = solver wall time (E_int scenes: the whole three-solve scene); peak MB = VmHWM of the child process running that one measurement\n",
         p.repeats,
         p.repeat_below_ms,
         p.iteration_cap,
         p.budget_s,
         p.hard_budget_s,
-        p.reference_budget_s
+        p.reference_budget_s,
+        p.ratio_budget,
+        p.long_budget_s
     );
     o.push_str("Errors are against a Newton reference of the same scene (tolerance and residual below). `max |F|` is the core's reported residual `max_i |dE/dr_i|` over all loaded nodes including the pinned one. `max |Δu|` is the largest per-node distance between the mean-free displacement fields. `ΔN`: change of the tensile-cluster size (eps > 0.003). `time/fact`: Newton's wall time over the cost of one numeric factorisation of the exact Hessian at the final state (timed after the solve, best of three): the floor of a direct method. Newton's own factorisations may be cheaper (at kappa_tilde < 2e-3 it factors a sparsified Hessian).\n\n");
 
