@@ -345,9 +345,10 @@ fn slow_creep_near_rigidity_runs_on_instead_of_stalling() {
 fn near_rigidity_newton_solves_the_patches_it_fails_on_alone() {
     // L = 32 p = 0.67 seed 2 at kappa_tilde 1e-6: buckling leaves spots
     // whose forces Newton's quadratic model misses, and the solver minimises
-    // over the patches around them alone (`patch_steps`). Measured: 76
-    // iterations, at most 25 per load step (at `e0d7823`); without (at
-    // `c46c4c6`), 150, and 46 in the first load step.
+    // over the patches around them alone (`patch_steps`). Measured: 74
+    // iterations, at most 27 per load step, 2 of them damped (76 and 25
+    // before damping, at `e0d7823`); without patches (at `c46c4c6`), 150,
+    // and 46 in the first load step.
     let l = 32;
     let out = hard(json!({
         "network": {"size": l, "p": 0.67, "seed": 2, "kappa_tilde": 1e-6},
@@ -375,6 +376,41 @@ fn near_rigidity_newton_solves_the_patches_it_fails_on_alone() {
     let s = &out.result.solver;
     assert!(s.converged, "{:?}", s.reason);
     assert_eq!((s.patch_steps, s.timings.patch_ms), (0, 0.0));
+}
+
+#[test]
+fn near_rigidity_newton_damps_the_steps_that_creep() {
+    // L = 32 p = 0.44 seed 3 at kappa_tilde 1e-6: in load step 1 the
+    // `L|D|L^T` steps along barely stable floppy modes are cut by the line
+    // search to a few percent, again and again. Without damped steps (at
+    // `68167bc`) the step ran out of its 200 iterations at residual
+    // ~4e-10; with them the solve converges (measured: 397 iterations, 41
+    // of them damped, in every load step).
+    let l = 32;
+    let out = hard(json!({
+        "network": {"size": l, "p": 0.44, "seed": 3, "kappa_tilde": 1e-6},
+        "dipoles": [{"nodes": [node(l, 16, 16), node(l, 20, 16)]}]
+    }));
+    let s = &out.result.solver;
+    assert!(s.converged, "{:?}", s.reason);
+    assert!(s.max_force <= 1e-10);
+    assert!(s.hessian.as_ref().is_some_and(|h| h.positive_semidefinite));
+    assert!(s.damped_steps > 0);
+    // Each damped step is one Newton iteration of its load step.
+    let per_step: usize = s.steps.iter().map(|st| st.damped_steps).sum();
+    assert_eq!(s.damped_steps, per_step);
+    assert!(s.steps.iter().all(|st| st.damped_steps <= st.iterations));
+    // Where Newton's steps are not cut (the full lattice, and diluted but
+    // far from rigidity) none is damped: no work no result needs.
+    for p in [1.0, 0.8] {
+        let out = hard(json!({
+            "network": {"size": l, "p": p, "seed": 1, "kappa_tilde": 1e-6},
+            "dipoles": [{"nodes": [node(l, 16, 16), node(l, 20, 16)]}]
+        }));
+        let s = &out.result.solver;
+        assert!(s.converged, "p {p}: {:?}", s.reason);
+        assert_eq!(s.damped_steps, 0, "p {p}");
+    }
 }
 
 /// A straight fibre segment along row 8 of an L = 16 lattice, compressed by

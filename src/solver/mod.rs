@@ -158,6 +158,9 @@ pub struct StepLog {
     pub factorizations: usize,
     /// Newton steps on patches solved alone in this load step.
     pub patch_steps: usize,
+    /// Newton iterations of this load step that took a damped
+    /// (Levenberg-Marquardt) step, where its own steps crept.
+    pub damped_steps: usize,
     pub converged: bool,
     pub wall_ms: f64,
 }
@@ -212,6 +215,9 @@ pub struct SolveReport {
     /// Newton steps on patches solved alone (`newton`; each factors a
     /// small sparse matrix of a few hundred unknowns).
     pub patch_steps: usize,
+    /// Newton iterations that took a damped (Levenberg-Marquardt) step
+    /// `-(H + s)^-1 g`: near rigidity, where Newton's own steps crept.
+    pub damped_steps: usize,
     pub wall_ms: f64,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub hessian: Option<HessianCheck>,
@@ -332,7 +338,8 @@ pub fn solve(
     let mut logs = Vec::with_capacity(steps);
     let mut timings = Timings::default();
     let mut failure = None;
-    let mut totals = (0usize, 0usize, 0usize, 0usize); // iterations, factorisations, linear its, patch steps
+    // iterations, factorisations, linear iterations, patch steps, damped steps
+    let mut totals = (0usize, 0usize, 0usize, 0usize, 0usize);
     let mut hessian = None;
     let mut engine: Box<dyn StepSolver + '_> = match settings.method {
         Method::Newton => Box::new(newton::Newton::new(problem, settings, &mut timings)),
@@ -362,6 +369,7 @@ pub fn solve(
         totals.1 += out.factorizations;
         totals.2 += out.linear_iterations;
         totals.3 += out.patch_steps;
+        totals.4 += out.damped_steps;
         let converged = matches!(out.end, StepEnd::Converged);
         logs.push(StepLog {
             step,
@@ -373,6 +381,7 @@ pub fn solve(
             iterations: out.iterations,
             factorizations: out.factorizations,
             patch_steps: out.patch_steps,
+            damped_steps: out.damped_steps,
             converged,
             wall_ms: ms(step_start),
         });
@@ -406,12 +415,14 @@ pub fn solve(
             totals.1 += out.factorizations;
             totals.2 += out.linear_iterations;
             totals.3 += out.patch_steps;
+            totals.4 += out.damped_steps;
             if let Some(last) = logs.last_mut() {
                 let (e, max_force, rms_force) = state_at(problem, engine.as_ref(), &u, prev_t);
                 (last.energy, last.max_force, last.rms_force) = (e.into(), max_force, rms_force);
                 last.iterations += out.iterations;
                 last.factorizations += out.factorizations;
                 last.patch_steps += out.patch_steps;
+                last.damped_steps += out.damped_steps;
                 last.rel_energy_change = out.rel_energy_change;
                 last.converged = matches!(out.end, StepEnd::Converged);
                 last.wall_ms += ms(step_start);
@@ -457,6 +468,7 @@ pub fn solve(
         factorizations: totals.1,
         linear_iterations: totals.2,
         patch_steps: totals.3,
+        damped_steps: totals.4,
         wall_ms: ms(start),
         hessian,
         system: engine.system(),
@@ -483,6 +495,7 @@ pub(crate) struct StepOut {
     pub factorizations: usize,
     pub linear_iterations: usize,
     pub patch_steps: usize,
+    pub damped_steps: usize,
     pub rel_energy_change: f64,
 }
 
@@ -494,6 +507,7 @@ impl Default for StepOut {
             factorizations: 0,
             linear_iterations: 0,
             patch_steps: 0,
+            damped_steps: 0,
             rel_energy_change: 0.0,
         }
     }

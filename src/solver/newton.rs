@@ -139,6 +139,27 @@ const STALL: usize = 40;
 /// converged 26 + 17 and cut 2 % / 2.7 % and 0 % / 0.5 % (0.2 cost p = 0.6
 /// 5-25 %); 0.05 lost a scene at L = 32.
 const UNSTABLE_MOVE: f64 = 0.5;
+/// An `L|D|L^T` step the line search cut below this length is *cut*; after
+/// `CUT_STEPS` cut in a row Newton takes damped steps (see
+/// [`Newton::damped_step`]). Near rigidity at small bending a buckling
+/// network can creep: along its nearly flat floppy modes `|D|^-1` is huge,
+/// the quadratic model fails a few percent along the step, and every step
+/// is cut to 1/32-1/128 while the energy falls by ~1e-16 per iteration
+/// (L = 64 p = 0.44 seed 3, kappa_tilde 1e-6: 175 such steps, out of
+/// iterations in load step 1).
+/// Measured (`fibernet solve` per scene, against no damping) on two
+/// near-rigid grids at kappa_tilde 1e-6 (L = 32 p = 0.44, 0.48, 0.55 and
+/// L = 64 p = 0.44, 0.48 seeds 1-4; L = 32 p = 0.44, 0.48 and L = 64
+/// p = 0.44, 0.48, 0.52 seeds 5-8): 39 of 40 converged against 28, and
+/// where both converged 0.88x and 0.98x the iterations (geometric means).
+/// It never starts on the 40 scenes at L = 64 p = 0.6-0.8 (kappa_tilde
+/// 1e-6 and 1e-4) but on three at p = 0.67, within 2 % of their iterations
+/// there, nor on the bench's standard scenes. 4 and 16 in a row, or a cut
+/// at 1/4, did as well within the grids' scatter (39-40 converged); one
+/// in a row with no exit at a quartered residual (below) cost 1.14x the
+/// iterations and lost scenes.
+const CUT_ALPHA: f64 = 0.125;
+const CUT_STEPS: usize = 8;
 /// Largest node move of one negative-curvature probe (units r0).
 const MAX_MOVE: f64 = 0.05;
 /// Smallest and first diagonal shifts, relative to the largest diagonal.
@@ -174,6 +195,13 @@ pub struct Newton<'a> {
     /// iterate is factored outright (in a nonlinear stretch consecutive
     /// attempts fail alike, and each costs about one factorisation).
     stale_failed: bool,
+    /// Levenberg-Marquardt shift of the damped steps; 0 while Newton's own
+    /// steps serve (see [`Self::damped_step`]).
+    damping: f64,
+    /// `L|D|L^T` steps cut below `CUT_ALPHA` in a row.
+    cut_steps: usize,
+    /// Damped steps in a row that the line search took whole.
+    whole_damped: usize,
     /// Last converged states `(t, u)`, oldest first (at most `HISTORY`).
     history: Vec<(f64, Vec<f64>)>,
     /// This load step started from the extrapolation of the path.
@@ -276,6 +304,9 @@ impl<'a> Newton<'a> {
             fresh: false,
             refactor_next: true,
             stale_failed: false,
+            damping: 0.0,
+            cut_steps: 0,
+            whole_damped: 0,
             shift: 0.0,
             shift_memory: 0.0,
             negatives: 0,
@@ -751,6 +782,67 @@ impl<'a> Newton<'a> {
         timings.energy_ms += ms(t0);
     }
 
+    /// Starts damped steps after an `L|D|L^T` step cut to `alpha`: the
+    /// shift that would have shortened the step's floppy part by `alpha`.
+    /// Along a mode of curvature `c` the step is `g/c`, and `(H + s)^-1`
+    /// makes it `g/(c + s)`, which is `alpha g/c` at `s = c (1/alpha - 1)`;
+    /// `c` is estimated as `|g| / |d|`, the direction's dominant stiffness.
+    fn start_damping(&mut self, alpha: f64) {
+        let gn = dot(&self.gr, &self.gr).sqrt();
+        let dn = dot(&self.d, &self.d).sqrt().max(1e-300);
+        self.damping = gn / dn * (1.0 / alpha - 1.0);
+        self.whole_damped = 0;
+    }
+
+    /// A Levenberg-Marquardt step `-(H + s)^-1 g` with the fresh factor of
+    /// `H + s` (`s = self.shift`, at least `self.damping`), line searched;
+    /// false if it does not descend (damping is then off). The floppy modes
+    /// move by `g/s`, no longer by `g/c`, while the stiff ones keep their
+    /// Newton step; a full step relaxes the shift by 4, a cut one raises it
+    /// by twice the cut. Damping ends after two full steps in a row, below
+    /// `SHIFT_MIN`, or at a quartered residual (see `step`). Why: see
+    /// `CUT_ALPHA`.
+    fn damped_step(
+        &mut self,
+        u: &mut [f64],
+        t: f64,
+        e0: &crate::energy::Energies,
+        timings: &mut Timings,
+    ) -> bool {
+        self.direct(timings);
+        let gd = dot(&self.gr, &self.d);
+        let alpha = (gd < 0.0)
+            .then(|| self.line_search(u, t, e0, gd, timings))
+            .flatten();
+        let used = self.shift;
+        let Some(alpha) = alpha else {
+            self.damping = 0.0;
+            return false;
+        };
+        self.damping = if alpha == 1.0 {
+            used / 4.0
+        } else {
+            used * 2.0 / alpha
+        };
+        self.whole_damped = if alpha == 1.0 {
+            self.whole_damped + 1
+        } else {
+            0
+        };
+        // Two whole steps in a row: the model holds again, so Newton's own
+        // steps (on L = 32 p = 0.67 seed 2 damping to the end of the
+        // creep took 101 iterations, this 74; no change on the grids of
+        // `CUT_ALPHA`).
+        if self.damping < SHIFT_MIN * self.shift_scale() || self.whole_damped >= 2 {
+            self.damping = 0.0;
+        }
+        tracing::trace!(target: "fibernet::newton", alpha, shift = used, next = self.damping, "damped step");
+        self.path_len = 0;
+        self.refactor_next = true;
+        self.fresh = false;
+        true
+    }
+
     /// `d = -F^-1 g` with the current factor.
     fn direct(&mut self, timings: &mut Timings) {
         let t0 = Instant::now();
@@ -1191,6 +1283,11 @@ impl StepSolver for Newton<'_> {
             if out.iterations > 0 && rmax > 0.25 * prev_rmax {
                 self.refactor_next = true;
             }
+            // Damped steps that quartered the residual (or a new load
+            // step, where `prev_rmax` is infinite): Newton's own again.
+            if self.damping > 0.0 && rmax < 0.25 * prev_rmax {
+                self.damping = 0.0;
+            }
             prev_rmax = rmax;
             if !self.factor_due() && std::mem::take(&mut self.stale_failed) {
                 self.refactor_next = true;
@@ -1202,6 +1299,10 @@ impl StepSolver for Newton<'_> {
             // The shift to factor with if a factorisation is due: the
             // remembered one, decaying, while H was recently indefinite.
             let mut shift = self.propose_shift();
+            if self.damping > 0.0 {
+                shift = shift.max(self.damping);
+                self.refactor_next = true;
+            }
             let mut tries = 0;
             loop {
                 tries += 1;
@@ -1210,6 +1311,16 @@ impl StepSolver for Newton<'_> {
                     out.factorizations += self.refactor(shift, timings);
                 }
                 let fresh = self.fresh;
+                if self.damping > 0.0 && fresh && self.shift > 0.0 {
+                    if self.damped_step(u, t, &e0, timings) {
+                        out.damped_steps += 1;
+                        break;
+                    }
+                    // Not even a damped step descends: Newton's own.
+                    self.refactor_next = true;
+                    shift = 0.0;
+                    continue;
+                }
                 if fresh && self.negatives > 0 {
                     // H has negative eigenvalues (buckling members): the
                     // step `-(L|D|L^T)^-1 g` descends along them, a Newton
@@ -1225,6 +1336,14 @@ impl StepSolver for Newton<'_> {
                     if let Some(alpha) = alpha {
                         if alpha == 1.0 {
                             self.extend_unstable_part(u, t, timings);
+                        }
+                        self.cut_steps = if alpha < CUT_ALPHA {
+                            self.cut_steps + 1
+                        } else {
+                            0
+                        };
+                        if self.cut_steps >= CUT_STEPS {
+                            self.start_damping(alpha);
                         }
                         self.path_len = 0;
                         self.refactor_next = true;
