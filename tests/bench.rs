@@ -358,6 +358,27 @@ fn iterative_runs_may_last_long_enough_to_show_the_target_ratio() {
 }
 
 #[test]
+fn the_factorisation_ratio_is_the_median_of_each_runs_own() {
+    // Each run's solve over the factorisation timed after it: a slow first
+    // run (the host was busy for both) does not set the row's ratio.
+    let runs = [
+        (600.0, Some(20.0)),
+        (400.0, Some(10.0)),
+        (380.0, Some(10.0)),
+    ];
+    let f = bench::floor_medians(&runs).unwrap();
+    assert_eq!((f.ratio, f.exact_ms), (38.0, 10.0));
+    // Runs without a factorisation time are left out; none: no medians.
+    let f = bench::floor_medians(&[(100.0, None), (90.0, Some(3.0))]).unwrap();
+    assert_eq!((f.ratio, f.exact_ms), (30.0, 3.0));
+    assert_eq!(bench::floor_medians(&[(100.0, None)]), None);
+    assert_eq!(bench::floor_medians(&[]), None);
+    // Budgets in reasons: to 0.1 s, no float noise.
+    assert_eq!(bench::seconds(15.0), "15");
+    assert_eq!(bench::seconds(33.30599423999999), "33.3");
+}
+
+#[test]
 fn svg_has_one_path_per_series() {
     let rows = fake_rows();
     let series = report::series(&rows);

@@ -36,7 +36,8 @@ pub struct Job {
     /// Return the final displacement field (for the displacement error).
     pub want_u: bool,
     /// Time the exact Hessian's factorisation after the solve
-    /// (`Measure::exact_factor_ms`); repeats and references do not use it.
+    /// (`Measure::exact_factor_ms`); every run of a row does, references
+    /// do not.
     #[serde(default)]
     pub time_floor: bool,
 }
@@ -85,6 +86,11 @@ pub struct Measure {
     pub exact_factor_ms: Option<f64>,
     /// Final mean-free displacement, 2 per node (when asked for).
     pub u: Option<Vec<f64>>,
+}
+
+/// A budget in seconds as a reason gives it: to 0.1 s (`15`, `33.3`).
+pub fn seconds(s: f64) -> String {
+    format!("{}", (s * 10.0).round() / 10.0)
 }
 
 /// Peak resident set size of this process (kB), from `/proc/self/status`.
@@ -147,8 +153,10 @@ fn run_one(spec: &SceneSpec, deadline: Instant, budget_s: f64) -> One {
     let mut report = out.result.solver.clone();
     if stopped_by_budget && !report.converged {
         report.reason = Some(format!(
-            "wall budget {budget_s} s exceeded after {} iterations at residual {:.3e}",
-            report.iterations, report.max_force
+            "wall budget {} s exceeded after {} iterations at residual {:.3e}",
+            seconds(budget_s),
+            report.iterations,
+            report.max_force
         ));
     }
     let value = serde_json::to_value(&out.result).unwrap_or_default();
@@ -197,7 +205,7 @@ pub fn measure(job: &Job) -> Result<Measure, String> {
             reason = Some(if main.stopped_by_budget {
                 format!(
                     "wall budget {} s exceeded in a dipole-alone solve of the interaction",
-                    job.budget_s
+                    seconds(job.budget_s)
                 )
             } else {
                 "a dipole-alone solve of the interaction did not converge".to_string()

@@ -21,7 +21,9 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
 
-pub use measure::{child_main, measure, measure_in_child, tensile_n, vm_hwm_kb, Job, Measure};
+pub use measure::{
+    child_main, measure, measure_in_child, seconds, tensile_n, vm_hwm_kb, Job, Measure,
+};
 pub use stats::{errors, power_fit, spread, Errors, PowerFit, Spread};
 
 /// Iteration cap per load step for `cg` and `fire` in the bench.
@@ -363,10 +365,13 @@ pub struct Row {
     /// Mean cost of the solve's own numeric factorisations
     /// (`factor_ms / factorizations`; sparsified or exact).
     pub one_factor_ms: Option<f64>,
-    /// One numeric factorisation of the exact Hessian at the final state.
+    /// One numeric factorisation of the exact Hessian at the final state
+    /// (median over the row's runs; reports before `floor_medians`: the
+    /// first run's).
     #[serde(default)]
     pub exact_factor_ms: Option<f64>,
-    /// Main solve wall time / `exact_factor_ms` (methods that factorise).
+    /// Main solve wall time / `exact_factor_ms`, per run, median over the
+    /// row's runs (methods that factorise; before: the first run's).
     pub factor_ratio: Option<f64>,
 }
 
@@ -543,8 +548,17 @@ fn mb(kb: Option<u64>) -> Option<f64> {
 }
 
 /// Measures `spec` up to `repeats` times (a slow or failed first run is
-/// not repeated). Returns the first measure and the wall times.
-fn repeated(spec: Value, budget_s: f64, want_u: bool, plan: &Plan) -> (Measure, Vec<f64>) {
+/// not repeated). Returns the first measure, the wall times, and, where the
+/// method factorises, the medians over the runs of `time/fact` and of the
+/// exact factorisation's time. Each run times its own factorisation right
+/// after its solve, in the same process, so a ratio is of one moment of
+/// the shared host; the median keeps one slow run from setting it.
+fn repeated(
+    spec: Value,
+    budget_s: f64,
+    want_u: bool,
+    plan: &Plan,
+) -> (Measure, Vec<f64>, Option<FloorMedians>) {
     let job = Job {
         spec,
         budget_s,
@@ -552,19 +566,42 @@ fn repeated(spec: Value, budget_s: f64, want_u: bool, plan: &Plan) -> (Measure, 
         time_floor: true,
     };
     let first = measure_in_child(&job);
+    let mut runs = vec![(first.main_solve_ms, first.exact_factor_ms)];
     let mut times = vec![first.solve_ms];
     if first.converged && first.solve_ms < plan.repeat_below_ms {
         let job = Job {
             want_u: false,
-            time_floor: false,
             ..job
         };
         for _ in 1..plan.repeats {
             let m = measure_in_child(&job);
             times.push(m.solve_ms);
+            runs.push((m.main_solve_ms, m.exact_factor_ms));
         }
     }
-    (first, times)
+    (first, times, floor_medians(&runs))
+}
+
+/// Medians over runs of `time/fact` and of the factorisation time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FloorMedians {
+    pub ratio: f64,
+    pub exact_ms: f64,
+}
+
+/// [`FloorMedians`] of `(main solve ms, exact factorisation ms)` per run;
+/// runs without a factorisation time are left out (None if all are).
+pub fn floor_medians(runs: &[(f64, Option<f64>)]) -> Option<FloorMedians> {
+    let timed: Vec<(f64, f64)> = runs
+        .iter()
+        .filter_map(|&(s, f)| f.filter(|f| *f > 0.0).map(|f| (s, f)))
+        .collect();
+    let ratios: Vec<f64> = timed.iter().map(|(s, f)| s / f).collect();
+    let exact: Vec<f64> = timed.iter().map(|(_, f)| *f).collect();
+    Some(FloorMedians {
+        ratio: spread(&ratios)?.median,
+        exact_ms: spread(&exact)?.median,
+    })
 }
 
 pub fn row_from(
@@ -737,8 +774,12 @@ fn run_scene(
         } else {
             budget_s
         };
-        let (m, times) = repeated(spec, b, reference.is_some(), plan);
-        let row = row_from(&scene.name, c, &m, &times, reference);
+        let (m, times, floor) = repeated(spec, b, reference.is_some(), plan);
+        let mut row = row_from(&scene.name, c, &m, &times, reference);
+        if let Some(f) = floor {
+            row.factor_ratio = Some(f.ratio);
+            row.exact_factor_ms = Some(f.exact_ms);
+        }
         if c.family == "newton" && m.converged {
             newton_ms = row.time_ms.map(|t| t.median);
         }
@@ -775,7 +816,7 @@ fn scaling(
         let mut series = Vec::new();
         for &l in &plan.scaling_sizes {
             let spec = with_solver(&std_scene(l, p, 1e-6).spec, &json!({"method": "newton"}));
-            let (m, times) = repeated(spec, plan.scaling_budget_s, false, plan);
+            let (m, times, floor) = repeated(spec, plan.scaling_budget_s, false, plan);
             let t = spread(&times);
             log(&format!(
                 "  scaling L={l} p={p}: {:.1} ms, dofs {}, peak {:.1} MB",
@@ -793,7 +834,7 @@ fn scaling(
                 time_ms: t,
                 one_factor_ms: (m.factorizations > 0)
                     .then(|| m.factor_ms / m.factorizations as f64),
-                exact_factor_ms: m.exact_factor_ms,
+                exact_factor_ms: floor.map(|f| f.exact_ms),
                 factorizations: m.factorizations,
                 iterations: m.iterations,
                 peak_rss_mb: mb(m.peak_rss_kb),
