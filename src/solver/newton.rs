@@ -144,7 +144,7 @@ const UNSTABLE_MOVE: f64 = 0.5;
 /// [`Newton::damped_step`]). Near rigidity at small bending a buckling
 /// network can creep: along its nearly flat floppy modes `|D|^-1` is huge,
 /// the quadratic model fails a few percent along the step, and every step
-/// is cut to 1/32-1/128 while the energy falls by ~1e-16 per iteration
+/// is cut to 1/32-1/128 while the energy falls by ~1e-13 per iteration
 /// (L = 64 p = 0.44 seed 3, kappa_tilde 1e-6: 175 such steps, out of
 /// iterations in load step 1).
 /// Measured (`fibernet solve` per scene, against no damping) on two
@@ -156,8 +156,9 @@ const UNSTABLE_MOVE: f64 = 0.5;
 /// 1e-6 and 1e-4) but on three at p = 0.67, within 2 % of their iterations
 /// there, nor on the bench's standard scenes. 4 and 16 in a row, or a cut
 /// at 1/4, did as well within the grids' scatter (39-40 converged); one
-/// in a row with no exit at a quartered residual (below) cost 1.14x the
-/// iterations and lost scenes.
+/// in a row (cut at 1/32) and no exit at a quartered residual (see
+/// `step`) cost 1.14x the iterations and lost a scene that converged
+/// without damping.
 const CUT_ALPHA: f64 = 0.125;
 const CUT_STEPS: usize = 8;
 /// Largest node move of one negative-curvature probe (units r0).
