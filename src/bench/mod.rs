@@ -770,6 +770,8 @@ fn run_scene(
         let b = if c.family == "newton" {
             budget_s.max(plan.reference_budget_s)
         } else if c.force_tol.is_some() && reference.is_some() {
+            // Only the standard scenes have a reference (and the ratios
+            // the targets are set in); hard cases keep their budget.
             ratio_budget(budget_s, newton_ms, plan)
         } else {
             budget_s

@@ -153,7 +153,7 @@ const UNSTABLE_MOVE: f64 = 0.5;
 /// p = 0.44, 0.48, 0.52 seeds 5-8): 39 of 40 converged against 28, and
 /// where both converged 0.88x and 0.98x the iterations (geometric means).
 /// It never starts on the 40 scenes at L = 64 p = 0.6-0.8 (kappa_tilde
-/// 1e-6 and 1e-4) but on three at p = 0.67, within 2 % of their iterations
+/// 1e-6 and 1e-4) but on three at p = 0.67, within 3 % of their iterations
 /// there, nor on the bench's standard scenes. 4 and 16 in a row, or a cut
 /// at 1/4, did as well within the grids' scatter (39-40 converged); one
 /// in a row (cut at 1/32) and no exit at a quartered residual (see
