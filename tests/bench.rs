@@ -130,6 +130,7 @@ fn errors_against_a_reference_on_a_tiny_scene() {
         &cases[0],
         &newton,
         &[2.0, 1.0, 3.0],
+        bench::floor_medians(&[(newton.main_solve_ms, newton.exact_factor_ms)]),
         Some(&reference),
     );
     assert_eq!(row.time_ms.unwrap().median, 2.0);
@@ -145,7 +146,7 @@ fn errors_against_a_reference_on_a_tiny_scene() {
     );
     assert_eq!(row.factor_ratio, Some(newton.main_solve_ms / floor));
     assert_eq!(cg.exact_factor_ms, None);
-    // Repeats and references do not ask for it, and get none.
+    // A job that does not ask for it (a reference) gets none.
     let repeat = measure(&Job {
         spec: tiny(json!({"method": "newton"})),
         budget_s: 60.0,
@@ -154,7 +155,8 @@ fn errors_against_a_reference_on_a_tiny_scene() {
     })
     .expect("valid spec");
     assert_eq!(repeat.exact_factor_ms, None);
-    let row = bench::row_from("tiny", &cases[1], &cg, &[1.0], Some(&reference));
+    let cg_floor = bench::floor_medians(&[(cg.main_solve_ms, cg.exact_factor_ms)]);
+    let row = bench::row_from("tiny", &cases[1], &cg, &[1.0], cg_floor, Some(&reference));
     assert!(row.factor_ratio.is_none());
 }
 
@@ -250,6 +252,7 @@ fn fake_rows() -> Vec<Row> {
                 c,
                 &m,
                 &[10.0 * (k + 1) as f64],
+                None,
                 Some(&reference),
             ));
         }

@@ -384,7 +384,7 @@ fn near_rigidity_newton_damps_the_steps_that_creep() {
     // `L|D|L^T` steps along barely stable floppy modes are cut by the line
     // search to a few percent, again and again. Without damped steps (at
     // `68167bc`) the step ran out of its 200 iterations at residual
-    // ~4e-10; with them the solve converges (measured: 397 iterations, 41
+    // 9.1e-9; with them the solve converges (measured: 397 iterations, 41
     // of them damped, in every load step).
     let l = 32;
     let out = hard(json!({

@@ -604,11 +604,14 @@ pub fn floor_medians(runs: &[(f64, Option<f64>)]) -> Option<FloorMedians> {
     })
 }
 
+/// The row of a measurement: `m` is its first run, `times` the wall times
+/// of all runs, `floor` their [`floor_medians`] (methods that factorise).
 pub fn row_from(
     scene: &str,
     c: &SolverCase,
     m: &Measure,
     times: &[f64],
+    floor: Option<FloorMedians>,
     reference: Option<&Measure>,
 ) -> Row {
     let one_factor = (m.factorizations > 0).then(|| m.factor_ms / m.factorizations as f64);
@@ -633,11 +636,8 @@ pub fn row_from(
         e_int: m.e_int,
         errors: reference.map(|r| errors(m, r)).unwrap_or_default(),
         one_factor_ms: one_factor,
-        exact_factor_ms: m.exact_factor_ms,
-        factor_ratio: m
-            .exact_factor_ms
-            .filter(|f| *f > 0.0)
-            .map(|f| m.main_solve_ms / f),
+        exact_factor_ms: floor.map(|f| f.exact_ms),
+        factor_ratio: floor.map(|f| f.ratio),
     }
 }
 
@@ -777,11 +777,7 @@ fn run_scene(
             budget_s
         };
         let (m, times, floor) = repeated(spec, b, reference.is_some(), plan);
-        let mut row = row_from(&scene.name, c, &m, &times, reference);
-        if let Some(f) = floor {
-            row.factor_ratio = Some(f.ratio);
-            row.exact_factor_ms = Some(f.exact_ms);
-        }
+        let row = row_from(&scene.name, c, &m, &times, floor, reference);
         if c.family == "newton" && m.converged {
             newton_ms = row.time_ms.map(|t| t.median);
         }

@@ -140,7 +140,8 @@ fn calibration_section(o: &mut String, cal: &[Calibration], runs: usize) {
     if cal.is_empty() {
         return;
     }
-    let _ = write!(o, "## Host speed during the run\n\nThe same two jobs, timed (fastest of {runs} runs) at the start and after each measurement: Newton on L=48 p=1 k=1e-2, and 1500 FIRE iterations on L=32 p=1. The machine is shared; a row's times compare with another's only as far as these agree. `drift` in the table above is the calibration after a scene over the one before it.\n\n");
+    let fire = super::FIRE_CALIBRATION_ITERATIONS;
+    let _ = write!(o, "## Host speed during the run\n\nThe same two jobs, timed (fastest of {runs} runs) at the start and after each measurement: Newton on L=48 p=1 k=1e-2, and {fire} FIRE iterations on L=32 p=1. The machine is shared; a row's times compare with another's only as far as these agree. `drift` in the table above is the calibration after a scene over the one before it.\n\n");
     let range = |f: &dyn Fn(&Calibration) -> f64| {
         let v: Vec<f64> = cal.iter().map(f).filter(|x| x.is_finite()).collect();
         let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
