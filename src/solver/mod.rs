@@ -11,6 +11,7 @@ mod linear;
 mod newton;
 mod patch;
 mod relax;
+mod spectral;
 
 use serde::Serialize;
 use std::time::Instant;

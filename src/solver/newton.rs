@@ -36,6 +36,7 @@ use std::time::Instant;
 
 use super::patch::{self, Patches};
 use super::relax::Relax;
+use super::spectral::Spectral;
 use super::{
     admissible, dot, energy_noise, ms, rel_change, residual, Problem, StepEnd, StepOut, StepSolver,
     Timings, Tracker,
@@ -120,6 +121,12 @@ const SPARSIFY_BELOW: f64 = 2e-3;
 /// largest force left (L = 64 kappa_tilde 1e-6, radius 8: one patch left
 /// p = 0.67 at 207 iterations and p = 0.48 at 156, four at 149 and 111).
 const PATCHES: usize = 4;
+/// Steps of the stability probe ([`Newton::unstable`]). On 16 complete
+/// lattices that buckle or collapse (L = 32 and 64, f = 1-3, kappa_tilde
+/// 1e-6 and 1e-2) 5 steps found every instability that 40 found, at the
+/// same load steps; 3 missed one.
+const PROBE: usize = 6;
+/// Steps of the stability probe (`Newton::unstable`).
 /// Converged states the load-step predictor extrapolates through (degree
 /// `HISTORY - 1`). Along a smooth path the error of a degree-k
 /// extrapolation is O(dt^(k+1)): at L = 64 p = 0.8 kappa_tilde 1e-2 the
@@ -244,6 +251,14 @@ pub struct Newton<'a> {
     /// built when first needed (a rigid network never needs one, and at
     /// L = 256 its incidence lists take ~10 MB).
     patches: Option<Patches>,
+    /// The rest Hessian's exact inverse on a complete lattice (see
+    /// [`Spectral`]): while present, PCG's preconditioner in place of any
+    /// factor, and no factorisation is made. Dropped for good the first
+    /// time PCG with it fails (a buckling, a large deformation), when the
+    /// factors take over as elsewhere.
+    spectral: Option<Spectral>,
+    /// The stability probe's start vector while the spectral inverse serves.
+    probe: Vec<f64>,
     // Scratch, sized once.
     g: Vec<f64>,
     gr: Vec<f64>,
@@ -292,6 +307,9 @@ impl<'a> Newton<'a> {
         let n = p.n_free;
         let full = 2 * p.model.nodes;
         let refresh = refresh_for(chol.as_ref(), &pattern);
+        let t0 = Instant::now();
+        let spectral = Spectral::new(p.model, &p.dof);
+        timings.symbolic_ms += ms(t0);
         Newton {
             p,
             tol: s.force_tol.unwrap_or(1e-10),
@@ -318,6 +336,10 @@ impl<'a> Newton<'a> {
             shifted: Vec::new(),
             relax: Relax::new(p.model, |a| p.dof[2 * a] != u32::MAX),
             patches: None,
+            probe: spectral
+                .as_ref()
+                .map_or(Vec::new(), |s| s.probe_start(p.model)),
+            spectral,
             refresh,
             history: Vec::new(),
             extrapolated: false,
@@ -368,9 +390,11 @@ impl<'a> Newton<'a> {
         timings.assembly_ms += ms(t0);
     }
 
-    /// A factorisation is due before the next PCG solve.
+    /// A factorisation is due before the next PCG solve (never while the
+    /// spectral inverse serves).
     fn factor_due(&self) -> bool {
-        self.refactor_next || !self.chol.as_ref().is_some_and(|c| c.valid)
+        self.spectral.is_none()
+            && (self.refactor_next || !self.chol.as_ref().is_some_and(|c| c.valid))
     }
 
     /// Drops the sparsified preconditioner for the exact Hessian's factor
@@ -536,8 +560,11 @@ impl<'a> Newton<'a> {
         // kappa_tilde 1e-2, p = 1 353 -> 308 ms, p = 0.8 346 -> 291, the
         // same iterations.)
         let single = self.pre.is_some() || !self.fresh;
+        let mut spectral = self.spectral.as_mut();
         let mut precondition = |z: &mut [f64]| {
-            if single {
+            if let Some(s) = spectral.as_mut() {
+                s.apply(z)
+            } else if single {
                 chol.solve_single(z)
             } else {
                 chol.solve(z)
@@ -590,6 +617,52 @@ impl<'a> Newton<'a> {
         }
         timings.solve_ms += ms(t0);
         res
+    }
+
+    /// Whether H (as last assembled) is unstable, as far as `PROBE` steps of
+    /// PCG preconditioned by the spectral inverse can tell, on `H x = b`
+    /// from the probe's fixed start: its coefficients are the Lanczos
+    /// tridiagonal of `H0^-1 H` on the Krylov space of `b`, whose pivots
+    /// are the curvatures `p.Hp` PCG meets. No negative one in `PROBE` steps
+    /// means those Ritz values are positive; a negative one leaves its
+    /// direction in `pv`. While the spectral inverse serves, no factor has
+    /// shown H's inertia, and a symmetric load keeps an antisymmetric
+    /// buckling mode out of every Newton solve's Krylov space: without the
+    /// probe the path stays on the unstable branch until the final check.
+    fn unstable(&mut self, timings: &mut Timings) -> bool {
+        let Some(spectral) = self.spectral.as_mut() else {
+            return false;
+        };
+        let t0 = Instant::now();
+        let n = self.pattern.n;
+        self.r.copy_from_slice(&self.probe);
+        self.z.copy_from_slice(&self.r);
+        spectral.apply(&mut self.z);
+        self.pv.copy_from_slice(&self.z);
+        let mut rz = dot(&self.r, &self.z);
+        let mut negative = false;
+        for _ in 0..PROBE {
+            self.pattern.matvec(&self.values, &self.pv, &mut self.hp);
+            let php = dot(&self.pv, &self.hp);
+            if !(php > 0.0) {
+                negative = true;
+                break;
+            }
+            let alpha = rz / php;
+            for k in 0..n {
+                self.r[k] -= alpha * self.hp[k];
+            }
+            self.z.copy_from_slice(&self.r);
+            spectral.apply(&mut self.z);
+            let rz_new = dot(&self.r, &self.z);
+            let beta = rz_new / rz;
+            rz = rz_new;
+            for k in 0..n {
+                self.pv[k] = self.z[k] + beta * self.pv[k];
+            }
+        }
+        timings.solve_ms += ms(t0);
+        negative
     }
 
     /// Line search along the negative-curvature direction `pv` (sign chosen
@@ -844,13 +917,17 @@ impl<'a> Newton<'a> {
         true
     }
 
-    /// `d = -F^-1 g` with the current factor.
+    /// `d = -F^-1 g` with the current factor, or with the spectral inverse
+    /// while it serves (then only the tangent predictor asks).
     fn direct(&mut self, timings: &mut Timings) {
         let t0 = Instant::now();
         for k in 0..self.pattern.n {
             self.d[k] = -self.gr[k];
         }
-        self.chol.as_mut().expect("factor").solve(&mut self.d);
+        match self.spectral.as_mut() {
+            Some(s) => s.apply(&mut self.d),
+            None => self.chol.as_mut().expect("factor").solve(&mut self.d),
+        }
         timings.solve_ms += ms(t0);
     }
 
@@ -1124,7 +1201,8 @@ impl StepSolver for Newton<'_> {
                 }
             }
             let skip_tangent = self.smooth && self.extrapolated;
-            if !skip_tangent && self.chol.as_ref().is_some_and(|c| c.valid) {
+            let solvable = self.spectral.is_some() || self.chol.as_ref().is_some_and(|c| c.valid);
+            if !skip_tangent && solvable {
                 model.gradient_dt(u, &mut self.g);
                 self.p.gather(&self.g, &mut self.gr);
                 let dt = t - t_prev;
@@ -1210,6 +1288,19 @@ impl StepSolver for Newton<'_> {
             if !rmax.is_finite() {
                 out.end = StepEnd::Failed("non-finite residual force".into());
                 return out;
+            }
+            if rmax <= self.tol && self.spectral.is_some() && t < 1.0 && self.unstable(timings) {
+                // A saddle: leave it along the negative curvature found,
+                // and let the factors, which show H's inertia, take over.
+                tracing::debug!(target: "fibernet::newton", t, "probe: unstable, spectral preconditioner dropped");
+                self.spectral = None;
+                self.refactor_next = true;
+                self.p.gather(&self.g, &mut self.gr);
+                if self.curvature_step(u, t, &e0, timings).is_some() {
+                    self.path_len = 0;
+                    out.iterations += 1;
+                    continue;
+                }
             }
             if rmax <= self.tol {
                 self.remember(u, t);
@@ -1356,7 +1447,10 @@ impl StepSolver for Newton<'_> {
                     self.negatives = 0;
                     continue;
                 }
-                let limit = if fresh {
+                let spectral = self.spectral.is_some();
+                let limit = if spectral {
+                    MAX_PCG
+                } else if fresh {
                     MAX_PCG.max(2 * self.refresh)
                 } else {
                     self.refresh + STALE_EXTRA
@@ -1374,6 +1468,16 @@ impl StepSolver for Newton<'_> {
                     limit,
                     "pcg"
                 );
+                if spectral && (!pcg.converged || pcg.negative_curvature) {
+                    // H has left H0's neighbourhood (or is indefinite):
+                    // factors from now on.
+                    tracing::debug!(target: "fibernet::newton", iterations = pcg.iterations, negative_curvature = pcg.negative_curvature, "spectral preconditioner dropped");
+                    self.spectral = None;
+                    self.refactor_next = true;
+                    if tries < 12 {
+                        continue;
+                    }
+                }
                 // A factor that needs many PCG iterations costs more than a
                 // new one (one factorisation ~ `refresh` back-substitutions).
                 if !fresh && pcg.iterations > self.refresh {
@@ -1457,6 +1561,7 @@ impl StepSolver for Newton<'_> {
                     }
                 }
                 if !fresh && tries < 12 {
+                    self.spectral = None;
                     self.refactor_next = true;
                     continue;
                 }
@@ -1486,6 +1591,8 @@ impl StepSolver for Newton<'_> {
         if self.chol.is_none() || self.setup_error.is_some() {
             return (false, 0);
         }
+        // A saddle: H is indefinite, H0 no longer preconditions it.
+        self.spectral = None;
         self.assemble(u, t, false, timings);
         // Without bending the floored Cholesky may lift the unstable pivot
         // out of sight: factor `H + s I`, s growing until definite, instead.
@@ -1617,6 +1724,82 @@ impl StepSolver for Newton<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A complete `l x l` lattice under a dipole of force `f` along a
+    /// row, node 0 pinned, solved by Newton with every load step's state
+    /// kept: `(model, dof, solution)`.
+    fn complete_solve(
+        l: usize,
+        kappa: f64,
+        f: f64,
+    ) -> (crate::energy::Model, Vec<u32>, super::super::Solution) {
+        use crate::energy::{Dipole, Model};
+        use crate::lattice::{Lattice, Network};
+        let lat = Lattice::new(l);
+        let net = Network::from_present(lat, vec![true; 3 * l * l]);
+        let c = (l / 2) * l + l / 2;
+        let d = vec![Dipole::new(&lat, c, c + 4, f, 1.0)];
+        let model = Model::new(&net, 1.0, kappa, d, |_| true);
+        let mut problem = Problem::new(&model, |v| v != 0, l * l);
+        problem.record_steps = true;
+        let settings = crate::spec::SolverSpec::default().resolved();
+        let sol = super::super::solve(
+            &problem,
+            &settings,
+            10,
+            &mut crate::observer::NoObserver,
+            0,
+            1,
+        );
+        let dof = problem.dof.clone();
+        (model, dof, sol)
+    }
+
+    /// Whether the Hessian at `(u, t)` is positive definite (plain Cholesky).
+    fn definite(model: &crate::energy::Model, dof: &[u32], u: &[f64], t: f64) -> bool {
+        let n = dof.iter().filter(|&&d| d != u32::MAX).count();
+        let pat = Pattern::new(model, dof, n);
+        let mut h = vec![0.0; pat.nnz()];
+        pat.assemble(model, u, t, &mut h);
+        let mut chol = Cholesky::new(&pat).unwrap();
+        chol.factor(&pat, &h, None) == Some(FactorKind::Exact)
+    }
+
+    #[test]
+    fn complete_lattices_are_solved_with_one_factorisation_the_checks() {
+        // The spectral inverse preconditions every load step; the final
+        // definiteness check is the one factorisation.
+        for kappa in [1e-6, 1e-2] {
+            let (_, _, sol) = complete_solve(16, kappa, 0.4);
+            let r = &sol.report;
+            assert!(r.converged && r.max_force <= 1e-10, "{:?}", r.reason);
+            assert_eq!(r.factorizations, 1, "kappa_tilde {kappa}");
+            assert_eq!(r.hessian.as_ref().map(|h| h.positive_definite), Some(true));
+        }
+    }
+
+    #[test]
+    fn no_load_step_of_a_complete_lattice_ends_on_a_saddle() {
+        // f = 1.5 buckles the symmetric path before the final load (at
+        // L = 32, kappa_tilde 1e-6, from load step 9 on). Every Newton solve's Krylov
+        // space is symmetric, so PCG alone never sees the antisymmetric
+        // mode: without the probe, steps 9 and 10 converged onto the
+        // saddle (the final check then found it, too late for step 9).
+        let (model, dof, sol) = complete_solve(32, 1e-6, 1.5);
+        assert!(sol.report.converged, "{:?}", sol.report.reason);
+        assert!(
+            sol.report.factorizations > 1,
+            "the probe found no instability"
+        );
+        for (k, u) in sol.step_states.iter().enumerate() {
+            let t = (k + 1) as f64 / 10.0;
+            assert!(
+                definite(&model, &dof, u, t),
+                "load step {} ends on a saddle",
+                k + 1
+            );
+        }
+    }
 
     #[test]
     fn the_exact_pattern_is_taken_only_where_it_pays() {
