@@ -401,6 +401,19 @@ impl Pattern {
 /// what the second ordering and symbolic analysis cost).
 const AUTO_MIN_DOFS: usize = 4096;
 
+/// The ordering [`Ordering::Auto`] keeps on a complete lattice's exact
+/// pattern of `n` dofs, without analysing the other one: nested dissection
+/// from `AUTO_MIN_DOFS` on (there it had 0.33-0.67x AMD's flops at every L
+/// measured, 20-96: `FIBERNET_ORDER_P=1 ... --ignored leaf_table`), AMD
+/// below, as `Auto` itself.
+pub fn complete_lattice_ordering(n: usize) -> Ordering {
+    if n < AUTO_MIN_DOFS {
+        Ordering::Amd
+    } else {
+        Ordering::NestedDissection
+    }
+}
+
 /// A fill-reducing ordering of the factor.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Ordering {

@@ -241,6 +241,9 @@ pub struct Newton<'a> {
     accepted: Option<crate::energy::Energies>,
     /// Unshifted factors are `L|D|L^T` (with bending; see `refactor`).
     abs: bool,
+    /// The exact pattern's ordering: `Auto`, or on a complete lattice the
+    /// one it would keep ([`crate::sparse::complete_lattice_ordering`]).
+    exact_ordering: Ordering,
     /// Flops and nonzeros of the exact pattern's factor, once analysed
     /// (see [`Self::use_exact`]).
     exact_cost: Option<(f64, usize)>,
@@ -291,10 +294,18 @@ impl<'a> Newton<'a> {
         // saves it at most ~10 % of a factorisation (L = 256), less than its
         // second ordering and analyses cost below that (measured in
         // `sparse::tests::ordering_table`).
+        let spectral = Spectral::new(p.model, &p.dof);
+        // On a complete lattice the exact pattern's ordering is known
+        // without comparing both (AMD's analysis was ~5 % of an L = 64
+        // p = 1 kappa_tilde 1e-2 solve).
+        let exact_ordering = match &spectral {
+            Some(_) => crate::sparse::complete_lattice_ordering(pattern.n),
+            None => Ordering::Auto,
+        };
         let (chol, setup_error) = if p.n_free > 0 {
             let first = match &pre {
                 Some((q, _)) => Cholesky::with_ordering(q, Ordering::Amd),
-                None => Cholesky::new(&pattern),
+                None => Cholesky::with_ordering(&pattern, exact_ordering),
             };
             match first {
                 Ok(c) => (Some(c), None),
@@ -307,9 +318,6 @@ impl<'a> Newton<'a> {
         let n = p.n_free;
         let full = 2 * p.model.nodes;
         let refresh = refresh_for(chol.as_ref(), &pattern);
-        let t0 = Instant::now();
-        let spectral = Spectral::new(p.model, &p.dof);
-        timings.symbolic_ms += ms(t0);
         Newton {
             p,
             tol: s.force_tol.unwrap_or(1e-10),
@@ -332,6 +340,7 @@ impl<'a> Newton<'a> {
             accepted: None,
             pre_current: false,
             abs: !p.model.triplets.is_empty(),
+            exact_ordering,
             exact_cost: None,
             shifted: Vec::new(),
             relax: Relax::new(p.model, |a| p.dof[2 * a] != u32::MAX),
@@ -417,7 +426,7 @@ impl<'a> Newton<'a> {
             return;
         }
         let t0 = Instant::now();
-        match Cholesky::new(&self.pattern) {
+        match Cholesky::with_ordering(&self.pattern, self.exact_ordering) {
             Ok(c) => {
                 let exact = (c.factor_flops(), c.factor_nnz());
                 self.exact_cost = Some(exact);
