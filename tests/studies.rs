@@ -293,7 +293,8 @@ fn third_order_linear_e_int_matches_nonlinear_to_second_order() {
         &mut Quiet,
     );
     let map = &r.maps[0];
-    assert_eq!((map.order, map.factorizations), (3, 1));
+    // A complete lattice: the spectral inverse, no factorisation.
+    assert_eq!((map.order, map.factorizations), (3, 0));
     let at = |x: i64, y: i64| {
         let e = map
             .entries
@@ -333,7 +334,7 @@ fn third_order_linear_e_int_matches_nonlinear_to_second_order() {
         ),
         &mut Quiet,
     );
-    assert_eq!(r.maps[0].order, 3);
+    assert_eq!((r.maps[0].order, r.maps[0].factorizations), (3, 1));
     assert!(r.maps[0].solves > 100, "{}", r.maps[0].solves);
     for row in &r.rows {
         let sep = row.axes["separation"].as_array().unwrap();
@@ -372,7 +373,7 @@ fn interaction_map_equals_linear_sweeps_on_both_axes() {
     );
     assert!(m.rows.is_empty());
     let map = &m.maps[0];
-    assert_eq!(map.factorizations, 1);
+    assert_eq!(map.factorizations, 0);
     // Every offset within the radius, except the origin.
     assert!(map.entries.len() > 300, "{}", map.entries.len());
     let wx =

@@ -1,6 +1,8 @@
 //! Linear response about the reference state: `K u = F` with `K` the elastic
 //! Hessian at rest and `F` the dipole forces along the reference separations.
-//! One factorisation serves every load (u scales with the load factor).
+//! One factorisation serves every load (u scales with the load factor); on
+//! a complete lattice none: `K` is then the rest Hessian the spectral
+//! inverse inverts exactly ([`super::spectral`]).
 //!
 //! Energies are those of the quadratic model (`E_el = u.K u / 2`, dipole term
 //! linearised), so `E_el = F.K^+F / 2` exactly; the reported residual force is
@@ -9,6 +11,7 @@
 
 use std::time::Instant;
 
+use super::spectral::Spectral;
 use super::{ms, Problem, StepEnd, StepOut, StepSolver, Timings, Tracker};
 use crate::energy::Energies;
 use crate::sparse::{Cholesky, Pattern};
@@ -37,6 +40,23 @@ impl<'a> Linear<'a> {
     fn solve_unit(&mut self, timings: &mut Timings) -> usize {
         let p = self.p;
         let zero = vec![0.0; 2 * p.model.nodes];
+        let t0 = Instant::now();
+        let spectral = Spectral::new(p.model, &p.dof);
+        timings.symbolic_ms += ms(t0);
+        if let Some(mut s) = spectral {
+            let mut g = vec![0.0; 2 * p.model.nodes];
+            p.model.gradient_dt(&zero, &mut g);
+            let mut r = vec![0.0; p.n_free];
+            p.gather(&g, &mut r);
+            r.iter_mut().for_each(|x| *x = -*x);
+            let t0 = Instant::now();
+            s.apply(&mut r);
+            timings.solve_ms += ms(t0);
+            let mut u1 = zero;
+            p.scatter_add(&r, 1.0, &mut u1);
+            self.u1 = Some(u1);
+            return 0;
+        }
         let mut values = vec![0.0; self.pattern.nnz()];
         let t0 = Instant::now();
         self.pattern.assemble(p.model, &zero, 0.0, &mut values);

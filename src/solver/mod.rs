@@ -11,7 +11,7 @@ mod linear;
 mod newton;
 mod patch;
 mod relax;
-mod spectral;
+pub mod spectral;
 
 use serde::Serialize;
 use std::time::Instant;

@@ -1,5 +1,7 @@
 //! The interaction map (linear response): `E_int` of a test dipole at every
-//! lattice offset within a radius of dipole 0, from one factorisation.
+//! lattice offset within a radius of dipole 0, from one factorisation (none
+//! on a complete lattice, whose `K` the spectral inverse inverts exactly:
+//! [`crate::solver::spectral`]).
 //!
 //! With `K` the elastic Hessian at rest (pinned gauge on dipole 0's
 //! component) and `F_k` the dipole forces along the reference separations,
@@ -31,6 +33,7 @@ use crate::analysis::interaction::third_order;
 use crate::energy::{Dipole, Model};
 use crate::lattice::Network;
 use crate::placement;
+use crate::solver::spectral::Spectral;
 use crate::solver::Problem;
 use crate::sparse::{Cholesky, Pattern};
 use crate::spec::{DipoleSpec, OffsetSpec};
@@ -116,13 +119,19 @@ pub fn interaction_map(group: &Point, radius: f64, order: u8) -> InteractionMap 
     let mut values = vec![0.0; pattern.nnz()];
     pattern.assemble(&model, &zero, 0.0, &mut values);
     let tf = Instant::now();
-    let mut chol = Cholesky::new(&pattern).expect("symbolic factorisation");
     let mut singular = false;
-    if chol.factor(&pattern, &values, None).is_none() {
-        singular = true;
-        let scale = pattern.max_diag(&values).max(1e-300);
-        chol.factor(&pattern, &values, Some(1e-12 * scale));
-    }
+    let mut inverse = match Spectral::new(&model, &problem.dof) {
+        Some(s) => Inverse::Spectral(s),
+        None => {
+            let mut chol = Cholesky::new(&pattern).expect("symbolic factorisation");
+            if chol.factor(&pattern, &values, None).is_none() {
+                singular = true;
+                let scale = pattern.max_diag(&values).max(1e-300);
+                chol.factor(&pattern, &values, Some(1e-12 * scale));
+            }
+            Inverse::Factor(chol)
+        }
+    };
     let factor_ms = tf.elapsed().as_secs_f64() * 1e3;
     // Reduced force vector of a dipole (forces along the reference separation).
     let force = |d: &Dipole| {
@@ -140,7 +149,7 @@ pub fn interaction_map(group: &Point, radius: f64, order: u8) -> InteractionMap 
     };
     let f1 = force(&dip0);
     let mut x1 = f1.clone();
-    chol.solve(&mut x1);
+    inverse.solve(&mut x1);
     let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
     let e_self = 0.5 * dot(&f1, &x1);
     let full = net.bonds.len() == lat.lattice_bonds();
@@ -210,7 +219,7 @@ pub fn interaction_map(group: &Point, radius: f64, order: u8) -> InteractionMap 
                 if let Some(c) = &cubic {
                     let mut x2 = f2;
                     if !c.translate(&problem, size, pair0, p2, d2.sf / dip0.sf, &mut x2) {
-                        chol.solve(&mut x2);
+                        inverse.solve(&mut x2);
                         solves += 1;
                     }
                     entry.e_int_corrected = Some(e + c.delta(&problem, &pattern, &dip0, &d2, &x2));
@@ -228,11 +237,26 @@ pub fn interaction_map(group: &Point, radius: f64, order: u8) -> InteractionMap 
         dipole: pair0,
         e_self,
         singular,
-        factorizations: 1,
+        factorizations: usize::from(matches!(inverse, Inverse::Factor(_))),
         solves,
         factor_ms,
         wall_ms: t0.elapsed().as_secs_f64() * 1e3,
         entries,
+    }
+}
+
+/// `K^+` at rest: the factor, or on a complete lattice the spectral inverse.
+enum Inverse {
+    Factor(Cholesky),
+    Spectral(Spectral),
+}
+
+impl Inverse {
+    fn solve(&mut self, x: &mut [f64]) {
+        match self {
+            Inverse::Factor(c) => c.solve(x),
+            Inverse::Spectral(s) => s.apply(x),
+        }
     }
 }
 
