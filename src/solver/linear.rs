@@ -21,19 +21,14 @@ pub struct Linear<'a> {
     /// Displacement at full load (t = 1), once solved.
     u1: Option<Vec<f64>>,
     error: Option<String>,
-    pattern: Pattern,
 }
 
 impl<'a> Linear<'a> {
-    pub fn new(p: &'a Problem<'a>, timings: &mut Timings) -> Self {
-        let t0 = Instant::now();
-        let pattern = Pattern::new(p.model, &p.dof, p.n_free);
-        timings.symbolic_ms += ms(t0);
+    pub fn new(p: &'a Problem<'a>) -> Self {
         Linear {
             p,
             u1: None,
             error: None,
-            pattern,
         }
     }
 
@@ -57,12 +52,16 @@ impl<'a> Linear<'a> {
             self.u1 = Some(u1);
             return 0;
         }
-        let mut values = vec![0.0; self.pattern.nnz()];
+        // Only a factor needs the pattern.
         let t0 = Instant::now();
-        self.pattern.assemble(p.model, &zero, 0.0, &mut values);
+        let pattern = Pattern::new(p.model, &p.dof, p.n_free);
+        timings.symbolic_ms += ms(t0);
+        let mut values = vec![0.0; pattern.nnz()];
+        let t0 = Instant::now();
+        pattern.assemble(p.model, &zero, 0.0, &mut values);
         timings.assembly_ms += ms(t0);
         let t0 = Instant::now();
-        let mut chol = match Cholesky::new(&self.pattern) {
+        let mut chol = match Cholesky::new(&pattern) {
             Ok(c) => c,
             Err(e) => {
                 self.error = Some(e);
@@ -71,12 +70,12 @@ impl<'a> Linear<'a> {
         };
         timings.symbolic_ms += ms(t0);
         let t0 = Instant::now();
-        let exact = chol.factor(&self.pattern, &values, None).is_some();
+        let exact = chol.factor(&pattern, &values, None).is_some();
         if !exact {
             // Floppy at rest: K has a null space beyond translation. Use the
             // regularised factor (a pseudo-inverse on the loaded subspace).
-            let scale = self.pattern.max_diag(&values).max(1e-300);
-            chol.factor(&self.pattern, &values, Some(1e-12 * scale));
+            let scale = pattern.max_diag(&values).max(1e-300);
+            chol.factor(&pattern, &values, Some(1e-12 * scale));
         }
         timings.factor_ms += ms(t0);
         let mut g = vec![0.0; 2 * p.model.nodes];

@@ -346,7 +346,7 @@ pub fn solve(
         Method::Newton => Box::new(newton::Newton::new(problem, settings, &mut timings)),
         Method::Cg => Box::new(cg::Cg::new(problem, settings)),
         Method::Fire => Box::new(fire::Fire::new(problem, settings)),
-        Method::Linear => Box::new(linear::Linear::new(problem, &mut timings)),
+        Method::Linear => Box::new(linear::Linear::new(problem)),
     };
     if problem.n_free == 0 {
         failure = Some("no free degrees of freedom: the dipoles touch no bonds".to_string());
