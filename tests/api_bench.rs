@@ -212,11 +212,12 @@ async fn bench_study_map_vs_one_by_one() {
         let n = m["entries"].as_array().unwrap().len();
         println!(
             "map (order {order}): {n} offsets in {:.2} s end to end; map {:.2} s \
-             ({:.2} ms/offset; factorisation {:.0} ms, {} back-substitutions)",
+             ({:.2} ms/offset; K^+ in {:.0} ms, {} factorisations, {} solves)",
             wall.as_secs_f64(),
             m["wall_ms"].as_f64().unwrap() / 1e3,
             m["wall_ms"].as_f64().unwrap() / n as f64,
             m["factor_ms"].as_f64().unwrap(),
+            m["factorizations"],
             m["solves"],
         );
     }

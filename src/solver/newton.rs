@@ -122,9 +122,9 @@ const SPARSIFY_BELOW: f64 = 2e-3;
 /// p = 0.67 at 207 iterations and p = 0.48 at 156, four at 149 and 111).
 const PATCHES: usize = 4;
 /// Steps of the stability probe ([`Newton::unstable`]). On 16 complete
-/// lattices that buckle or collapse (L = 32 and 64, f = 1-3, kappa_tilde
-/// 1e-6 and 1e-2) 5 steps found every instability that 40 found, at the
-/// same load steps; 3 missed one.
+/// lattices under strong dipoles (L = 32 and 64, f = 1-3, kappa_tilde 1e-6
+/// and 1e-2) 5, 8 or 40 steps gave the same iterations, factorisations and
+/// energies on every scene; with 3 one stayed on a saddle.
 const PROBE: usize = 6;
 /// Steps of the stability probe (`Newton::unstable`).
 /// Converged states the load-step predictor extrapolates through (degree

@@ -76,9 +76,11 @@ pub struct InteractionMap {
     /// Whether the reference Hessian was singular (regularised; values are
     /// then a pseudo-inverse's and not reliable).
     pub singular: bool,
+    /// 1, or 0 on a complete lattice (the spectral inverse).
     pub factorizations: usize,
-    /// Back-substitutions.
+    /// Solves with `K^+` (back-substitutions, or spectral applications).
     pub solves: usize,
+    /// Time to make `K^+`: the factorisation, or the spectral inverse.
     pub factor_ms: f64,
     pub wall_ms: f64,
     pub entries: Vec<MapEntry>,
