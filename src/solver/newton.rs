@@ -123,10 +123,9 @@ const SPARSIFY_BELOW: f64 = 2e-3;
 const PATCHES: usize = 4;
 /// Steps of the stability probe ([`Newton::unstable`]). On 16 complete
 /// lattices under strong dipoles (L = 32 and 64, f = 1-3, kappa_tilde 1e-6
-/// and 1e-2) 5, 8 or 40 steps gave the same iterations, factorisations and
+/// and 1e-2) 5, 6, 8 or 40 steps gave the same iterations, factorisations and
 /// energies on every scene; with 3 one stayed on a saddle.
 const PROBE: usize = 6;
-/// Steps of the stability probe (`Newton::unstable`).
 /// Converged states the load-step predictor extrapolates through (degree
 /// `HISTORY - 1`). Along a smooth path the error of a degree-k
 /// extrapolation is O(dt^(k+1)): at L = 64 p = 0.8 kappa_tilde 1e-2 the

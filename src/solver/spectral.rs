@@ -11,10 +11,14 @@
 //! close enough to `H0` that PCG needs as few iterations as with a stale
 //! factor of `H` (L = 64 p = 1: 38 against 37 at kappa_tilde 1e-2).
 //!
-//! The stencil is read off the model's own element Hessians and checked to
-//! be the same at every node, so the inverse is exact whenever it is built:
-//! a diluted network, mixed moduli, or anything pinned beyond the one gauge
-//! node gets `None`, and Newton factors as before.
+//! The model is checked to hold every lattice bond and triplet once, each
+//! on its lattice line (one `mu`, one `kappa`: then it is translation
+//! invariant), and the stencil is read off the element Hessians at one node
+//! of each row parity, so the inverse is exact whenever it is built. A
+//! diluted network, an element off the lattice, or anything pinned beyond
+//! the one gauge node gets `None`, and the callers factor as before. Linear
+//! response and the interaction map take it as `K^+` itself: `K` at rest
+//! is `H0`.
 //!
 //! The reduced system pins one node (the translation gauge). Its exact
 //! inverse solves the full, singular system for the free forces plus the

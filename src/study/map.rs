@@ -117,14 +117,14 @@ pub fn interaction_map(group: &Point, radius: f64, order: u8) -> InteractionMap 
     let loaded = (0..lat.nodes()).filter(|&n| keep(n)).count();
     let problem = Problem::new(&model, |n| keep(n) && n != pin, loaded);
     let pattern = Pattern::new(&model, &problem.dof, problem.n_free);
-    let zero = vec![0.0; 2 * lat.nodes()];
-    let mut values = vec![0.0; pattern.nnz()];
-    pattern.assemble(&model, &zero, 0.0, &mut values);
     let tf = Instant::now();
     let mut singular = false;
     let mut inverse = match Spectral::new(&model, &problem.dof) {
         Some(s) => Inverse::Spectral(s),
         None => {
+            let zero = vec![0.0; 2 * lat.nodes()];
+            let mut values = vec![0.0; pattern.nnz()];
+            pattern.assemble(&model, &zero, 0.0, &mut values);
             let mut chol = Cholesky::new(&pattern).expect("symbolic factorisation");
             if chol.factor(&pattern, &values, None).is_none() {
                 singular = true;
