@@ -32,40 +32,61 @@ impl<'a> Linear<'a> {
         }
     }
 
+    /// `u1 = K^+ F` for the unit load: by the spectral inverse on a complete
+    /// lattice, else by a factorisation. Returns the factorisations made.
     fn solve_unit(&mut self, timings: &mut Timings) -> usize {
         let p = self.p;
         let zero = vec![0.0; 2 * p.model.nodes];
+        let mut g = vec![0.0; 2 * p.model.nodes];
+        p.model.gradient_dt(&zero, &mut g);
+        let mut r = vec![0.0; p.n_free];
+        p.gather(&g, &mut r);
+        r.iter_mut().for_each(|x| *x = -*x);
         let t0 = Instant::now();
         let spectral = Spectral::new(p.model, &p.dof);
         timings.symbolic_ms += ms(t0);
-        if let Some(mut s) = spectral {
-            let mut g = vec![0.0; 2 * p.model.nodes];
-            p.model.gradient_dt(&zero, &mut g);
-            let mut r = vec![0.0; p.n_free];
-            p.gather(&g, &mut r);
-            r.iter_mut().for_each(|x| *x = -*x);
-            let t0 = Instant::now();
-            s.apply(&mut r);
-            timings.solve_ms += ms(t0);
-            let mut u1 = zero;
-            p.scatter_add(&r, 1.0, &mut u1);
-            self.u1 = Some(u1);
-            return 0;
-        }
-        // Only a factor needs the pattern.
+        let factorizations = match spectral {
+            Some(mut s) => {
+                let t0 = Instant::now();
+                s.apply(&mut r);
+                timings.solve_ms += ms(t0);
+                0
+            }
+            None => match self.factor_solve(&zero, &mut r, timings) {
+                Some(f) => f,
+                None => return 0,
+            },
+        };
+        let mut u1 = zero;
+        p.scatter_add(&r, 1.0, &mut u1);
+        self.u1 = Some(u1);
+        factorizations
+    }
+
+    /// `r <- K^+ r` by a factorisation of `K` at rest (only a factor needs
+    /// the pattern); None, with the error kept, if the analysis fails. A
+    /// singular `K` is solved with the regularised factor and the error
+    /// kept too.
+    fn factor_solve(
+        &mut self,
+        zero: &[f64],
+        r: &mut [f64],
+        timings: &mut Timings,
+    ) -> Option<usize> {
+        let p = self.p;
         let t0 = Instant::now();
         let pattern = Pattern::new(p.model, &p.dof, p.n_free);
         timings.symbolic_ms += ms(t0);
         let mut values = vec![0.0; pattern.nnz()];
         let t0 = Instant::now();
-        pattern.assemble(p.model, &zero, 0.0, &mut values);
+        pattern.assemble(p.model, zero, 0.0, &mut values);
         timings.assembly_ms += ms(t0);
         let t0 = Instant::now();
         let mut chol = match Cholesky::new(&pattern) {
             Ok(c) => c,
             Err(e) => {
                 self.error = Some(e);
-                return 0;
+                return None;
             }
         };
         timings.symbolic_ms += ms(t0);
@@ -78,24 +99,16 @@ impl<'a> Linear<'a> {
             chol.factor(&pattern, &values, Some(1e-12 * scale));
         }
         timings.factor_ms += ms(t0);
-        let mut g = vec![0.0; 2 * p.model.nodes];
-        p.model.gradient_dt(&zero, &mut g);
-        let mut r = vec![0.0; p.n_free];
-        p.gather(&g, &mut r);
-        r.iter_mut().for_each(|x| *x = -*x);
         let t0 = Instant::now();
-        chol.solve(&mut r);
+        chol.solve(r);
         timings.solve_ms += ms(t0);
-        let mut u1 = zero;
-        p.scatter_add(&r, 1.0, &mut u1);
         if !exact {
             self.error = Some(
                 "the reference Hessian is singular (floppy network): linear response is not defined"
                     .into(),
             );
         }
-        self.u1 = Some(u1);
-        1
+        Some(1)
     }
 
     /// Energies of the quadratic model at `u` and load factor `t`.
