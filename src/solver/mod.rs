@@ -312,6 +312,13 @@ fn state_at(problem: &Problem, engine: &dyn StepSolver, u: &[f64], t: f64) -> (E
     (e, max_force, rms_force)
 }
 
+/// A fixed pseudo-random number in [-0.5, 0.5) for index `k` (a
+/// multiplicative hash): start vectors that are the same on every run.
+pub(crate) fn fixed_uniform(k: u64) -> f64 {
+    let h = (k + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    (h >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+}
+
 /// Times a converged saddle is left before it is reported as one.
 const SADDLE_ESCAPES: usize = 3;
 

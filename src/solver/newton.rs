@@ -1617,8 +1617,7 @@ impl StepSolver for Newton<'_> {
         // is then followed as a buckling mode is.
         let n = self.pattern.n;
         for (k, x) in self.pv.iter_mut().enumerate() {
-            let h = (k as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-            *x = (h >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+            *x = super::fixed_uniform(k as u64);
         }
         let t0 = Instant::now();
         let chol = self.chol.as_mut().expect("factor");
@@ -1774,7 +1773,7 @@ mod tests {
     }
 
     #[test]
-    fn complete_lattices_are_solved_with_one_factorisation_the_checks() {
+    fn complete_lattices_are_solved_with_one_factorisation_the_final_checks() {
         // The spectral inverse preconditions every load step; the final
         // definiteness check is the one factorisation.
         for kappa in [1e-6, 1e-2] {

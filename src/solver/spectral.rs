@@ -30,8 +30,9 @@ use std::sync::Arc;
 use rustfft::num_complex::Complex64 as C;
 use rustfft::{Fft, FftPlanner};
 
+use super::fixed_uniform;
 use crate::energy::Model;
-use crate::lattice::Lattice;
+use crate::lattice::{sub, Lattice};
 
 const NONE: u32 = u32::MAX;
 /// Pivots of a 4x4 block below this, relative to the largest diagonal
@@ -125,7 +126,6 @@ impl Spectral {
     /// for the unstable modes a dipole's compression makes near it.
     pub fn probe_start(&self, model: &Model) -> Vec<f64> {
         let lat = Lattice::new(self.l);
-        let (w, hgt) = (lat.width(), lat.height());
         let mids: Vec<[f64; 2]> = (model.dipoles.iter())
             .map(|d| {
                 let a = lat.position(d.m);
@@ -142,10 +142,9 @@ impl Spectral {
             let x = lat.position(node);
             let d2 = mids
                 .iter()
-                .map(|m| {
-                    let dx = (x[0] - m[0]) - w * ((x[0] - m[0]) / w).round();
-                    let dy = (x[1] - m[1]) - hgt * ((x[1] - m[1]) / hgt).round();
-                    dx * dx + dy * dy
+                .map(|&m| {
+                    let d = lat.wrap(sub(x, m));
+                    d[0] * d[0] + d[1] * d[1]
                 })
                 .fold(f64::INFINITY, f64::min);
             let weight = if d2.is_finite() {
@@ -154,8 +153,7 @@ impl Spectral {
                 1.0
             };
             for (k, dof) in [(0, dx), (1, dy)] {
-                let hash = ((2 * node + k) as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-                b[dof as usize] = weight * ((hash >> 11) as f64 / (1u64 << 53) as f64 - 0.5);
+                b[dof as usize] = weight * fixed_uniform((2 * node + k) as u64);
             }
         }
         b
@@ -186,7 +184,8 @@ impl Spectral {
 
         self.row
             .process_with_scratch(&mut self.a, &mut self.scratch);
-        transpose(&self.a, &mut self.b, l, h);
+        // Cells `J * L + i` to `i * h + J`, and back below.
+        transpose(&self.a, &mut self.b, h, l);
         self.col
             .process_with_scratch(&mut self.b, &mut self.scratch);
         for (k, m) in self.inv.iter().enumerate() {
@@ -203,7 +202,7 @@ impl Spectral {
         }
         self.col_inv
             .process_with_scratch(&mut self.b, &mut self.scratch);
-        transpose_back(&self.b, &mut self.a, l, h);
+        transpose(&self.b, &mut self.a, l, h);
         self.row_inv
             .process_with_scratch(&mut self.a, &mut self.scratch);
 
@@ -229,32 +228,13 @@ fn field_cell(node: usize, l: usize, cells: usize) -> (usize, usize) {
     (2 * (j % 2) * cells, (j / 2) * l + i)
 }
 
-/// Four fields from `J * L + i` to `i * h + J`.
-fn transpose(a: &[C], b: &mut [C], l: usize, h: usize) {
-    let cells = l * h;
-    for f in 0..4 {
-        let (a, b) = (
-            &a[f * cells..(f + 1) * cells],
-            &mut b[f * cells..(f + 1) * cells],
-        );
-        for jj in 0..h {
-            for i in 0..l {
-                b[i * h + jj] = a[jj * l + i];
-            }
-        }
-    }
-}
-
-fn transpose_back(b: &[C], a: &mut [C], l: usize, h: usize) {
-    let cells = l * h;
-    for f in 0..4 {
-        let (b, a) = (
-            &b[f * cells..(f + 1) * cells],
-            &mut a[f * cells..(f + 1) * cells],
-        );
-        for i in 0..l {
-            for jj in 0..h {
-                a[jj * l + i] = b[i * h + jj];
+/// Each of the four `rows x cols` fields of `a`, transposed into `b`.
+fn transpose(a: &[C], b: &mut [C], rows: usize, cols: usize) {
+    let cells = rows * cols;
+    for (a, b) in a.chunks_exact(cells).zip(b.chunks_exact_mut(cells)) {
+        for r in 0..rows {
+            for c in 0..cols {
+                b[c * rows + r] = a[r * cols + c];
             }
         }
     }
@@ -268,24 +248,23 @@ fn complete(model: &Model, lat: Lattice) -> bool {
     if model.bonds.len() != 3 * nodes || model.triplets.len() != bends {
         return false;
     }
+    // Each element's lattice id (None: not on its lattice line), each once.
+    fn once(n: usize, mut ids: impl Iterator<Item = Option<usize>>) -> bool {
+        let mut seen = vec![false; n];
+        ids.all(|id| id.is_some_and(|id| !std::mem::replace(&mut seen[id], true)))
+    }
     let dir = |e0: [f64; 2]| (0..6).find(|&d| Lattice::direction(d) == e0);
-    let mut seen = vec![false; 3 * nodes];
-    let mut once = |id: usize| !std::mem::replace(&mut seen[id], true);
-    let bonds = model.bonds.iter().all(|b| match dir(b.e0) {
-        Some(d) if lat.neighbour(b.i, d) == b.j => {
-            once(if d < 3 { 3 * b.i + d } else { 3 * b.j + d - 3 })
-        }
-        _ => false,
-    });
-    let mut seen = vec![false; 3 * nodes];
-    let mut once = |id: usize| !std::mem::replace(&mut seen[id], true);
-    bonds
-        && model.triplets.iter().all(|t| match dir(t.e0) {
-            Some(d) if lat.neighbour(t.i, d) == t.j && lat.neighbour(t.i, d + 3) == t.k => {
-                once(3 * t.i + d % 3)
-            }
-            _ => false,
-        })
+    let bond = |b: &crate::energy::BondEl| {
+        let d = dir(b.e0).filter(|&d| lat.neighbour(b.i, d) == b.j)?;
+        Some(if d < 3 { 3 * b.i + d } else { 3 * b.j + d - 3 })
+    };
+    let triplet = |t: &crate::energy::TripletEl| {
+        let d = dir(t.e0)
+            .filter(|&d| lat.neighbour(t.i, d) == t.j && lat.neighbour(t.i, d + 3) == t.k)?;
+        Some(3 * t.i + d % 3)
+    };
+    once(3 * nodes, model.bonds.iter().map(bond))
+        && once(3 * nodes, model.triplets.iter().map(triplet))
 }
 
 /// The rest-Hessian stencil of node `p` (its row of `H0` as offsets),
@@ -475,12 +454,7 @@ mod tests {
     }
 
     fn pseudo_random(n: usize, salt: u64) -> Vec<f64> {
-        (0..n as u64)
-            .map(|k| {
-                let h = (k + 1 + salt).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-                (h >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-            })
-            .collect()
+        (0..n as u64).map(|k| fixed_uniform(k + salt)).collect()
     }
 
     #[test]
