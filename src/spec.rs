@@ -253,7 +253,7 @@ pub struct SolverSpec {
     /// cg only: energy zero for the energy-change rule. (default: absolute)
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub energy_zero: Option<EnergyZero>,
-    /// Iteration cap per load step. (default: newton 200, cg 200 000,
+    /// Iteration cap per load step. (default: newton 1000, cg 200 000,
     /// fire 1 000 000)
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_iterations: Option<usize>,
@@ -305,7 +305,12 @@ impl SolverSpec {
             _ => None,
         };
         let max_iterations = self.max_iterations.unwrap_or(match m {
-            Method::Newton | Method::Linear => 200,
+            // Near rigidity a load step can creep for hundreds of
+            // iterations and still arrive (L = 64 p = 0.44 kappa_tilde
+            // 1e-2 seed 1: 791 in its last step); the stall test ends one
+            // that makes no progress long before this.
+            Method::Newton => 1000,
+            Method::Linear => 200,
             Method::Cg => 200_000,
             Method::Fire => 1_000_000,
         });

@@ -298,11 +298,12 @@ fn hard_cases_diluted_bending_dominated_and_floppy() {
             converged += out.result.solver.converged as usize;
         }
     }
-    // The protected rigid strip always resists: most of these converge.
-    // 13 since slow creeping is not a stall and saddles are left (11
-    // before); the two left, p = 0.67 kappa 0 and p = 0.44 kappa 1e-6, run
-    // out of iterations while still converging.
-    assert!(converged >= 13, "only {converged} of 15 converged");
+    // The protected rigid strip always resists. 13 converged once slow
+    // creeping was no longer a stall and saddles were left (11 before);
+    // the two left, p = 0.67 kappa 0 and p = 0.44 kappa 1e-6, ran out of
+    // Newton's old 200 iterations per load step while still converging.
+    // With 1000 all do.
+    assert_eq!(converged, 15, "only {converged} of 15 converged");
 }
 
 #[test]
