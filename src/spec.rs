@@ -240,9 +240,11 @@ pub struct SolverSpec {
     /// (default: newton)
     #[serde(default)]
     pub method: Method,
-    /// Stop when `max_i |dE/dr_i| <= force_tol` (units mu r0). (default:
-    /// 1e-10 for newton and fire; for cg, absent means the paper's energy
-    /// rule)
+    /// Stop when `max_i |dE/dr_i| <= force_tol` (units mu r0). newton: if
+    /// the final check finds negative curvature at a looser tolerance, the
+    /// last load is solved on to 1e-10 (a state within a loose tolerance
+    /// near rigidity need not be near an equilibrium). (default: 1e-10 for
+    /// newton and fire; for cg, absent means the paper's energy rule)
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub force_tol: Option<f64>,
     /// cg only: stop when the relative energy change of one iteration is

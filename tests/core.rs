@@ -478,6 +478,41 @@ fn a_saddle_at_the_final_load_is_left_for_a_minimum() {
 }
 
 #[test]
+fn a_loose_tolerance_that_ends_near_a_saddle_is_solved_on_to_the_minimum() {
+    // Near rigidity a state within a loose force_tol need not be near an
+    // equilibrium along the softest modes, and its Hessian is indefinite:
+    // L = 32 p = 0.48 seed 2 kappa_tilde 1e-2 at force_tol 1e-6 ended "on
+    // a saddle" (residual 6e-8, energy below the minimum's), as 17 of 56
+    // solves did (28 scenes at L = 32: p = 0.44-0.55, seeds 1-8,
+    // kappa_tilde 1e-6 and 1e-2; force_tol 1e-6 and 1e-7). The last load
+    // is now solved on to 1e-10 and certified, at the minimum the default
+    // tolerance finds.
+    let l = 32;
+    let scene = |tol: f64| {
+        hard(json!({
+            "network": {"size": l, "p": 0.48, "seed": 2, "kappa_tilde": 1e-2},
+            "dipoles": [{"nodes": [node(l, 16, 16), node(l, 20, 16)]}],
+            "solver": {"force_tol": tol}
+        }))
+    };
+    let tight = scene(1e-10);
+    assert!(tight.result.solver.converged);
+    for tol in [1e-6, 1e-7] {
+        let loose = scene(tol);
+        let s = &loose.result.solver;
+        assert!(s.converged, "force_tol {tol}: {:?}", s.reason);
+        assert!(s.hessian.as_ref().is_some_and(|h| h.positive_semidefinite));
+        assert!(s.max_force <= 1e-10, "force_tol {tol}: {}", s.max_force);
+        assert_rel(
+            loose.result.energy.elastic,
+            tight.result.energy.elastic,
+            1e-12,
+            "loose against default tolerance",
+        );
+    }
+}
+
+#[test]
 fn a_node_that_buckles_alone_leaves_the_line_without_the_check() {
     // A segment through one 2-coordinated node: the symmetric path leads
     // onto the straight saddle, but the node's own block of H is indefinite

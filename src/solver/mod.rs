@@ -321,6 +321,14 @@ pub(crate) fn fixed_uniform(k: u64) -> f64 {
 
 /// Times a converged saddle is left before it is reported as one.
 const SADDLE_ESCAPES: usize = 3;
+/// Force tolerance the last load is solved to again once its state shows
+/// negative curvature, if the one asked for is looser. Near rigidity at
+/// small bending a state within a loose tolerance need not be near an
+/// equilibrium along the softest modes, and the Hessian there is not a
+/// minimum's: L = 64 p = 0.48 kappa_tilde 1e-6 at force_tol 1e-6 and 1e-7
+/// ended "on a saddle" at energies above the minimum's, which both reach
+/// when solved on to this.
+const SADDLE_TOL: f64 = 1e-10;
 
 /// Runs `settings.method` on `problem` with `steps` load increments.
 pub fn solve(
@@ -413,7 +421,8 @@ pub fn solve(
             }
             let (moved, f) = engine.escape_saddle(&mut u, prev_t, &mut timings);
             totals.1 += f;
-            if !moved {
+            let tightened = engine.tighten();
+            if !moved && !tightened {
                 break;
             }
             tracing::debug!(target: "fibernet::solver", "left a saddle at the final load");
@@ -547,6 +556,12 @@ pub(crate) trait StepSolver {
     /// the factorisations it cost.
     fn escape_saddle(&mut self, _u: &mut [f64], _t: f64, _timings: &mut Timings) -> (bool, usize) {
         (false, 0)
+    }
+
+    /// Lowers the force tolerance to [`SADDLE_TOL`] for a final solve
+    /// after a saddle; whether it was looser.
+    fn tighten(&mut self) -> bool {
+        false
     }
 
     /// Size of the linear system, for methods that factorise.

@@ -1658,6 +1658,12 @@ impl StepSolver for Newton<'_> {
         (moved, facts)
     }
 
+    fn tighten(&mut self) -> bool {
+        let tight = self.tol > super::SADDLE_TOL;
+        self.tol = self.tol.min(super::SADDLE_TOL);
+        tight
+    }
+
     fn system(&self) -> Option<super::LinearSystem> {
         self.chol.as_ref().map(|c| super::LinearSystem {
             dofs: self.pattern.n,
