@@ -1262,7 +1262,10 @@ impl StepSolver for Newton<'_> {
                 let steps_before = out.patch_steps;
                 let mut centers = Vec::with_capacity(PATCHES);
                 while centers.len() < PATCHES && rmax > 0.25 * prev_rmax {
-                    let w = super::worst_node(&self.g);
+                    // A pinned node's force is the sum of all the free ones
+                    // (translation invariance): no patch around it can
+                    // lower it, so the centre is the worst free node.
+                    let w = worst_free_node(&self.g, &self.p.dof);
                     if centers.contains(&w) {
                         break;
                     }
@@ -1734,6 +1737,18 @@ impl StepSolver for Newton<'_> {
     }
 }
 
+/// The free node carrying the largest residual force.
+fn worst_free_node(g: &[f64], dof: &[u32]) -> usize {
+    let mut best = (-1.0, 0);
+    for (k, c) in g.chunks_exact(2).enumerate() {
+        let s = c[0] * c[0] + c[1] * c[1];
+        if dof[2 * k] != u32::MAX && s > best.0 {
+            best = (s, k);
+        }
+    }
+    best.1
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1978,5 +1993,15 @@ mod tests {
         let needs = |target: f64| 3.0 * target.ln() / q.ln();
         assert!(needs(1e-4) <= STALE_SLACK * 8.0 && !stale_hopeless(q, 1e-4, 3, 8));
         assert!(needs(1e-5) > STALE_SLACK * 8.0 && stale_hopeless(q, 1e-5, 3, 8));
+    }
+
+    #[test]
+    fn patches_centre_on_the_worst_free_node_not_a_pinned_one() {
+        // Node 1 is pinned (its dofs fixed): its force, the sum of the free
+        // ones', is the largest but no patch can lower it.
+        let g = [0.1, 0.0, 3.0, -4.0, 0.0, 0.5, -0.2, 0.2];
+        let dof = [0, 1, u32::MAX, u32::MAX, 2, 3, 4, 5];
+        assert_eq!(super::super::worst_node(&g), 1);
+        assert_eq!(worst_free_node(&g, &dof), 2);
     }
 }
