@@ -309,7 +309,7 @@ impl SolverSpec {
         let max_iterations = self.max_iterations.unwrap_or(match m {
             // Near rigidity a load step can creep for hundreds of
             // iterations and still arrive (L = 64 p = 0.44 kappa_tilde
-            // 1e-2 seed 1: 791 in its last step); the stall test ends one
+            // 1e-2 seed 1: 711 in its last step); the stall test ends one
             // that makes no progress long before this.
             Method::Newton => 1000,
             Method::Linear => 200,
