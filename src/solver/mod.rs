@@ -104,10 +104,16 @@ pub fn residual(g: &[f64], loaded_nodes: usize) -> (f64, f64) {
 /// The node carrying the largest residual force (where a stall sits:
 /// users look there for a mechanism or a near-floppy region).
 pub fn worst_node(g: &[f64]) -> usize {
-    let mut best = (0.0, 0);
+    worst_node_among(g, |_| true)
+}
+
+/// The node carrying the largest residual force among those `keep` admits
+/// (the first of them if every force is zero).
+pub(crate) fn worst_node_among(g: &[f64], keep: impl Fn(usize) -> bool) -> usize {
+    let mut best = (-1.0, 0);
     for (k, c) in g.chunks_exact(2).enumerate() {
         let s = c[0] * c[0] + c[1] * c[1];
-        if s > best.0 {
+        if s > best.0 && keep(k) {
             best = (s, k);
         }
     }

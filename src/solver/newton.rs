@@ -1739,14 +1739,7 @@ impl StepSolver for Newton<'_> {
 
 /// The free node carrying the largest residual force.
 fn worst_free_node(g: &[f64], dof: &[u32]) -> usize {
-    let mut best = (-1.0, 0);
-    for (k, c) in g.chunks_exact(2).enumerate() {
-        let s = c[0] * c[0] + c[1] * c[1];
-        if dof[2 * k] != u32::MAX && s > best.0 {
-            best = (s, k);
-        }
-    }
-    best.1
+    super::worst_node_among(g, |k| dof[2 * k] != u32::MAX)
 }
 
 #[cfg(test)]
