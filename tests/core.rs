@@ -482,11 +482,11 @@ fn a_loose_tolerance_that_ends_near_a_saddle_is_solved_on_to_the_minimum() {
     // Near rigidity a state within a loose force_tol need not be near an
     // equilibrium along the softest modes, and its Hessian is indefinite:
     // L = 32 p = 0.48 seed 2 kappa_tilde 1e-2 at force_tol 1e-6 ended "on
-    // a saddle" (residual 6e-8, energy below the minimum's), as 17 of 56
-    // solves did (28 scenes at L = 32: p = 0.44-0.55, seeds 1-8,
-    // kappa_tilde 1e-6 and 1e-2; force_tol 1e-6 and 1e-7). The last load
-    // is now solved on to 1e-10 and certified, at the minimum the default
-    // tolerance finds.
+    // a saddle" (residual 6e-8, total energy 1.1e-12 above the minimum's),
+    // as 17 of 56 solves did (28 scenes at L = 32: p = 0.44-0.55, seeds
+    // 1-8, kappa_tilde 1e-6 and 1e-2; force_tol 1e-6 and 1e-7). The last
+    // load is now solved on to 1e-10 and certified, at the minimum the
+    // default tolerance finds.
     let l = 32;
     let scene = |tol: f64| {
         hard(json!({

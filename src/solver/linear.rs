@@ -32,8 +32,7 @@ impl<'a> Linear<'a> {
         }
     }
 
-    /// `u1 = K^+ F` for the unit load: by the spectral inverse on a complete
-    /// lattice, else by a factorisation. Returns the factorisations made.
+    /// `u1 = K^+ F` for the unit load. Returns the factorisations made.
     fn solve_unit(&mut self, timings: &mut Timings) -> usize {
         let p = self.p;
         let zero = vec![0.0; 2 * p.model.nodes];
@@ -42,73 +41,26 @@ impl<'a> Linear<'a> {
         let mut r = vec![0.0; p.n_free];
         p.gather(&g, &mut r);
         r.iter_mut().for_each(|x| *x = -*x);
-        let t0 = Instant::now();
-        let spectral = Spectral::new(p.model, &p.dof);
-        timings.symbolic_ms += ms(t0);
-        let factorizations = match spectral {
-            Some(mut s) => {
-                let t0 = Instant::now();
-                s.apply(&mut r);
-                timings.solve_ms += ms(t0);
-                0
-            }
-            None => match self.factor_solve(&zero, &mut r, timings) {
-                Some(f) => f,
-                None => return 0,
-            },
-        };
-        let mut u1 = zero;
-        p.scatter_add(&r, 1.0, &mut u1);
-        self.u1 = Some(u1);
-        factorizations
-    }
-
-    /// `r <- K^+ r` by a factorisation of `K` at rest (only a factor needs
-    /// the pattern); None, with the error kept, if the analysis fails. A
-    /// singular `K` is solved with the regularised factor and the error
-    /// kept too.
-    fn factor_solve(
-        &mut self,
-        zero: &[f64],
-        r: &mut [f64],
-        timings: &mut Timings,
-    ) -> Option<usize> {
-        let p = self.p;
-        let t0 = Instant::now();
-        let pattern = Pattern::new(p.model, &p.dof, p.n_free);
-        timings.symbolic_ms += ms(t0);
-        let mut values = vec![0.0; pattern.nnz()];
-        let t0 = Instant::now();
-        pattern.assemble(p.model, zero, 0.0, &mut values);
-        timings.assembly_ms += ms(t0);
-        let t0 = Instant::now();
-        let mut chol = match Cholesky::new(&pattern) {
-            Ok(c) => c,
+        let (mut inverse, singular) = match RestInverse::new(p, None, timings) {
+            Ok(k) => k,
             Err(e) => {
                 self.error = Some(e);
-                return None;
+                return 0;
             }
         };
-        timings.symbolic_ms += ms(t0);
         let t0 = Instant::now();
-        let exact = chol.factor(&pattern, &values, None).is_some();
-        if !exact {
-            // Floppy at rest: K has a null space beyond translation. Use the
-            // regularised factor (a pseudo-inverse on the loaded subspace).
-            let scale = pattern.max_diag(&values).max(1e-300);
-            chol.factor(&pattern, &values, Some(1e-12 * scale));
-        }
-        timings.factor_ms += ms(t0);
-        let t0 = Instant::now();
-        chol.solve(r);
+        inverse.solve(&mut r);
         timings.solve_ms += ms(t0);
-        if !exact {
+        if singular {
             self.error = Some(
                 "the reference Hessian is singular (floppy network): linear response is not defined"
                     .into(),
             );
         }
-        Some(1)
+        let mut u1 = zero;
+        p.scatter_add(&r, 1.0, &mut u1);
+        self.u1 = Some(u1);
+        inverse.factorizations()
     }
 
     /// Energies of the quadratic model at `u` and load factor `t`.
@@ -169,5 +121,72 @@ impl StepSolver for Linear<'_> {
 
     fn energies(&self, u: &[f64], t: f64) -> Option<Energies> {
         Some(self.quadratic_energies(u, t))
+    }
+}
+
+/// `K^+`, `K` the elastic Hessian at rest on a problem's free dofs: the
+/// spectral inverse on a complete lattice (exact there, no factorisation),
+/// else a factor of `K`. For linear response and the interaction map.
+pub enum RestInverse {
+    Spectral(Spectral),
+    Factor(Cholesky),
+}
+
+impl RestInverse {
+    /// The inverse for `p`; a factor is over `pattern`, or over the
+    /// problem's own pattern, made only then, if None. The flag: `K` was
+    /// singular (floppy at rest, a null space beyond translation) and the
+    /// factor is the regularised one, a pseudo-inverse on the loaded
+    /// subspace. Err: the symbolic analysis failed.
+    pub fn new(
+        p: &Problem,
+        pattern: Option<&Pattern>,
+        timings: &mut Timings,
+    ) -> Result<(RestInverse, bool), String> {
+        let t0 = Instant::now();
+        let spectral = Spectral::new(p.model, &p.dof);
+        timings.symbolic_ms += ms(t0);
+        if let Some(s) = spectral {
+            return Ok((RestInverse::Spectral(s), false));
+        }
+        let t0 = Instant::now();
+        let own;
+        let pattern = match pattern {
+            Some(q) => q,
+            None => {
+                own = Pattern::new(p.model, &p.dof, p.n_free);
+                &own
+            }
+        };
+        timings.symbolic_ms += ms(t0);
+        let t0 = Instant::now();
+        let zero = vec![0.0; 2 * p.model.nodes];
+        let mut values = vec![0.0; pattern.nnz()];
+        pattern.assemble(p.model, &zero, 0.0, &mut values);
+        timings.assembly_ms += ms(t0);
+        let t0 = Instant::now();
+        let mut chol = Cholesky::new(pattern)?;
+        timings.symbolic_ms += ms(t0);
+        let t0 = Instant::now();
+        let singular = chol.factor(pattern, &values, None).is_none();
+        if singular {
+            let scale = pattern.max_diag(&values).max(1e-300);
+            chol.factor(pattern, &values, Some(1e-12 * scale));
+        }
+        timings.factor_ms += ms(t0);
+        Ok((RestInverse::Factor(chol), singular))
+    }
+
+    /// `x <- K^+ x`.
+    pub fn solve(&mut self, x: &mut [f64]) {
+        match self {
+            RestInverse::Factor(c) => c.solve(x),
+            RestInverse::Spectral(s) => s.apply(x),
+        }
+    }
+
+    /// Factorisations it took: 1, or 0 for the spectral inverse.
+    pub fn factorizations(&self) -> usize {
+        usize::from(matches!(self, RestInverse::Factor(_)))
     }
 }

@@ -7,11 +7,11 @@
 
 mod cg;
 mod fire;
-mod linear;
+pub(crate) mod linear;
 mod newton;
 mod patch;
 mod relax;
-pub mod spectral;
+mod spectral;
 
 use serde::Serialize;
 use std::time::Instant;
@@ -332,8 +332,8 @@ const SADDLE_ESCAPES: usize = 3;
 /// small bending a state within a loose tolerance need not be near an
 /// equilibrium along the softest modes, and the Hessian there is not a
 /// minimum's: L = 64 p = 0.48 kappa_tilde 1e-6 at force_tol 1e-6 and 1e-7
-/// ended "on a saddle" at energies above the minimum's, which both reach
-/// when solved on to this.
+/// ended "on a saddle", at total energies 1.6e-9 and 4.1e-8 above the
+/// minimum's, which both reach when solved on to this.
 const SADDLE_TOL: f64 = 1e-10;
 
 /// Runs `settings.method` on `problem` with `steps` load increments.

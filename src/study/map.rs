@@ -1,7 +1,7 @@
 //! The interaction map (linear response): `E_int` of a test dipole at every
 //! lattice offset within a radius of dipole 0, from one factorisation (none
-//! on a complete lattice, whose `K` the spectral inverse inverts exactly:
-//! [`crate::solver::spectral`]).
+//! on a complete lattice, whose `K` the spectral inverse inverts exactly;
+//! both are `solver::linear::RestInverse`).
 //!
 //! With `K` the elastic Hessian at rest (pinned gauge on dipole 0's
 //! component) and `F_k` the dipole forces along the reference separations,
@@ -33,9 +33,9 @@ use crate::analysis::interaction::third_order;
 use crate::energy::{Dipole, Model};
 use crate::lattice::Network;
 use crate::placement;
-use crate::solver::spectral::Spectral;
-use crate::solver::Problem;
-use crate::sparse::{Cholesky, Pattern};
+use crate::solver::linear::RestInverse;
+use crate::solver::{Problem, Timings};
+use crate::sparse::Pattern;
 use crate::spec::{DipoleSpec, OffsetSpec};
 
 /// One offset of the test dipole.
@@ -116,24 +116,12 @@ pub fn interaction_map(group: &Point, radius: f64, order: u8) -> InteractionMap 
     let pin = (0..lat.nodes()).find(|&n| keep(n)).expect("dipole node");
     let loaded = (0..lat.nodes()).filter(|&n| keep(n)).count();
     let problem = Problem::new(&model, |n| keep(n) && n != pin, loaded);
-    let pattern = Pattern::new(&model, &problem.dof, problem.n_free);
+    // The third-order terms work in the Hessian's pattern; a factor uses it too.
+    let pattern = (order == 3).then(|| Pattern::new(&model, &problem.dof, problem.n_free));
     let tf = Instant::now();
-    let mut singular = false;
-    let mut inverse = match Spectral::new(&model, &problem.dof) {
-        Some(s) => Inverse::Spectral(s),
-        None => {
-            let zero = vec![0.0; 2 * lat.nodes()];
-            let mut values = vec![0.0; pattern.nnz()];
-            pattern.assemble(&model, &zero, 0.0, &mut values);
-            let mut chol = Cholesky::new(&pattern).expect("symbolic factorisation");
-            if chol.factor(&pattern, &values, None).is_none() {
-                singular = true;
-                let scale = pattern.max_diag(&values).max(1e-300);
-                chol.factor(&pattern, &values, Some(1e-12 * scale));
-            }
-            Inverse::Factor(chol)
-        }
-    };
+    let (mut inverse, singular) =
+        RestInverse::new(&problem, pattern.as_ref(), &mut Timings::default())
+            .expect("symbolic factorisation");
     let factor_ms = tf.elapsed().as_secs_f64() * 1e3;
     // Reduced force vector of a dipole (forces along the reference separation).
     let force = |d: &Dipole| {
@@ -155,8 +143,10 @@ pub fn interaction_map(group: &Point, radius: f64, order: u8) -> InteractionMap 
     let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
     let e_self = 0.5 * dot(&f1, &x1);
     let full = net.bonds.len() == lat.lattice_bonds();
-    let cubic =
-        (order == 3 && !singular).then(|| Cubic::new(&model, &problem, &pattern, &x1, full));
+    let cubic = pattern
+        .as_ref()
+        .filter(|_| !singular)
+        .map(|pattern| Cubic::new(&model, &problem, pattern, &x1, full));
     let mut solves = 1;
     let rows = (radius / crate::lattice::SQRT3_2).ceil() as i64;
     let cols = radius.ceil() as i64 + 1;
@@ -224,7 +214,8 @@ pub fn interaction_map(group: &Point, radius: f64, order: u8) -> InteractionMap 
                         inverse.solve(&mut x2);
                         solves += 1;
                     }
-                    entry.e_int_corrected = Some(e + c.delta(&problem, &pattern, &dip0, &d2, &x2));
+                    let pattern = pattern.as_ref().expect("made for order 3");
+                    entry.e_int_corrected = Some(e + c.delta(&problem, pattern, &dip0, &d2, &x2));
                 }
             }
             entries.push(entry);
@@ -239,26 +230,11 @@ pub fn interaction_map(group: &Point, radius: f64, order: u8) -> InteractionMap 
         dipole: pair0,
         e_self,
         singular,
-        factorizations: usize::from(matches!(inverse, Inverse::Factor(_))),
+        factorizations: inverse.factorizations(),
         solves,
         factor_ms,
         wall_ms: t0.elapsed().as_secs_f64() * 1e3,
         entries,
-    }
-}
-
-/// `K^+` at rest: the factor, or on a complete lattice the spectral inverse.
-enum Inverse {
-    Factor(Cholesky),
-    Spectral(Spectral),
-}
-
-impl Inverse {
-    fn solve(&mut self, x: &mut [f64]) {
-        match self {
-            Inverse::Factor(c) => c.solve(x),
-            Inverse::Spectral(s) => s.apply(x),
-        }
     }
 }
 
