@@ -67,6 +67,28 @@ pub struct Pattern {
     net_row_idx: Vec<u32>,
 }
 
+/// The lattice node of each free node `k` if the free dofs come in node
+/// pairs (2k, 2k+1), as `Problem::new` numbers them; the node-level
+/// orderings and pattern build rely on it, and fall back to dof-level AMD
+/// and build otherwise.
+fn node_pairs(model: &Model, dof: &[u32], n: usize) -> Option<Vec<u32>> {
+    if n % 2 != 0 {
+        return None;
+    }
+    let mut node_of = vec![NONE; n / 2];
+    for node in 0..model.nodes {
+        let (a, b) = (dof[2 * node], dof[2 * node + 1]);
+        if a == NONE && b == NONE {
+            continue;
+        }
+        if a % 2 != 0 || b != a.wrapping_add(1) || (a / 2) as usize >= node_of.len() {
+            return None;
+        }
+        node_of[(a / 2) as usize] = node as u32;
+    }
+    (!node_of.contains(&NONE)).then_some(node_of)
+}
+
 impl Pattern {
     /// The exact Hessian's pattern. `dof[k]` is the free-dof index of full
     /// dof `k`, or `u32::MAX` if fixed.
@@ -85,6 +107,243 @@ impl Pattern {
     }
 
     fn build(model: &Model, dof: &[u32], n: usize, sparsify: bool) -> Pattern {
+        match node_pairs(model, dof, n) {
+            Some(node_of) => Self::build_by_nodes(model, dof, n, sparsify, node_of),
+            None => Self::build_by_dofs(model, dof, n, sparsify),
+        }
+    }
+
+    /// [`Pattern::build`] for free dofs in node pairs (every solve's, from
+    /// `Problem::new`, and every patch's): the same pattern, bucketed by
+    /// node pairs instead of dof pairs, then each node block expanded into
+    /// its 2x2 dof entries, a quarter of the entries to sort and mark.
+    /// Newton on L = 64 p = 1 kappa_tilde 1e-6 builds two patterns: its
+    /// `symbolic_ms` fell from ~20 to ~13.5 ms (6 runs each), the solve
+    /// from ~86 to ~80 ms.
+    fn build_by_nodes(
+        model: &Model,
+        dof: &[u32],
+        n: usize,
+        sparsify: bool,
+        node_of: Vec<u32>,
+    ) -> Pattern {
+        let nn = n / 2;
+        let nb = model.bonds.len();
+        let dropped = if sparsify {
+            nb..nb + model.triplets.len()
+        } else {
+            0..0
+        };
+        let first_dipole = nb + model.triplets.len();
+        let free = |node: usize| {
+            let d = dof[2 * node];
+            if d == NONE {
+                NONE
+            } else {
+                d / 2
+            }
+        };
+        // Node slots: element e's local node pairs (a, b), row-major, from
+        // `noff[e]`. `for_blocks(f)` calls `f(row node, column node, slot)`
+        // for every kept lower-triangle block (a sparsified triplet (j, i, k)
+        // skips j with k, local nodes 0 and 2).
+        let for_blocks = |f: &mut dyn FnMut(u32, u32, u32)| {
+            let mut slot = 0u32;
+            for (e, el) in model.element_nodes().enumerate() {
+                let nodes = el.as_slice();
+                let m = nodes.len();
+                let mut local = [NONE; 3];
+                for (k, &node) in nodes.iter().enumerate() {
+                    local[k] = free(node);
+                }
+                let drop = dropped.contains(&e);
+                for a in 0..m {
+                    for b in 0..m {
+                        let (r, c) = (local[a], local[b]);
+                        let skip = drop && a + b == 2 && a != b;
+                        if r != NONE && c != NONE && r >= c && !skip {
+                            f(r, c, slot);
+                        }
+                        slot += 1;
+                    }
+                }
+            }
+        };
+        let mut noff = Vec::with_capacity(model.elements() + 1);
+        noff.push(0usize);
+        for el in model.element_nodes() {
+            let m = el.as_slice().len();
+            noff.push(noff.last().unwrap() + m * m);
+        }
+        let dipole_slots = noff[first_dipole];
+        let mut count = vec![0u32; nn + 1];
+        for_blocks(&mut |_, c, _| count[c as usize + 1] += 1);
+        for c in 0..nn {
+            count[c + 1] += count[c];
+        }
+        let mut fill = count.clone();
+        let mut bucket = vec![(0u32, 0u32); count[nn] as usize];
+        for_blocks(&mut |r, c, slot| {
+            bucket[fill[c as usize] as usize] = (r, slot);
+            fill[c as usize] += 1;
+        });
+        // Per node column: its rows (itself first), each slot's index among
+        // them, whether any element / any network element touches it, and
+        // the network part's rows.
+        let mut nptr = Vec::with_capacity(nn + 1);
+        let mut nrows = Vec::with_capacity(bucket.len() / 2 + nn);
+        let mut net_nptr = Vec::with_capacity(nn + 1);
+        let mut net_nrows = Vec::with_capacity(bucket.len() / 2 + nn);
+        let mut touched = vec![false; nn];
+        let mut net_touched = vec![false; nn];
+        let mut index_of_slot = vec![NONE; *noff.last().unwrap()];
+        nptr.push(0u32);
+        net_nptr.push(0u32);
+        let mut seen = vec![NONE; nn];
+        let mut mark = vec![NONE; nn];
+        let mut rows = Vec::new();
+        let mut net_rows = Vec::new();
+        for c in 0..nn {
+            let column = &bucket[count[c] as usize..count[c + 1] as usize];
+            touched[c] = !column.is_empty();
+            rows.clear();
+            rows.push(c as u32);
+            seen[c] = c as u32;
+            let mut has_dipole = false;
+            for &(r, slot) in column {
+                let dipole = slot as usize >= dipole_slots;
+                has_dipole |= dipole;
+                net_touched[c] |= !dipole;
+                if seen[r as usize] != c as u32 {
+                    seen[r as usize] = c as u32;
+                    rows.push(r);
+                }
+            }
+            rows[1..].sort_unstable();
+            net_rows.clear();
+            net_rows.push(c as u32);
+            if has_dipole {
+                net_rows.extend(
+                    column
+                        .iter()
+                        .filter(|&&(r, slot)| (slot as usize) < dipole_slots && r != c as u32)
+                        .map(|&(r, _)| r),
+                );
+                net_rows[1..].sort_unstable();
+                net_rows.dedup();
+            } else {
+                net_rows.extend_from_slice(&rows[1..]);
+            }
+            for (k, &r) in rows.iter().enumerate() {
+                mark[r as usize] = k as u32;
+            }
+            for &(r, slot) in column {
+                index_of_slot[slot as usize] = mark[r as usize];
+            }
+            nrows.extend_from_slice(&rows);
+            nptr.push(nrows.len() as u32);
+            net_nrows.extend_from_slice(&net_rows);
+            net_nptr.push(net_nrows.len() as u32);
+        }
+        // Dof column 2C + j: its own diagonal, 2C + 1 below it (j = 0, if
+        // an element touches C), then 2R, 2R + 1 for each row node R > C.
+        let expand = |ptr: &[u32], rows: &[u32], touched: &[bool]| {
+            let mut col_ptr = Vec::with_capacity(n + 1);
+            let mut row_idx = Vec::with_capacity(4 * rows.len());
+            col_ptr.push(0u32);
+            for c in 0..nn {
+                let below = &rows[ptr[c] as usize + 1..ptr[c + 1] as usize];
+                for j in 0..2u32 {
+                    let d = 2 * c as u32 + j;
+                    row_idx.push(d);
+                    if j == 0 && touched[c] {
+                        row_idx.push(d + 1);
+                    }
+                    for &r in below {
+                        row_idx.push(2 * r);
+                        row_idx.push(2 * r + 1);
+                    }
+                    col_ptr.push(row_idx.len() as u32);
+                }
+            }
+            (col_ptr, row_idx)
+        };
+        let (col_ptr, row_idx) = expand(&nptr, &nrows, &touched);
+        let (net_col_ptr, net_row_idx) = expand(&net_nptr, &net_nrows, &net_touched);
+        // A dof entry (2R + i, 2C + j) of an element sits in column 2C + j
+        // at i - j (R = C) or 2 - j + 2 (k - 1) + i, k being R's index in
+        // node column C.
+        let mut scatter = Vec::with_capacity(2 * bucket.len() + nn);
+        let mut offset = Vec::with_capacity(noff.len());
+        offset.push(0usize);
+        let mut dropped_diag = Vec::with_capacity(dropped.len());
+        for (e, el) in model.element_nodes().enumerate() {
+            let nodes = el.as_slice();
+            let m = nodes.len();
+            let nd = 2 * m as u32;
+            let mut local = [NONE; 3];
+            for (k, &node) in nodes.iter().enumerate() {
+                local[k] = free(node);
+            }
+            let ks = &index_of_slot[noff[e]..noff[e] + m * m];
+            // Row-major over the local dofs (a = 2 na + i, b = 2 nb + j).
+            for na in 0..m {
+                for i in 0..2u32 {
+                    let a = 2 * na as u32 + i;
+                    for nb in 0..m {
+                        let k = ks[na * m + nb];
+                        if k == NONE {
+                            continue; // pinned, above the diagonal, or dropped
+                        }
+                        let c = local[nb];
+                        for j in 0..2u32 {
+                            if k == 0 && i < j {
+                                continue;
+                            }
+                            let within = if k == 0 {
+                                i - j
+                            } else {
+                                2 - j + 2 * (k - 1) + i
+                            };
+                            let p = col_ptr[(2 * c + j) as usize] + within;
+                            scatter.push((a * nd + 2 * nb as u32 + j, p));
+                        }
+                    }
+                }
+            }
+            offset.push(scatter.len());
+            if dropped.contains(&e) {
+                dropped_diag.push([0, 1, 4, 5].map(|a| {
+                    let c = local[a / 2];
+                    if c == NONE {
+                        NONE
+                    } else {
+                        col_ptr[(2 * c + a as u32 % 2) as usize]
+                    }
+                }));
+            }
+        }
+        let diag = (0..n).map(|c| col_ptr[c]).collect();
+        let side = (model.nodes as f64).sqrt().round() as usize;
+        let side = if side * side == model.nodes { side } else { 0 };
+        Pattern {
+            n,
+            col_ptr,
+            row_idx,
+            scatter,
+            offset,
+            dropped_diag,
+            diag,
+            dropped,
+            node_of,
+            side,
+            net_col_ptr,
+            net_row_idx,
+        }
+    }
+
+    /// [`Pattern::build`] for any numbering of the free dofs.
+    fn build_by_dofs(model: &Model, dof: &[u32], n: usize, sparsify: bool) -> Pattern {
         let nb = model.bonds.len();
         let dropped = if sparsify {
             nb..nb + model.triplets.len()
@@ -213,25 +472,7 @@ impl Pattern {
             .map(|e| [0, 1, 4, 5].map(|a| full[offset[e] + 6 * a + a]))
             .collect();
         let offset = compact;
-        // Free dofs come in node pairs (2k, 2k+1) from `Problem::new`; the
-        // node-level orderings rely on it and fall back to dof-level AMD
-        // otherwise.
-        let mut node_of = vec![NONE; n / 2];
-        let mut paired = n % 2 == 0;
-        for node in 0..model.nodes {
-            let (a, b) = (dof[2 * node], dof[2 * node + 1]);
-            if a == NONE && b == NONE {
-                continue;
-            }
-            if a % 2 != 0 || b != a.wrapping_add(1) || (a / 2) as usize >= node_of.len() {
-                paired = false;
-                break;
-            }
-            node_of[(a / 2) as usize] = node as u32;
-        }
-        if !paired || node_of.contains(&NONE) {
-            node_of.clear();
-        }
+        let node_of = node_pairs(model, dof, n).unwrap_or_default();
         let side = (model.nodes as f64).sqrt().round() as usize;
         let side = if side * side == model.nodes { side } else { 0 };
         Pattern {
@@ -1209,6 +1450,65 @@ mod tests {
             .map(|k| if k < 2 { u32::MAX } else { k - 2 })
             .collect();
         (m, dof, 126, u)
+    }
+
+    /// Every field of two patterns, compared.
+    fn assert_same_pattern(a: &Pattern, b: &Pattern, what: &str) {
+        assert_eq!(a.n, b.n, "{what}: n");
+        assert_eq!(a.col_ptr, b.col_ptr, "{what}: col_ptr");
+        assert_eq!(a.row_idx, b.row_idx, "{what}: row_idx");
+        assert_eq!(a.scatter, b.scatter, "{what}: scatter");
+        assert_eq!(a.offset, b.offset, "{what}: offset");
+        assert_eq!(a.dropped_diag, b.dropped_diag, "{what}: dropped_diag");
+        assert_eq!(a.diag, b.diag, "{what}: diag");
+        assert_eq!(a.dropped, b.dropped, "{what}: dropped");
+        assert_eq!(a.node_of, b.node_of, "{what}: node_of");
+        assert_eq!(a.side, b.side, "{what}: side");
+        assert_eq!(a.net_col_ptr, b.net_col_ptr, "{what}: net_col_ptr");
+        assert_eq!(a.net_row_idx, b.net_row_idx, "{what}: net_row_idx");
+    }
+
+    /// The node-pair build is the dof-pair build, faster: on complete,
+    /// diluted and reduced systems, with pinned nodes, two dipoles (one
+    /// across unbonded nodes, one sharing a node with a bond-less
+    /// neighbourhood after dilution) and in both patterns.
+    #[test]
+    fn building_by_node_pairs_gives_the_dof_level_pattern() {
+        let mut cases = Vec::new();
+        let (m, dof, _) = model();
+        cases.push(("8x8 all free".to_string(), m, dof, 128));
+        let (m, dof, n, _) = pinned_model();
+        cases.push(("8x8 node 0 pinned".to_string(), m, dof, n));
+        for (l, p) in [(16, 1.0), (24, 0.8), (32, 0.45), (20, 0.3)] {
+            let (m, dof, n) = reduced(l, p);
+            cases.push((format!("reduced L = {l} p = {p}"), m, dof, n));
+        }
+        // Two dipoles on a diluted network, every node free, the second
+        // between nodes 7 columns and 3 rows apart (no bond, no triplet).
+        let spec: crate::spec::NetworkSpec =
+            serde_json::from_value(serde_json::json!({"size": 16, "p": 0.5, "seed": 3})).unwrap();
+        let (net, _) = Network::build(&spec, &[[40, 44]]);
+        let lat = net.lattice;
+        let far = lat.index(11, 5);
+        let d = vec![
+            Dipole::new(&lat, 40, 44, 0.4, 1.0),
+            Dipole::new(&lat, 44, far, 0.4, -1.0),
+        ];
+        let m = Model::new(&net, 1.0, 1e-2, d, |_| true);
+        let dof: Vec<u32> = (0..2 * lat.nodes() as u32).collect();
+        cases.push(("two dipoles, p = 0.5".to_string(), m, dof, 2 * lat.nodes()));
+        for (what, m, dof, n) in &cases {
+            for sparsify in [false, true] {
+                let by_nodes = Pattern::build(m, dof, *n, sparsify);
+                assert!(!by_nodes.node_of.is_empty(), "{what}: built by node pairs");
+                let by_dofs = Pattern::build_by_dofs(m, dof, *n, sparsify);
+                assert_same_pattern(
+                    &by_nodes,
+                    &by_dofs,
+                    &format!("{what} sparsified {sparsify}"),
+                );
+            }
+        }
     }
 
     #[test]
