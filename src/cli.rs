@@ -59,6 +59,13 @@ pub enum Command {
         /// fire take to reach 1e-10 on the diluted scenes.
         #[arg(long, value_parser = positive_seconds, allow_hyphen_values = true)]
         budget: Option<f64>,
+        /// Longest wall budget in seconds of a cg/fire run on a standard
+        /// scene: each such run may go on until it is 120x slower than
+        /// newton there, if that fits in this (default 60; 2 with --quick).
+        /// Raise it to measure the ratio on the near-rigid scenes, where
+        /// newton takes seconds.
+        #[arg(long, value_parser = positive_seconds, allow_hyphen_values = true)]
+        long_budget: Option<f64>,
         /// Internal: run one measurement job (JSON) and print its measure.
         #[arg(long, hide = true)]
         one: Option<String>,

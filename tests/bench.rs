@@ -402,15 +402,17 @@ fn svg_has_one_path_per_series() {
 }
 
 #[test]
-fn bench_budget_must_be_positive_seconds() {
-    for bad in ["0", "-1", "nan", "soon"] {
-        let out = std::process::Command::new(env!("CARGO_BIN_EXE_fibernet"))
-            .args(["bench", "--quick", "--budget", bad])
-            .output()
-            .unwrap();
-        assert_eq!(out.status.code(), Some(2), "--budget {bad}");
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert!(err.contains("--budget"), "--budget {bad}: {err}");
+fn bench_budgets_must_be_positive_seconds() {
+    for flag in ["--budget", "--long-budget"] {
+        for bad in ["0", "-1", "nan", "soon"] {
+            let out = std::process::Command::new(env!("CARGO_BIN_EXE_fibernet"))
+                .args(["bench", "--quick", flag, bad])
+                .output()
+                .unwrap();
+            assert_eq!(out.status.code(), Some(2), "{flag} {bad}");
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert!(err.contains(flag), "{flag} {bad}: {err}");
+        }
     }
 }
 
@@ -419,7 +421,15 @@ fn quick_bench_writes_its_three_outputs() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("b");
     let status = std::process::Command::new(env!("CARGO_BIN_EXE_fibernet"))
-        .args(["bench", "--quick", "--budget", "3", "--out"])
+        .args([
+            "bench",
+            "--quick",
+            "--budget",
+            "3",
+            "--long-budget",
+            "2.5",
+            "--out",
+        ])
         .arg(&out)
         .status()
         .unwrap();
@@ -428,6 +438,8 @@ fn quick_bench_writes_its_three_outputs() {
         serde_json::from_str(&std::fs::read_to_string(out.join("bench.json")).unwrap()).unwrap();
     // --budget overrides the quick plan's 2 s and is recorded.
     assert_eq!(json["plan"]["budget_s"], json!(3.0));
+    // So does --long-budget (below the budget here: no run is extended).
+    assert_eq!(json["plan"]["long_budget_s"], json!(2.5));
     let rows = json["rows"].as_array().unwrap();
     assert!(!rows.is_empty());
     assert!(!json["hard"].as_array().unwrap().is_empty());

@@ -989,7 +989,7 @@ pub fn cli(
     quick: bool,
     out: &Path,
     repeats: Option<usize>,
-    budget: Option<f64>,
+    (budget, long_budget): (Option<f64>, Option<f64>),
     one: Option<&str>,
     render: Option<&Path>,
 ) -> i32 {
@@ -1018,6 +1018,9 @@ pub fn cli(
     let mut plan = Plan::new(quick, repeats);
     if let Some(b) = budget {
         plan.budget_s = b;
+    }
+    if let Some(b) = long_budget {
+        plan.long_budget_s = b;
     }
     let command = std::env::args().collect::<Vec<_>>().join(" ");
     let pinned = measure::pin_executable();
