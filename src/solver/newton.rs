@@ -11,7 +11,8 @@
 //!   factorisation is worth (then within the same Newton iteration), breaks
 //!   down (H indefinite along the search), the line search damps the step,
 //!   a step did not quarter the residual, or the last stale factor failed
-//!   (the next is not tried: in a nonlinear stretch they fail alike).
+//!   and nothing renewed it (the next is not tried: in a nonlinear stretch
+//!   they fail alike).
 //!
 //! Indefinite or singular Hessians (compressed bonds, floppy modes when
 //! p is below rigidity) are factored, with bending, as `L |D| L^T` (LDL^T
@@ -198,9 +199,16 @@ pub struct Newton<'a> {
     /// The factor was computed at the current iterate (PCG exact).
     fresh: bool,
     refactor_next: bool,
-    /// The last stale factor failed PCG: the next one is not tried, the
-    /// iterate is factored outright (in a nonlinear stretch consecutive
-    /// attempts fail alike, and each costs about one factorisation).
+    /// The last stale factor failed PCG and was not renewed since: the
+    /// next iterate is factored outright (in a nonlinear stretch consecutive
+    /// attempts fail alike, and each costs about one factorisation). A
+    /// factor renewed after the failure is tried at the next iterate like
+    /// any other (if that step quartered the residual): on the standard
+    /// L = 64 scenes forcing a second factorisation there cost p = 0.6
+    /// kappa_tilde 1e-2 20 factorisations instead of 12 (210 -> 176 ms)
+    /// and p = 0.48 kappa_tilde 1e-6 131 instead of 107 (935 -> 763 ms);
+    /// 114 near-rigid and diluted grid scenes: 0.89-0.98x factorisations,
+    /// 0.99-1.00x the time.
     stale_failed: bool,
     /// Levenberg-Marquardt shift of the damped steps; 0 while Newton's own
     /// steps serve (see [`Self::damped_step`]).
@@ -496,6 +504,7 @@ impl<'a> Newton<'a> {
         timings.factor_ms += ms(t0);
         self.fresh = true;
         self.refactor_next = false;
+        self.stale_failed = false;
         count
     }
 
