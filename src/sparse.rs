@@ -642,6 +642,22 @@ impl Pattern {
 /// what the second ordering and symbolic analysis cost).
 const AUTO_MIN_DOFS: usize = 4096;
 
+/// [`Ordering::Auto`] keeps AMD without trying nested dissection on a node
+/// graph sparser than this mean degree (neighbours per node; a complete
+/// lattice's exact pattern has 12, p = 0.63 ~6.3), up to `SPARSE_MAX_DOFS`:
+/// sparse, tree-like networks have cheap low-degree eliminations that
+/// geometric separators cut through. Nested dissection's flops over AMD's
+/// on exact patterns below it (`degree_table`, seeds 1-2): 1.6-2.7x at
+/// L = 32-128, 1.30-1.85x at L = 256; at degree ~6.5 1.14-1.53x, at ~7.2
+/// 0.90-1.54x (there both are tried). At L = 64 the skipped dissection and
+/// its flop count cost ~5 ms, at L = 256 ~0.3 s.
+const SPARSE_DEGREE: f64 = 6.3;
+
+/// Above this many dofs (L = 256) the margin at [`SPARSE_DEGREE`] shrinks
+/// with L (ND / AMD at degree ~6.25: ~1.6x at L <= 128, 1.3-1.4x at 256)
+/// and is unmeasured: both orderings are tried.
+const SPARSE_MAX_DOFS: usize = 2 * 256 * 256;
+
 /// The ordering [`Ordering::Auto`] keeps on a complete lattice's exact
 /// pattern of `n` dofs, without analysing the other one: nested dissection
 /// from `AUTO_MIN_DOFS` on (there it had 0.33-0.67x AMD's flops at every L
@@ -1189,6 +1205,10 @@ impl Cholesky {
             Ordering::Auto => {
                 let g = p.checked_node_graph()?;
                 let amd = ordering::amd(&g)?;
+                let degree = g.adj.len() as f64 / g.len().max(1) as f64;
+                if degree < SPARSE_DEGREE && p.n <= SPARSE_MAX_DOFS {
+                    return Ok((amd, Ordering::Amd));
+                }
                 match ordering::nested_dissection(&g, &p.node_of, p.side, ordering::LEAF) {
                     // Fewer operations (the estimate tracks the numeric
                     // time; fill differs less), counted on the node graph
@@ -1783,8 +1803,13 @@ mod tests {
     /// component of an `l x l` network at occupation `p`, its lowest node
     /// pinned (as `scene::run` does).
     fn reduced(l: usize, p: f64) -> (Model, Vec<u32>, usize) {
+        reduced_seeded(l, p, 1)
+    }
+
+    /// [`reduced`] on the network of `seed`.
+    fn reduced_seeded(l: usize, p: f64, seed: u64) -> (Model, Vec<u32>, usize) {
         let spec: crate::spec::NetworkSpec =
-            serde_json::from_value(serde_json::json!({"size": l, "p": p, "seed": 1})).unwrap();
+            serde_json::from_value(serde_json::json!({"size": l, "p": p, "seed": seed})).unwrap();
         let c = (l / 2) * l + l / 2;
         let (net, _) = Network::build(&spec, &[[c, c + 4]]);
         let (label, _) = net.components();
@@ -1922,6 +1947,68 @@ mod tests {
                             chol.factor_flops() * 1e-9
                         );
                     }
+                }
+            }
+        }
+    }
+
+    /// `Auto` takes AMD alone on a sparse network (where nested dissection
+    /// would cost more flops) and the cheaper of both on a dense one.
+    #[test]
+    fn auto_orders_sparse_networks_by_amd_alone_and_dense_ones_by_the_cheaper() {
+        for (p, sparse) in [(0.55, true), (0.9, false), (0.8, false)] {
+            let (m, dof, n) = reduced(64, p);
+            let pat = Pattern::new(&m, &dof, n);
+            let g = pat.node_graph();
+            let degree = g.adj.len() as f64 / g.len() as f64;
+            assert_eq!(degree < SPARSE_DEGREE, sparse, "p = {p}: degree {degree}");
+            let amd = ordering::cholesky_flops(&g, &ordering::amd(&g).unwrap());
+            let nd = ordering::cholesky_flops(
+                &g,
+                &ordering::nested_dissection(&g, &pat.node_of, pat.side, ordering::LEAF).unwrap(),
+            );
+            let chosen = Cholesky::new(&pat).unwrap().ordering();
+            let cheaper = if nd < amd {
+                Ordering::NestedDissection
+            } else {
+                Ordering::Amd
+            };
+            assert_eq!(chosen, cheaper, "p = {p}: AMD {amd:e} ND {nd:e} flops");
+        }
+    }
+
+    /// AMD against nested dissection by the node graph's mean degree: the
+    /// data behind `SPARSE_DEGREE` (`cargo test --release --lib --
+    /// --ignored --nocapture degree_table`; `FIBERNET_ORDER_L`,
+    /// `FIBERNET_ORDER_P`, seeds 1-2, exact patterns).
+    #[test]
+    #[ignore]
+    fn degree_table() {
+        let sizes: Vec<usize> = env_list("FIBERNET_ORDER_L", "32,64,128,256");
+        let ps: Vec<f64> = env_list("FIBERNET_ORDER_P", "0.55,0.6,0.63,0.65,0.67,0.7,0.75,0.8");
+        println!("| L | p | seed | mean degree | AMD Mflop | ND Mflop | ND / AMD |");
+        println!("|---|---|---|---|---|---|---|");
+        for &l in &sizes {
+            for &p in &ps {
+                for seed in [1u64, 2] {
+                    let (m, dof, n) = reduced_seeded(l, p, seed);
+                    let pat = Pattern::build(&m, &dof, n, false);
+                    let g = pat.node_graph();
+                    let amd = ordering::amd(&g).unwrap();
+                    let nd =
+                        ordering::nested_dissection(&g, &pat.node_of, pat.side, ordering::LEAF)
+                            .unwrap();
+                    let (fa, fn_) = (
+                        ordering::cholesky_flops(&g, &amd),
+                        ordering::cholesky_flops(&g, &nd),
+                    );
+                    println!(
+                        "| {l} | {p} | {seed} | {:.3} | {:.1} | {:.1} | {:.2} |",
+                        g.adj.len() as f64 / g.len() as f64,
+                        fa * 1e-6,
+                        fn_ * 1e-6,
+                        fn_ / fa
+                    );
                 }
             }
         }
