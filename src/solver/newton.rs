@@ -207,8 +207,9 @@ pub struct Newton<'a> {
     /// L = 64 scenes forcing a second factorisation there cost p = 0.6
     /// kappa_tilde 1e-2 20 factorisations instead of 12 (210 -> 176 ms)
     /// and p = 0.48 kappa_tilde 1e-6 131 instead of 107 (935 -> 763 ms);
-    /// 114 near-rigid and diluted grid scenes: 0.89-0.98x factorisations,
-    /// 0.99-1.00x the time.
+    /// 114 near-rigid and diluted grid scenes (L = 32 and 64): 0.89-0.98x
+    /// factorisations per grid, 0.99-1.04x the time (run interleaved; runs
+    /// with identical counts varied by up to 30 % on this host).
     stale_failed: bool,
     /// Levenberg-Marquardt shift of the damped steps; 0 while Newton's own
     /// steps serve (see [`Self::damped_step`]).
