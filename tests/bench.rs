@@ -261,10 +261,9 @@ fn fake_rows() -> Vec<Row> {
     rows
 }
 
-#[test]
-fn markdown_tables_have_consistent_columns() {
-    let rows = fake_rows();
-    let rep = Report {
+/// A report of `rows` on scenes "A" and "B" (calibrated after each).
+fn fake_report(rows: Vec<Row>) -> Report {
+    Report {
         machine: bench::Machine {
             nproc: 2,
             cpu: "test".into(),
@@ -306,7 +305,12 @@ fn markdown_tables_have_consistent_columns() {
                 fire_ms: f,
             })
             .collect(),
-    };
+    }
+}
+
+#[test]
+fn markdown_tables_have_consistent_columns() {
+    let rep = fake_report(fake_rows());
     // Drift over a scene: its calibration over the one before it.
     assert_eq!(report::drift_over(&rep.calibration, "A"), Some((1.5, 1.0)));
     assert_eq!(report::drift_over(&rep.calibration, "B"), Some((0.8, 2.0)));
@@ -336,6 +340,51 @@ fn markdown_tables_have_consistent_columns() {
     let text = serde_json::to_string(&rep).unwrap();
     let back: Report = serde_json::from_str(&text).unwrap();
     assert_eq!(back.rows.len(), rep.rows.len());
+}
+
+/// Where a tighter tolerance was not run because a looser one failed, the
+/// headline gives that failure as the lower bound on the ratio; a family
+/// that reached its tightest tolerance gives its own ratio.
+#[test]
+fn the_headline_bounds_a_skipped_tolerance_by_the_failure_that_barred_it() {
+    let cases = bench::solver_cases(&[1e-6, 1e-8], true);
+    let reference = Measure {
+        elastic: 1.0,
+        tensile_n: 10,
+        converged: true,
+        ..Measure::default()
+    };
+    let mut rows = Vec::new();
+    let mut add = |label: &str, converged: bool, reason: Option<&str>, ms: f64| {
+        let c = cases.iter().find(|c| c.label == label).unwrap();
+        let m = Measure {
+            converged,
+            reason: reason.map(str::to_string),
+            elastic: 1.0,
+            tensile_n: 10,
+            max_force: 1e-9,
+            main_solve_ms: ms,
+            ..Measure::default()
+        };
+        rows.push(bench::row_from("A", c, &m, &[ms], None, Some(&reference)));
+    };
+    add("newton", true, None, 10.0);
+    add("cg f<=1e-6", true, None, 100.0);
+    add("cg f<=1e-8", true, None, 200.0);
+    let budget = "wall budget 15 s exceeded after 17475 iterations at residual 6.169e-5";
+    add("fire f<=1e-6", false, Some(budget), 1500.0);
+    let fire8 = cases.iter().find(|c| c.label == "fire f<=1e-8").unwrap();
+    rows.push(bench::skipped_row("A", fire8, "not run: test".into()));
+    let md = report::markdown(&fake_report(rows));
+    let line = md
+        .lines()
+        .find(|l| l.starts_with("| A |"))
+        .expect("headline row of scene A");
+    assert!(line.contains("| 200 ms (20.000x) |"), "{line}");
+    assert!(
+        line.contains("| not run: fire f<=1e-6 failed after 1500 ms (> 150x; wall budget) |"),
+        "{line}"
+    );
 }
 
 #[test]

@@ -119,6 +119,33 @@ fn speedup(newton: &Row, other: Option<&Row>) -> String {
     }
 }
 
+/// The headline cell of a cg or fire family (its rows at a scene): its
+/// tightest tolerance against newton ([`speedup`]), or, where that was not
+/// run because a looser one failed (wall budget or iteration cap), the
+/// failure that barred it: reaching the tighter tolerance takes a solver
+/// at least that long on its way, so the ratio is a lower bound there too.
+fn family_speedup(newton: &Row, family: &[&Row]) -> String {
+    let by_tol = |a: &&&Row, b: &&&Row| a.force_tol.partial_cmp(&b.force_tol).expect("finite");
+    let tight = family.iter().min_by(by_tol).copied();
+    let failed = family
+        .iter()
+        .filter(|x| x.ran && !x.converged)
+        .max_by(by_tol);
+    match (tight, failed, median(newton)) {
+        (Some(t), Some(f), Some(tn)) if !t.ran => match median(f) {
+            Some(tf) => format!(
+                "not run: {} failed after {} ms (> {}x; {})",
+                f.solver,
+                num(tf),
+                num(tf / tn),
+                super::stats::failure_class(f.reason.as_deref().unwrap_or(""))
+            ),
+            None => speedup(newton, Some(t)),
+        },
+        _ => speedup(newton, tight),
+    }
+}
+
 /// How the host's speed changed over the measurement that ended at the
 /// calibration point `after`: (newton, fire) calibration time at that
 /// point over the one before it (> 1: the host got slower). `None` without
@@ -216,16 +243,8 @@ pub fn markdown(rep: &Report) -> String {
         let rows: Vec<&Row> = rep.rows.iter().filter(|x| x.scene == r.scene).collect();
         let get = |label: &str| rows.iter().copied().find(|x| x.solver == label);
         let Some(nt) = get("newton") else { continue };
-        let tight_cg = rows
-            .iter()
-            .copied()
-            .filter(|x| x.family == "cg force_tol")
-            .min_by(|a, b| a.force_tol.partial_cmp(&b.force_tol).expect("finite"));
-        let tight_fire = rows
-            .iter()
-            .copied()
-            .filter(|x| x.family == "fire force_tol")
-            .min_by(|a, b| a.force_tol.partial_cmp(&b.force_tol).expect("finite"));
+        let family =
+            |f: &str| -> Vec<&Row> { rows.iter().copied().filter(|x| x.family == f).collect() };
         let err = |x: Option<&Row>| opt(x.and_then(|x| x.errors.rel_energy));
         let _ = writeln!(
             o,
@@ -233,8 +252,8 @@ pub fn markdown(rep: &Report) -> String {
             cell(&r.scene),
             opt(median(nt)),
             opt(nt.factor_ratio),
-            speedup(nt, tight_cg),
-            speedup(nt, tight_fire),
+            family_speedup(nt, &family("cg force_tol")),
+            family_speedup(nt, &family("fire force_tol")),
             speedup(nt, get("cg 2e-6 |l|")),
             err(Some(nt)),
             err(get("cg 2e-6 |l|")),
@@ -339,10 +358,14 @@ pub fn markdown(rep: &Report) -> String {
     // Newton across seeds.
     if !rep.seeds.is_empty() {
         let conv = rep.seeds.iter().filter(|r| r.converged).count();
+        // The seeds run Newton's defaults (this build's).
+        let d = crate::spec::SolverSpec::default().resolved();
         let _ = write!(
             o,
-            "## Newton across dilution seeds (kappa_tilde = 1e-6, near rigidity)\n\nConverged on {conv} of {} scenes (default settings: force_tol 1e-10, 200 iterations per load step, saddles left; a failure shows its class and full reason).\n\n| scene | conv | time ms | iters | facts | max \\|F\\| | E_el | Hessian PD | reason |\n|---|---|---|---|---|---|---|---|---|\n",
-            rep.seeds.len()
+            "## Newton across dilution seeds (kappa_tilde = 1e-6, near rigidity)\n\nConverged on {conv} of {} scenes (default settings: force_tol {:e}, {} iterations per load step, saddles left; a failure shows its class and full reason).\n\n| scene | conv | time ms | iters | facts | max \\|F\\| | E_el | Hessian PD | reason |\n|---|---|---|---|---|---|---|---|---|\n",
+            rep.seeds.len(),
+            d.force_tol.unwrap_or(f64::NAN),
+            d.max_iterations
         );
         for r in &rep.seeds {
             let _ = writeln!(
