@@ -647,10 +647,11 @@ const AUTO_MIN_DOFS: usize = 4096;
 /// lattice's exact pattern has 12, p = 0.63 ~6.3), up to `SPARSE_MAX_DOFS`:
 /// sparse, tree-like networks have cheap low-degree eliminations that
 /// geometric separators cut through. Nested dissection's flops over AMD's
-/// on exact patterns below it (`degree_table`, seeds 1-2): 1.6-2.7x at
-/// L = 32-128, 1.30-1.85x at L = 256; at degree ~6.5 1.14-1.53x, at ~7.2
-/// 0.90-1.54x (there both are tried). At L = 64 the skipped dissection and
-/// its flop count cost ~5 ms, at L = 256 ~0.3 s.
+/// on exact patterns below it (`degree_table`, seeds 1-2): 1.57-2.87x at
+/// L = 32-128, 1.30-1.85x at L = 256; at degree ~6.5 1.14-1.62x, at ~7.2
+/// 0.90-1.54x (there both are tried). On L = 64 p = 0.6 and 0.48 at
+/// kappa_tilde 1e-2 skipping the dissection and its flop count took ~6 ms
+/// off a solve's `symbolic_ms`.
 const SPARSE_DEGREE: f64 = 6.3;
 
 /// Above this many dofs (L = 256) the margin at [`SPARSE_DEGREE`] shrinks

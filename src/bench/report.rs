@@ -122,8 +122,8 @@ fn speedup(newton: &Row, other: Option<&Row>) -> String {
 /// The headline cell of a cg or fire family (its rows at a scene): its
 /// tightest tolerance against newton ([`speedup`]), or, where that was not
 /// run because a looser one failed (wall budget or iteration cap), the
-/// failure that barred it: reaching the tighter tolerance takes a solver
-/// at least that long on its way, so the ratio is a lower bound there too.
+/// failure that barred it, taken as a lower bound on the tighter one's
+/// ratio: each of its load steps passes the looser tolerance on the way.
 fn family_speedup(newton: &Row, family: &[&Row]) -> String {
     let by_tol = |a: &&&Row, b: &&&Row| a.force_tol.partial_cmp(&b.force_tol).expect("finite");
     let tight = family.iter().min_by(by_tol).copied();
