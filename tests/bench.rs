@@ -450,6 +450,25 @@ fn svg_has_one_path_per_series() {
     assert!(empty.starts_with("<svg") && !empty.contains("<path"));
 }
 
+/// The bench runs cg and fire under their own default iteration caps, as
+/// a user gets them (the wall budget bounds each run).
+#[test]
+fn cg_and_fire_run_under_their_own_default_iteration_caps() {
+    let cases = bench::solver_cases(&[1e-6], true);
+    let mut seen = 0;
+    for c in cases.iter().chain(&bench::hard_solvers()) {
+        let m = c.solver["method"].as_str().unwrap();
+        if m == "cg" || m == "fire" {
+            let spec: fibernet::spec::SolverSpec =
+                serde_json::from_value(json!({ "method": m })).unwrap();
+            let default = spec.resolved().max_iterations;
+            assert_eq!(c.solver["max_iterations"], json!(default), "{}", c.label);
+            seen += 1;
+        }
+    }
+    assert!(seen >= 6, "{seen} cg/fire cases");
+}
+
 #[test]
 fn bench_budgets_must_be_positive_seconds() {
     for flag in ["--budget", "--long-budget"] {

@@ -26,8 +26,22 @@ pub use measure::{
 };
 pub use stats::{errors, power_fit, spread, Errors, PowerFit, Spread};
 
-/// Iteration cap per load step for `cg` and `fire` in the bench.
+/// Iteration cap per load step for `cg` in the bench: its own default.
 pub const ITERATION_CAP: usize = 200_000;
+/// Iteration cap per load step for `fire` in the bench: its own default.
+/// (The bench at `156c579` capped it at cg's, which ended FIRE on L = 64
+/// p = 0.48 kappa_tilde 1e-6 at 1e-10 after 27 s, 28x Newton's time, with
+/// 116 s of its budget left unused.)
+pub const FIRE_ITERATION_CAP: usize = 1_000_000;
+
+/// The bench's iteration cap per load step for `method` (cg or fire).
+fn cap(method: &str) -> usize {
+    if method == "fire" {
+        FIRE_ITERATION_CAP
+    } else {
+        ITERATION_CAP
+    }
+}
 /// A first run slower than this (ms) is not repeated.
 pub const REPEAT_BELOW_MS: f64 = 2_000.0;
 
@@ -82,7 +96,7 @@ pub fn solver_cases(tols: &[f64], paper_rest: bool) -> Vec<SolverCase> {
                 &format!("{m} f<={t:e}"),
                 &format!("{m} force_tol"),
                 Some(t),
-                json!({"method": m, "force_tol": t, "max_iterations": ITERATION_CAP}),
+                json!({"method": m, "force_tol": t, "max_iterations": cap(m)}),
             ));
         }
     }
@@ -269,7 +283,7 @@ pub fn hard_solvers() -> Vec<SolverCase> {
             "fire f<=1e-8",
             "fire force_tol",
             Some(1e-8),
-            json!({"method": "fire", "force_tol": 1e-8, "max_iterations": ITERATION_CAP}),
+            json!({"method": "fire", "force_tol": 1e-8, "max_iterations": FIRE_ITERATION_CAP}),
         ),
         case("linear", "linear", None, json!({"method": "linear"})),
     ]
@@ -286,7 +300,12 @@ pub struct Plan {
     pub reference_budget_s: f64,
     pub tolerances: Vec<f64>,
     pub scaling_sizes: Vec<usize>,
+    /// cg's iteration cap per load step (fire's too in reports from before
+    /// `fire_iteration_cap`).
     pub iteration_cap: usize,
+    /// fire's iteration cap per load step; 0 in reports from before it.
+    #[serde(default)]
+    pub fire_iteration_cap: usize,
     pub repeat_below_ms: f64,
     /// On the standard scenes a cg or fire run to a force tolerance may run
     /// until it is this many times slower than newton there (so a target
@@ -323,6 +342,7 @@ impl Plan {
                 vec![32, 64, 128, 256]
             },
             iteration_cap: ITERATION_CAP,
+            fire_iteration_cap: FIRE_ITERATION_CAP,
             repeat_below_ms: REPEAT_BELOW_MS,
             // A single ~0.1 s run on this shared host varies by up to 1.5x
             // from one to the next; the fastest of five is steadier.

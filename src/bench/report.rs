@@ -223,10 +223,15 @@ pub fn markdown(rep: &Report) -> String {
     let p = &rep.plan;
     let _ = writeln!(
         o,
-        "- plan: {} repeats (a first run slower than {} ms or failed is not repeated); cg/fire iteration cap {} per load step; wall budget {} s per run ({} s for cg/fire on hard cases, newton at least {} s; on a standard scene cg/fire to a force tolerance may take up to {}x newton's time there, if that is at most {} s); time = solver wall time (E_int scenes: the whole three-solve scene); peak MB = VmHWM of the child process running that one measurement\n",
+        "- plan: {} repeats (a first run slower than {} ms or failed is not repeated); iteration cap per load step cg {}, fire {}; wall budget {} s per run ({} s for cg/fire on hard cases, newton at least {} s; on a standard scene cg/fire to a force tolerance may take up to {}x newton's time there, if that is at most {} s); time = solver wall time (E_int scenes: the whole three-solve scene); peak MB = VmHWM of the child process running that one measurement\n",
         p.repeats,
         p.repeat_below_ms,
         p.iteration_cap,
+        if p.fire_iteration_cap > 0 {
+            p.fire_iteration_cap
+        } else {
+            p.iteration_cap
+        },
         p.budget_s,
         p.hard_budget_s,
         p.reference_budget_s,
