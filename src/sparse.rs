@@ -67,6 +67,29 @@ pub struct Pattern {
     net_row_idx: Vec<u32>,
 }
 
+/// A counting sort of the entries `for_each(f)` visits (it calls
+/// `f(row, column, slot)` for each, and must visit the same ones each time)
+/// by column, over `n` columns: `(count, bucket)`, column `c`'s
+/// `(row, slot)` pairs being `bucket[count[c]..count[c + 1]]` in visiting
+/// order. Two passes, no search per entry.
+fn bucket_by_column(
+    n: usize,
+    for_each: impl Fn(&mut dyn FnMut(u32, u32, u32)),
+) -> (Vec<u32>, Vec<(u32, u32)>) {
+    let mut count = vec![0u32; n + 1];
+    for_each(&mut |_, c, _| count[c as usize + 1] += 1);
+    for c in 0..n {
+        count[c + 1] += count[c];
+    }
+    let mut fill = count.clone();
+    let mut bucket = vec![(0u32, 0u32); count[n] as usize];
+    for_each(&mut |r, c, slot| {
+        bucket[fill[c as usize] as usize] = (r, slot);
+        fill[c as usize] += 1;
+    });
+    (count, bucket)
+}
+
 /// The lattice node of each free node `k` if the free dofs come in node
 /// pairs (2k, 2k+1), as `Problem::new` numbers them; the node-level
 /// orderings and pattern build rely on it, and fall back to dof-level AMD
@@ -176,17 +199,7 @@ impl Pattern {
             noff.push(noff.last().unwrap() + m * m);
         }
         let dipole_slots = noff[first_dipole];
-        let mut count = vec![0u32; nn + 1];
-        for_blocks(&mut |_, c, _| count[c as usize + 1] += 1);
-        for c in 0..nn {
-            count[c + 1] += count[c];
-        }
-        let mut fill = count.clone();
-        let mut bucket = vec![(0u32, 0u32); count[nn] as usize];
-        for_blocks(&mut |r, c, slot| {
-            bucket[fill[c as usize] as usize] = (r, slot);
-            fill[c as usize] += 1;
-        });
+        let (count, bucket) = bucket_by_column(nn, for_blocks);
         // Per node column: its rows (itself first), each slot's index among
         // them, whether any element / any network element touches it, and
         // the network part's rows.
@@ -391,17 +404,7 @@ impl Pattern {
         }
         let dipole_slots = offset[first_dipole];
         let mut full = vec![NONE; *offset.last().unwrap()];
-        let mut count = vec![0u32; n + 1];
-        for_entries(&mut |_, c, _| count[c as usize + 1] += 1);
-        for c in 0..n {
-            count[c + 1] += count[c];
-        }
-        let mut fill = count.clone();
-        let mut bucket = vec![(0u32, 0u32); count[n] as usize];
-        for_entries(&mut |r, c, slot| {
-            bucket[fill[c as usize] as usize] = (r, slot);
-            fill[c as usize] += 1;
-        });
+        let (count, bucket) = bucket_by_column(n, for_entries);
         let mut col_ptr = Vec::with_capacity(n + 1);
         let mut row_idx = Vec::with_capacity(bucket.len() / 2 + n);
         let mut net_col_ptr = Vec::with_capacity(n + 1);

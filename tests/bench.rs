@@ -225,14 +225,19 @@ fn every_bench_scene_is_a_valid_spec() {
     }
 }
 
-fn fake_rows() -> Vec<Row> {
-    let cases = bench::solver_cases(&[1e-6, 1e-8], true);
-    let reference = Measure {
+/// The reference measure the fake rows' errors are against.
+fn fake_reference() -> Measure {
+    Measure {
         elastic: 1.0,
         tensile_n: 10,
         converged: true,
         ..Measure::default()
-    };
+    }
+}
+
+fn fake_rows() -> Vec<Row> {
+    let cases = bench::solver_cases(&[1e-6, 1e-8], true);
+    let reference = fake_reference();
     let mut rows = Vec::new();
     for (k, c) in cases.iter().enumerate() {
         for scene in ["A", "B"] {
@@ -348,12 +353,7 @@ fn markdown_tables_have_consistent_columns() {
 #[test]
 fn the_headline_bounds_a_skipped_tolerance_by_the_failure_that_barred_it() {
     let cases = bench::solver_cases(&[1e-6, 1e-8], true);
-    let reference = Measure {
-        elastic: 1.0,
-        tensile_n: 10,
-        converged: true,
-        ..Measure::default()
-    };
+    let reference = fake_reference();
     let mut rows = Vec::new();
     let mut add = |label: &str, converged: bool, reason: Option<&str>, ms: f64| {
         let c = cases.iter().find(|c| c.label == label).unwrap();
