@@ -359,6 +359,8 @@ fn the_headline_bounds_a_skipped_tolerance_by_the_failure_that_barred_it() {
         let c = cases.iter().find(|c| c.label == label).unwrap();
         let m = Measure {
             converged,
+            // Newton's check found zero modes (cg and fire check nothing).
+            positive_definite: (label == "newton").then_some(false),
             reason: reason.map(str::to_string),
             elastic: 1.0,
             tensile_n: 10,
@@ -385,6 +387,9 @@ fn the_headline_bounds_a_skipped_tolerance_by_the_failure_that_barred_it() {
         line.contains("| not run: fire f<=1e-6 failed after 1500 ms (> 150x; wall budget) |"),
         "{line}"
     );
+    // A converged run whose Hessian is semidefinite, not definite, has
+    // zero modes: never "a saddle" (that fails the solve).
+    assert!(md.contains("| newton | yes (zero modes) |"), "{md}");
 }
 
 #[test]

@@ -48,7 +48,10 @@ fn status(r: &Row) -> &'static str {
     if !r.ran {
         "skip"
     } else if r.converged && r.positive_definite == Some(false) {
-        "yes (saddle?)"
+        // Converged with a checked Hessian that is not definite: it is
+        // semidefinite, since negative curvature at the end fails the
+        // solve ("a saddle"). Zero modes: floppy parts that carry no load.
+        "yes (zero modes)"
     } else if r.converged {
         "yes"
     } else {
@@ -238,7 +241,7 @@ pub fn markdown(rep: &Report) -> String {
         p.ratio_budget,
         p.long_budget_s
     );
-    o.push_str("Errors are against a Newton reference of the same scene (tolerance and residual below). `max |F|` is the core's reported residual `max_i |dE/dr_i|` over all loaded nodes including the pinned one. `max |Δu|` is the largest per-node distance between the mean-free displacement fields. `ΔN`: change of the tensile-cluster size (eps > 0.003). `time/fact`: Newton's wall time over the cost of one numeric factorisation of the exact Hessian at the final state (timed after each run's solve in the same process, best of three; the median over the row's runs of each run's ratio): the floor of a direct method. Newton's own factorisations may be cheaper (at kappa_tilde < 2e-3 it factors a sparsified Hessian).\n\n");
+    o.push_str("Errors are against a Newton reference of the same scene (tolerance and residual below). `max |F|` is the core's reported residual `max_i |dE/dr_i|` over all loaded nodes including the pinned one. `max |Δu|` is the largest per-node distance between the mean-free displacement fields. `ΔN`: change of the tensile-cluster size (eps > 0.003). `yes (zero modes)`: converged, and the Hessian at the final state is positive semidefinite but not definite (floppy parts that carry no load; negative curvature there would have failed the solve as a saddle). `time/fact`: Newton's wall time over the cost of one numeric factorisation of the exact Hessian at the final state (timed after each run's solve in the same process, best of three; the median over the row's runs of each run's ratio): the floor of a direct method. Newton's own factorisations may be cheaper (at kappa_tilde < 2e-3 it factors a sparsified Hessian).\n\n");
 
     // Targets summary.
     o.push_str("## Newton against the iterative solvers\n\n");
