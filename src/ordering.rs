@@ -79,6 +79,11 @@ impl NodeGraph {
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
+
+    /// Neighbours per node (0 for an empty graph).
+    pub fn mean_degree(&self) -> f64 {
+        self.adj.len() as f64 / self.len().max(1) as f64
+    }
     fn neighbours(&self, v: usize) -> &[u32] {
         &self.adj[self.ptr[v] as usize..self.ptr[v + 1] as usize]
     }

@@ -50,8 +50,6 @@ pub struct Pattern {
     /// Value positions of the four end-node diagonals (j's and k's dofs) of
     /// each dropped triplet, `dropped.start` first (NONE where pinned).
     dropped_diag: Vec<[u32; 4]>,
-    /// Position of each column's diagonal entry.
-    diag: Vec<u32>,
     /// Element range of the bending triplets whose end-to-end (j, k)
     /// coupling this pattern drops (empty for the exact pattern).
     dropped: std::ops::Range<usize>,
@@ -65,6 +63,16 @@ pub struct Pattern {
     /// placement of dipoles on one network shares it ([`shared`]).
     net_col_ptr: Vec<u32>,
     net_row_idx: Vec<u32>,
+}
+
+/// The lattice side `L` of a model of `L^2` nodes, 0 if not square.
+fn lattice_side(model: &Model) -> usize {
+    let side = (model.nodes as f64).sqrt().round() as usize;
+    if side * side == model.nodes {
+        side
+    } else {
+        0
+    }
 }
 
 /// A counting sort of the entries `for_each(f)` visits (it calls
@@ -336,9 +344,7 @@ impl Pattern {
                 }));
             }
         }
-        let diag = (0..n).map(|c| col_ptr[c]).collect();
-        let side = (model.nodes as f64).sqrt().round() as usize;
-        let side = if side * side == model.nodes { side } else { 0 };
+        let side = lattice_side(model);
         Pattern {
             n,
             col_ptr,
@@ -346,7 +352,6 @@ impl Pattern {
             scatter,
             offset,
             dropped_diag,
-            diag,
             dropped,
             node_of,
             side,
@@ -458,7 +463,6 @@ impl Pattern {
             net_row_idx.extend_from_slice(&net_rows);
             net_col_ptr.push(net_row_idx.len() as u32);
         }
-        let diag = (0..n).map(|c| col_ptr[c]).collect();
         let mut scatter = Vec::with_capacity(row_idx.len() * 4);
         let mut compact = Vec::with_capacity(offset.len());
         compact.push(0usize);
@@ -476,8 +480,7 @@ impl Pattern {
             .collect();
         let offset = compact;
         let node_of = node_pairs(model, dof, n).unwrap_or_default();
-        let side = (model.nodes as f64).sqrt().round() as usize;
-        let side = if side * side == model.nodes { side } else { 0 };
+        let side = lattice_side(model);
         Pattern {
             n,
             col_ptr,
@@ -485,7 +488,6 @@ impl Pattern {
             scatter,
             offset,
             dropped_diag,
-            diag,
             dropped,
             node_of,
             side,
@@ -624,9 +626,15 @@ impl Pattern {
         }
     }
 
+    /// Value positions of the diagonal entries: each column's first
+    /// (`build`).
+    fn diag(&self) -> &[u32] {
+        &self.col_ptr[..self.n]
+    }
+
     /// Largest diagonal entry (the scale for regularisation).
     pub fn max_diag(&self, values: &[f64]) -> f64 {
-        self.diag
+        self.diag()
             .iter()
             .map(|&p| values[p as usize].abs())
             .fold(0.0, f64::max)
@@ -634,7 +642,7 @@ impl Pattern {
 
     /// Adds `shift` to every diagonal entry.
     pub fn shift_diag(&self, values: &mut [f64], shift: f64) {
-        for &p in &self.diag {
+        for &p in self.diag() {
             values[p as usize] += shift;
         }
     }
@@ -1209,8 +1217,7 @@ impl Cholesky {
             Ordering::Auto => {
                 let g = p.checked_node_graph()?;
                 let amd = ordering::amd(&g)?;
-                let degree = g.adj.len() as f64 / g.len().max(1) as f64;
-                if degree < SPARSE_DEGREE && p.n <= SPARSE_MAX_DOFS {
+                if g.mean_degree() < SPARSE_DEGREE && p.n <= SPARSE_MAX_DOFS {
                     return Ok((amd, Ordering::Amd));
                 }
                 match ordering::nested_dissection(&g, &p.node_of, p.side, ordering::LEAF) {
@@ -1484,7 +1491,6 @@ mod tests {
         assert_eq!(a.scatter, b.scatter, "{what}: scatter");
         assert_eq!(a.offset, b.offset, "{what}: offset");
         assert_eq!(a.dropped_diag, b.dropped_diag, "{what}: dropped_diag");
-        assert_eq!(a.diag, b.diag, "{what}: diag");
         assert_eq!(a.dropped, b.dropped, "{what}: dropped");
         assert_eq!(a.node_of, b.node_of, "{what}: node_of");
         assert_eq!(a.side, b.side, "{what}: side");
@@ -1964,7 +1970,7 @@ mod tests {
             let (m, dof, n) = reduced(64, p);
             let pat = Pattern::new(&m, &dof, n);
             let g = pat.node_graph();
-            let degree = g.adj.len() as f64 / g.len() as f64;
+            let degree = g.mean_degree();
             assert_eq!(degree < SPARSE_DEGREE, sparse, "p = {p}: degree {degree}");
             let amd = ordering::cholesky_flops(&g, &ordering::amd(&g).unwrap());
             let nd = ordering::cholesky_flops(
@@ -2008,7 +2014,7 @@ mod tests {
                     );
                     println!(
                         "| {l} | {p} | {seed} | {:.3} | {:.1} | {:.1} | {:.2} |",
-                        g.adj.len() as f64 / g.len() as f64,
+                        g.mean_degree(),
                         fa * 1e-6,
                         fn_ * 1e-6,
                         fn_ / fa

@@ -30,8 +30,8 @@ pub use stats::{errors, power_fit, spread, Errors, PowerFit, Spread};
 pub const ITERATION_CAP: usize = 200_000;
 /// Iteration cap per load step for `fire` in the bench: its own default.
 /// (The bench at `156c579` capped it at cg's, which ended FIRE on L = 64
-/// p = 0.48 kappa_tilde 1e-6 at 1e-10 after 27 s, 28x Newton's time, with
-/// 116 s of its budget left unused.)
+/// p = 0.48 kappa_tilde 1e-6 at 1e-10 after 27 s of its 116 s budget, 28x
+/// Newton's time.)
 pub const FIRE_ITERATION_CAP: usize = 1_000_000;
 
 /// The bench's iteration cap per load step for `method` (cg or fire).
