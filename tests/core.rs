@@ -313,13 +313,15 @@ fn slow_creep_near_rigidity_runs_on_instead_of_stalling() {
     // wanders while the energy falls steadily. A residual-only stall rule
     // (no halving in 40 iterations) would cut such a step; it converges.
     // (p = 0.67 seed 3 stalled at 63 iterations under that rule. Since
-    // patches are solved alone, p = 0.67 seed 2 takes 25 at most; here, at
-    // p = 0.44, load step 1 takes 84, 50 of them in a row without halving
-    // the residual, and load step 5 91; measured at `e0d7823`.)
+    // patches are solved alone, p = 0.67 seed 2 takes 25 at most; at
+    // p = 0.44 seed 1, load step 1 took 84, 50 of them in a row without
+    // halving the residual, measured at `e0d7823`. Since floppy steps
+    // follow their arcs under small shifts too, seed 1's longest step takes
+    // 38 and seed 2's, used here, 87.)
     let l = 32;
     let scene = |solver: serde_json::Value| {
         hard(json!({
-            "network": {"size": l, "p": 0.44, "seed": 1, "kappa_tilde": 1e-6},
+            "network": {"size": l, "p": 0.44, "seed": 2, "kappa_tilde": 1e-6},
             "dipoles": [{"nodes": [node(l, 16, 16), node(l, 20, 16)]}],
             "solver": solver
         }))
@@ -340,6 +342,27 @@ fn slow_creep_near_rigidity_runs_on_instead_of_stalling() {
             && reason.contains("solver.max_iterations"),
         "{reason}"
     );
+}
+
+#[test]
+fn floppy_steps_follow_their_arcs_under_a_small_shift() {
+    // Near rigidity at strong bending, Newton's factor is often of H plus a
+    // small shift (H was indefinite a few iterations before). A long step
+    // along a floppy linkage then stretches its members unless it follows
+    // their arcs (the geodesic acceleration, solved with that factor); cut
+    // to 1/64 by the line search instead, a load step creeps. Measured at
+    // L = 32 p = 0.44 seed 3, kappa_tilde 1e-2: 268 iterations with the
+    // acceleration under unshifted factors only, 124 with it under shifts
+    // up to 0.1 kappa, the same energy to 13 digits.
+    let l = 32;
+    let out = hard(json!({
+        "network": {"size": l, "p": 0.44, "seed": 3, "kappa_tilde": 1e-2},
+        "dipoles": [{"nodes": [node(l, 16, 16), node(l, 20, 16)]}]
+    }));
+    let s = &out.result.solver;
+    assert!(s.converged, "{:?}", s.reason);
+    assert!(s.hessian.as_ref().is_some_and(|h| h.positive_semidefinite));
+    assert!(s.iterations <= 180, "{} iterations", s.iterations);
 }
 
 #[test]

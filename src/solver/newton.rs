@@ -86,6 +86,30 @@ struct Pcg {
 const REG_REL: f64 = 1e-12;
 /// Power iterations that isolate a saddle's unstable direction.
 const SADDLE_POWER: usize = 20;
+/// Largest diagonal shift, relative to the bending prefactor `kappa`, of a
+/// factor the geodesic acceleration may be solved with
+/// ([`Newton::acceleration`]). Below it `(H + shift)^-1` is `H^-1` to
+/// within a tenth along every mode bending stiffens; the modes softer still
+/// are what the shift is for. Measured (`fibernet solve`, against
+/// unshifted factors only; counts exact, times interleaved):
+/// - the hard case L = 64 p = 0.44 kappa_tilde 1e-2: 1408 -> 354
+///   iterations, 10.4 -> 2.3 s, the same energy to 13 digits. Its last load
+///   step had crept for 700 iterations, the line search cutting each long
+///   floppy step to 1/64;
+/// - 16 near-rigid scenes at kappa_tilde 1e-2 (L = 32 and 64, p = 0.44 and
+///   0.48, seeds 1-4): 0.75x iterations and 0.76x time (geometric means),
+///   the same energies;
+/// - 60 at kappa_tilde 1e-6 (L = 32 and 64, p = 0.44-0.8, seeds 1-8): 0.96x
+///   iterations and time, all converged. 15 ended in another minimum, 13
+///   of them lower (by up to 3e-10 in total energy) and two 5e-12 higher;
+///   some of the lower took more iterations (at worst 792 -> 1796), so the
+///   total time rose 1.06x;
+/// - 20 at kappa_tilde 1e-4 (p = 0.6-0.8) and the 12 standard scenes: the
+///   same counts.
+///
+/// With no bound on the shift: much the same (0.72x time at 1e-2, 0.95x
+/// at 1e-6).
+const ACC_SHIFT: f64 = 0.1;
 
 /// Smallest `Newton::refresh`: one sparsified factorisation costs about as
 /// much as this many PCG iterations at L = 64 (measured).
@@ -954,11 +978,17 @@ impl<'a> Newton<'a> {
     /// second order in `a`, so along a floppy linkage it follows the
     /// members' arcs instead of stretching them (Transtrum & Sethna's
     /// geodesic acceleration). Only with a fresh exact factor of a definite
-    /// H: with the sparsified, shifted or `L|D|L^T` factor the correction is
+    /// H, or of H plus a shift below [`ACC_SHIFT`] `kappa`: with the
+    /// sparsified or `L|D|L^T` factor, or a larger shift, the correction is
     /// not of H and misleads (measured: on L = 64 p = 0.8 kappa_tilde 1e-6
-    /// under `L|D|L^T` it stalled the first load step).
+    /// under `L|D|L^T` it stalled the first load step; with the sparsified
+    /// factor p = 0.67 at 1e-6 took 132 factorisations instead of 91 to a
+    /// higher minimum).
     fn acceleration(&mut self, u: &[f64], t: f64) -> bool {
-        let exact = self.fresh && self.pre.is_none() && self.shift == 0.0 && self.negatives == 0;
+        let exact = self.fresh
+            && self.pre.is_none()
+            && self.negatives == 0
+            && self.shift <= ACC_SHIFT * self.p.model.kappa;
         if !exact || !self.chol.as_ref().is_some_and(|c| c.valid) {
             return false;
         }
