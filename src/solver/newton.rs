@@ -89,9 +89,10 @@ const SADDLE_POWER: usize = 20;
 /// Largest diagonal shift, relative to the bending prefactor `kappa`, of a
 /// factor the geodesic acceleration may be solved with
 /// ([`Newton::acceleration`]). Below it `(H + shift)^-1` is `H^-1` to
-/// within a tenth along every mode bending stiffens; the modes softer still
-/// are what the shift is for. Measured (`fibernet solve`, against
-/// unshifted factors only; counts exact, times interleaved):
+/// within a tenth along every mode at least as stiff as one bent member
+/// (`~kappa`); the modes softer still are what the shift is for.
+/// Measured (`fibernet solve`, against unshifted factors only; counts
+/// exact, times interleaved):
 /// - the hard case L = 64 p = 0.44 kappa_tilde 1e-2: 1408 -> 354
 ///   iterations, 10.4 -> 2.3 s, the same energy to 13 digits. Its last load
 ///   step had crept for 700 iterations, the line search cutting each long
@@ -101,9 +102,9 @@ const SADDLE_POWER: usize = 20;
 ///   the same energies;
 /// - 60 at kappa_tilde 1e-6 (L = 32 and 64, p = 0.44-0.8, seeds 1-8): 0.96x
 ///   iterations and time, all converged. 15 ended in another minimum, 13
-///   of them lower (by up to 3e-10 in total energy) and two 5e-12 higher;
-///   some of the lower took more iterations (at worst 792 -> 1796), so the
-///   total time rose 1.06x;
+///   of them lower (by up to 3e-10 in total energy), two 4e-12 and 5e-12
+///   higher; some of the lower took more iterations (at worst 792 -> 1796),
+///   so the total time rose 1.06x;
 /// - 20 at kappa_tilde 1e-4 (p = 0.6-0.8) and the 12 standard scenes: the
 ///   same counts.
 ///
