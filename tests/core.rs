@@ -317,7 +317,7 @@ fn slow_creep_near_rigidity_runs_on_instead_of_stalling() {
     // p = 0.44 seed 1, load step 1 took 84, 50 of them in a row without
     // halving the residual, measured at `e0d7823`. Since floppy steps
     // follow their arcs under small shifts too, seed 1's longest step takes
-    // 38 and seed 2's, used here, 87.)
+    // 35 and seed 2's, used here, 133.)
     let l = 32;
     let scene = |solver: serde_json::Value| {
         hard(json!({
@@ -352,8 +352,9 @@ fn floppy_steps_follow_their_arcs_under_a_small_shift() {
     // their arcs (the geodesic acceleration, solved with that factor); cut
     // to 1/64 by the line search instead, a load step creeps. Measured at
     // L = 32 p = 0.44 seed 3, kappa_tilde 1e-2: 268 iterations with the
-    // acceleration under unshifted factors only, 124 with it under shifts
-    // up to 0.1 kappa, the same energy to 13 digits.
+    // acceleration under unshifted factors only, 142 with it under shifts
+    // up to 0.01 kappa (124 up to 0.1 kappa), the same energy to 13
+    // digits.
     let l = 32;
     let out = hard(json!({
         "network": {"size": l, "p": 0.44, "seed": 3, "kappa_tilde": 1e-2},

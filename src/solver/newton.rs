@@ -89,28 +89,28 @@ const SADDLE_POWER: usize = 20;
 /// Largest diagonal shift, relative to the bending prefactor `kappa`, of a
 /// factor the geodesic acceleration may be solved with
 /// ([`Newton::acceleration`]). Below it `(H + shift)^-1` is `H^-1` to
-/// within a tenth along every mode at least as stiff as one bent member
-/// (`~kappa`); the modes softer still are what the shift is for.
+/// within a hundredth along every mode at least as stiff as one bent
+/// member (`~kappa`); the modes softer still are what the shift is for.
 /// Measured (`fibernet solve`, against unshifted factors only; counts
-/// exact, times interleaved):
+/// exact, times follow them):
 /// - the hard case L = 64 p = 0.44 kappa_tilde 1e-2: 1408 -> 354
-///   iterations, 10.4 -> 2.3 s, the same energy to 13 digits. Its last load
-///   step had crept for 700 iterations, the line search cutting each long
-///   floppy step to 1/64;
+///   iterations (1473 -> 401 factorisations), 10.4 -> 2.3 s, the same
+///   energy to 13 digits. Its last load step had crept for 700 iterations,
+///   the line search cutting each long floppy step to 1/64;
 /// - 16 near-rigid scenes at kappa_tilde 1e-2 (L = 32 and 64, p = 0.44 and
-///   0.48, seeds 1-4): 0.75x iterations and 0.76x time (geometric means),
-///   the same energies;
-/// - 60 at kappa_tilde 1e-6 (L = 32 and 64, p = 0.44-0.8, seeds 1-8): 0.96x
-///   iterations and time, all converged. 15 ended in another minimum, 13
-///   of them lower (by up to 3e-10 in total energy), two 4e-12 and 5e-12
-///   higher; some of the lower took more iterations (at worst 792 -> 1796),
-///   so the total time rose 1.06x;
-/// - 20 at kappa_tilde 1e-4 (p = 0.6-0.8) and the 12 standard scenes: the
-///   same counts.
+///   0.48, seeds 1-4): 0.85x and 0.67x iterations at L = 32 and 64, 0.86x
+///   and 0.71x factorisations (geometric means), the same energies;
+/// - 40 at kappa_tilde 1e-6 (L = 32 and 64, p = 0.44-0.55, seeds 1-8):
+///   0.94x and 0.84x iterations, 0.94x and 0.87x factorisations, all
+///   converged; 14 ended in another minimum, 8 lower and 6 higher, by at
+///   most 1.8e-10 in total energy;
+/// - at kappa_tilde 1e-4 and 1e-6 for p = 0.6-0.8 (40 scenes) and on the
+///   12 standard scenes: the same counts.
 ///
-/// With no bound on the shift: much the same (0.72x time at 1e-2, 0.95x
-/// at 1e-6).
-const ACC_SHIFT: f64 = 0.1;
+/// At 0.1 (the bench run at `923d931`) the same at 1e-2, but at L = 64
+/// kappa_tilde 1e-6 1.00x iterations and 1.13x factorisations (6479 ->
+/// 9428 in all, against 5240 at 0.01); unbounded, much the same as 0.1.
+const ACC_SHIFT: f64 = 0.01;
 
 /// Smallest `Newton::refresh`: one sparsified factorisation costs about as
 /// much as this many PCG iterations at L = 64 (measured).
