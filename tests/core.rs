@@ -285,6 +285,18 @@ fn hard(v: serde_json::Value) -> Outcome {
     out
 }
 
+/// The solve converged, and its final Hessian was checked and is positive
+/// semidefinite: a minimum, not a saddle.
+#[track_caller]
+fn assert_at_minimum(s: &fibernet::solver::SolveReport, what: &str) {
+    assert!(s.converged, "{what} {:?}", s.reason);
+    assert!(
+        s.hessian.as_ref().is_some_and(|h| h.positive_semidefinite),
+        "{what} {:?}",
+        s.hessian
+    );
+}
+
 #[test]
 fn hard_cases_diluted_bending_dominated_and_floppy() {
     let l = 32;
@@ -328,8 +340,7 @@ fn slow_creep_near_rigidity_runs_on_instead_of_stalling() {
     };
     let out = scene(json!({}));
     let s = &out.result.solver;
-    assert!(s.converged, "{:?}", s.reason);
-    assert!(s.hessian.as_ref().is_some_and(|h| h.positive_semidefinite));
+    assert_at_minimum(s, "");
     // The longest load step went on past the old cut-off.
     let longest = s.steps.iter().map(|st| st.iterations).max().unwrap();
     assert!(longest > 40, "longest step {longest}");
@@ -361,8 +372,7 @@ fn floppy_steps_follow_their_arcs_under_a_small_shift() {
         "dipoles": [{"nodes": [node(l, 16, 16), node(l, 20, 16)]}]
     }));
     let s = &out.result.solver;
-    assert!(s.converged, "{:?}", s.reason);
-    assert!(s.hessian.as_ref().is_some_and(|h| h.positive_semidefinite));
+    assert_at_minimum(s, "");
     assert!(s.iterations <= 180, "{} iterations", s.iterations);
 }
 
@@ -380,8 +390,7 @@ fn near_rigidity_newton_solves_the_patches_it_fails_on_alone() {
         "dipoles": [{"nodes": [node(l, 16, 16), node(l, 20, 16)]}]
     }));
     let s = &out.result.solver;
-    assert!(s.converged, "{:?}", s.reason);
-    assert!(s.hessian.as_ref().is_some_and(|h| h.positive_semidefinite));
+    assert_at_minimum(s, "");
     assert!(s.patch_steps > 0 && s.timings.patch_ms > 0.0);
     // The total is the load steps' sum (as for iterations).
     let per_step: usize = s.steps.iter().map(|st| st.patch_steps).sum();
@@ -417,9 +426,8 @@ fn near_rigidity_newton_damps_the_steps_that_creep() {
         "dipoles": [{"nodes": [node(l, 16, 16), node(l, 20, 16)]}]
     }));
     let s = &out.result.solver;
-    assert!(s.converged, "{:?}", s.reason);
+    assert_at_minimum(s, "");
     assert!(s.max_force <= 1e-10);
-    assert!(s.hessian.as_ref().is_some_and(|h| h.positive_semidefinite));
     assert!(s.damped_steps > 0);
     // Each damped step is one Newton iteration of its load step.
     let per_step: usize = s.steps.iter().map(|st| st.damped_steps).sum();
@@ -524,8 +532,7 @@ fn a_loose_tolerance_that_ends_near_a_saddle_is_solved_on_to_the_minimum() {
     for tol in [1e-6, 1e-7] {
         let loose = scene(tol);
         let s = &loose.result.solver;
-        assert!(s.converged, "force_tol {tol}: {:?}", s.reason);
-        assert!(s.hessian.as_ref().is_some_and(|h| h.positive_semidefinite));
+        assert_at_minimum(s, &format!("force_tol {tol}"));
         assert!(s.max_force <= 1e-10, "force_tol {tol}: {}", s.max_force);
         assert_rel(
             loose.result.energy.elastic,
@@ -767,8 +774,7 @@ fn hard_cases_at_bench_size() {
         "dipoles": [{"nodes": [a, b]}, {"nodes": [b, b + 4]}]
     }));
     let s = &shared.result.solver;
-    assert!(s.converged, "{:?}", s.reason);
-    assert!(s.hessian.as_ref().is_some_and(|h| h.positive_semidefinite));
+    assert_at_minimum(s, "");
     let strong = hard(json!({
         "network": {"size": l, "p": 0.8, "seed": 1},
         "dipoles": [{"nodes": [a, b], "force": 2.0}]

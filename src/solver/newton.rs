@@ -94,8 +94,9 @@ const SADDLE_POWER: usize = 20;
 /// Measured (`fibernet solve`, against unshifted factors only; counts
 /// exact, times follow them):
 /// - the hard case L = 64 p = 0.44 kappa_tilde 1e-2: 1408 -> 354
-///   iterations (1473 -> 401 factorisations), 10.4 -> 2.3 s, the same
-///   energy to 13 digits. Its last load step had crept for 700 iterations,
+///   iterations (1473 -> 401 factorisations; 10.4 -> 2.3 s timed at a
+///   bound of 0.1, which gives the same counts), the same energy to 13
+///   digits. Its last load step had crept for 700 iterations,
 ///   the line search cutting each long floppy step to 1/64;
 /// - 16 near-rigid scenes at kappa_tilde 1e-2 (L = 32 and 64, p = 0.44 and
 ///   0.48, seeds 1-4): 0.85x and 0.67x iterations at L = 32 and 64, 0.86x
@@ -983,8 +984,8 @@ impl<'a> Newton<'a> {
     /// sparsified or `L|D|L^T` factor, or a larger shift, the correction is
     /// not of H and misleads (measured: on L = 64 p = 0.8 kappa_tilde 1e-6
     /// under `L|D|L^T` it stalled the first load step; with the sparsified
-    /// factor p = 0.67 at 1e-6 took 132 factorisations instead of 91 to a
-    /// higher minimum).
+    /// factor, shifts up to 0.1 kappa allowed, p = 0.67 at 1e-6 took 132
+    /// factorisations instead of 91 to a higher minimum).
     fn acceleration(&mut self, u: &[f64], t: f64) -> bool {
         let exact = self.fresh
             && self.pre.is_none()
