@@ -84,7 +84,7 @@ impl NodeGraph {
     pub fn mean_degree(&self) -> f64 {
         self.adj.len() as f64 / self.len().max(1) as f64
     }
-    fn neighbours(&self, v: usize) -> &[u32] {
+    pub(crate) fn neighbours(&self, v: usize) -> &[u32] {
         &self.adj[self.ptr[v] as usize..self.ptr[v + 1] as usize]
     }
 }

@@ -500,24 +500,54 @@ impl Pattern {
     /// pattern.
     fn node_graph(&self) -> NodeGraph {
         let nn = self.n / 2;
-        let mut lists: Vec<Vec<u32>> = vec![Vec::new(); nn];
-        for c in 0..self.n {
-            for k in self.net_col_ptr[c] as usize..self.net_col_ptr[c + 1] as usize {
-                let (rn, cn) = (self.net_row_idx[k] / 2, c as u32 / 2);
-                if rn != cn {
-                    lists[cn as usize].push(rn);
-                    lists[rn as usize].push(cn);
+        // The distinct lower neighbours `r > v` of each node `v` (both of its
+        // columns, every row pair counted once), in increasing order since
+        // the rows are; the adjacency is then filled without sorting: a
+        // node's upper neighbours arrive in increasing order before its
+        // lower ones.
+        let mut mark = vec![u32::MAX; nn];
+        let mut lower_ptr = Vec::with_capacity(nn + 1);
+        let mut lower = Vec::new();
+        let mut degree = vec![0u32; nn];
+        lower_ptr.push(0u32);
+        for v in 0..nn {
+            for c in [2 * v, 2 * v + 1] {
+                for &r in &self.net_row_idx
+                    [self.net_col_ptr[c] as usize..self.net_col_ptr[c + 1] as usize]
+                {
+                    let rn = (r / 2) as usize;
+                    if rn != v && mark[rn] != v as u32 {
+                        mark[rn] = v as u32;
+                        lower.push(rn as u32);
+                    }
                 }
             }
+            let mine = &mut lower[lower_ptr[v] as usize..];
+            // Rows are sorted per column; the two columns' merge may not be.
+            mine.sort_unstable();
+            degree[v] += mine.len() as u32;
+            for &r in mine.iter() {
+                degree[r as usize] += 1;
+            }
+            lower_ptr.push(lower.len() as u32);
         }
         let mut ptr = Vec::with_capacity(nn + 1);
-        let mut adj = Vec::new();
         ptr.push(0u32);
-        for l in &mut lists {
-            l.sort_unstable();
-            l.dedup();
-            adj.extend_from_slice(l);
-            ptr.push(adj.len() as u32);
+        for v in 0..nn {
+            ptr.push(ptr[v] + degree[v]);
+        }
+        let mut fill: Vec<u32> = ptr[..nn].to_vec();
+        let mut adj = vec![0u32; ptr[nn] as usize];
+        for v in 0..nn {
+            for &r in &lower[lower_ptr[v] as usize..lower_ptr[v + 1] as usize] {
+                adj[fill[r as usize] as usize] = v as u32;
+                fill[r as usize] += 1;
+            }
+        }
+        for v in 0..nn {
+            let mine = &lower[lower_ptr[v] as usize..lower_ptr[v + 1] as usize];
+            let at = fill[v] as usize;
+            adj[at..at + mine.len()].copy_from_slice(mine);
         }
         NodeGraph { ptr, adj }
     }
@@ -1778,6 +1808,34 @@ mod tests {
 
     /// The node-graph operation count is that of the dof pattern's
     /// elimination, done densely, in AMD and nested-dissection order.
+    #[test]
+    fn node_graph_is_the_patterns_node_adjacency() {
+        for (l, p) in [(12, 1.0), (16, 0.7), (16, 0.5)] {
+            let (m, dof, n) = reduced(l, p);
+            for pat in [Pattern::new(&m, &dof, n), Pattern::sparsified(&m, &dof, n)] {
+                let mut want = vec![std::collections::BTreeSet::new(); n / 2];
+                for c in 0..n {
+                    for k in pat.net_col_ptr[c] as usize..pat.net_col_ptr[c + 1] as usize {
+                        let (r, c) = (pat.net_row_idx[k] as usize / 2, c / 2);
+                        if r != c {
+                            want[r].insert(c as u32);
+                            want[c].insert(r as u32);
+                        }
+                    }
+                }
+                let g = pat.node_graph();
+                assert_eq!(g.len(), n / 2);
+                for (v, w) in want.iter().enumerate() {
+                    assert_eq!(
+                        g.neighbours(v),
+                        w.iter().copied().collect::<Vec<_>>().as_slice(),
+                        "node {v}"
+                    );
+                }
+            }
+        }
+    }
+
     #[test]
     fn node_graph_flops_count_the_eliminations_fill() {
         let (m, dof, n) = reduced(16, 0.8);
