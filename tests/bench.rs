@@ -131,10 +131,27 @@ fn errors_against_a_reference_on_a_tiny_scene() {
         &newton,
         &[2.0, 1.0, 3.0],
         bench::floor_medians(&[(newton.main_solve_ms, newton.exact_factor_ms)]),
+        bench::median_split(vec![bench::Split {
+            wall_ms: newton.main_solve_ms,
+            timings: newton.timings,
+        }]),
         Some(&reference),
     );
     assert_eq!(row.time_ms.unwrap().median, 2.0);
     assert_eq!(row.repeats, 3);
+    // Where the time went: the stages were timed, and they are disjoint
+    // parts of the wall time (no stage counted twice).
+    let split = row.split.expect("a split was given");
+    assert_eq!(split.wall_ms, newton.main_solve_ms);
+    let t = &split.timings;
+    assert!(
+        t.symbolic_ms > 0.0 && t.factor_ms > 0.0 && t.solve_ms > 0.0,
+        "{t:?}"
+    );
+    assert!(
+        split.other_ms() >= 0.0,
+        "stages exceed the wall time: {split:?}"
+    );
     // The ratio's floor is one factorisation of the exact Hessian, timed
     // after the solve; cg factors nothing and has none.
     let floor = newton
@@ -156,7 +173,15 @@ fn errors_against_a_reference_on_a_tiny_scene() {
     .expect("valid spec");
     assert_eq!(repeat.exact_factor_ms, None);
     let cg_floor = bench::floor_medians(&[(cg.main_solve_ms, cg.exact_factor_ms)]);
-    let row = bench::row_from("tiny", &cases[1], &cg, &[1.0], cg_floor, Some(&reference));
+    let row = bench::row_from(
+        "tiny",
+        &cases[1],
+        &cg,
+        &[1.0],
+        cg_floor,
+        None,
+        Some(&reference),
+    );
     assert!(row.factor_ratio.is_none());
 }
 
@@ -252,12 +277,25 @@ fn fake_rows() -> Vec<Row> {
                 max_force: 1e-9,
                 ..Measure::default()
             };
+            // Newton's run spent 2 + 1 + 4 + 2 + 0.5 of its 10 ms in stages.
+            let split = (k == 0).then_some(bench::Split {
+                wall_ms: 10.0,
+                timings: fibernet::solver::Timings {
+                    symbolic_ms: 2.0,
+                    assembly_ms: 1.0,
+                    factor_ms: 4.0,
+                    solve_ms: 2.0,
+                    energy_ms: 0.5,
+                    patch_ms: 0.0,
+                },
+            });
             rows.push(bench::row_from(
                 scene,
                 c,
                 &m,
                 &[10.0 * (k + 1) as f64],
                 None,
+                split,
                 Some(&reference),
             ));
         }
@@ -328,6 +366,11 @@ fn markdown_tables_have_consistent_columns() {
     assert!(md.contains("## Scaling of newton"));
     assert!(md.contains("## Newton across dilution seeds"));
     assert!(md.contains("iteration cap"));
+    // Newton's split, per scene: each stage's share, the remainder as other.
+    assert!(
+        md.contains("| A | 10.000 | 2.000 (20 %) | 1.000 (10 %) | 4.000 (40 %) (2) | 2.000 (20 %) (0) | 0.500 (5 %) | 0 (0 %) | 0.500 (5 %) |"),
+        "{md}"
+    );
     // Every table line has as many unescaped cell separators as its header.
     let mut header: Option<usize> = None;
     for line in md.lines() {
@@ -368,7 +411,15 @@ fn the_headline_bounds_a_skipped_tolerance_by_the_failure_that_barred_it() {
             main_solve_ms: ms,
             ..Measure::default()
         };
-        rows.push(bench::row_from("A", c, &m, &[ms], None, Some(&reference)));
+        rows.push(bench::row_from(
+            "A",
+            c,
+            &m,
+            &[ms],
+            None,
+            None,
+            Some(&reference),
+        ));
     };
     add("newton", true, None, 10.0);
     add("cg f<=1e-6", true, None, 100.0);
@@ -390,6 +441,27 @@ fn the_headline_bounds_a_skipped_tolerance_by_the_failure_that_barred_it() {
     // A converged run whose Hessian is semidefinite, not definite, has
     // zero modes: never "a saddle" (that fails the solve).
     assert!(md.contains("| newton | yes (zero modes) |"), "{md}");
+}
+
+#[test]
+fn the_split_is_the_median_runs_own() {
+    let run = |wall_ms: f64| bench::Split {
+        wall_ms,
+        timings: fibernet::solver::Timings {
+            factor_ms: wall_ms / 2.0,
+            ..Default::default()
+        },
+    };
+    let m = bench::median_split(vec![run(30.0), run(10.0), run(20.0)]).unwrap();
+    assert_eq!((m.wall_ms, m.timings.factor_ms), (20.0, 10.0));
+    // Of two, the faster (a slow run is the host's, not the solver's).
+    assert_eq!(
+        bench::median_split(vec![run(30.0), run(10.0)])
+            .unwrap()
+            .wall_ms,
+        10.0
+    );
+    assert_eq!(bench::median_split(vec![]), None);
 }
 
 #[test]

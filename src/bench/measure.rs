@@ -59,6 +59,9 @@ pub struct Measure {
     pub factorizations: usize,
     pub linear_iterations: usize,
     pub factor_ms: f64,
+    /// Where the main solve's time went.
+    #[serde(default)]
+    pub timings: crate::solver::Timings,
     pub dofs: usize,
     pub factor_nnz: usize,
     #[serde(deserialize_with = "super::stats::f64_or_nan")]
@@ -246,6 +249,7 @@ pub fn measure(job: &Job) -> Result<Measure, String> {
         factorizations: r.factorizations,
         linear_iterations: r.linear_iterations,
         factor_ms: r.timings.factor_ms,
+        timings: r.timings,
         dofs: r.system.map(|s| s.dofs).unwrap_or(0),
         factor_nnz: r.system.map(|s| s.factor_nnz).unwrap_or(0),
         max_force: r.max_force,

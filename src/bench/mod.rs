@@ -393,6 +393,28 @@ pub struct Row {
     /// Main solve wall time / `exact_factor_ms`, per run, median over the
     /// row's runs (methods that factorise; before: the first run's).
     pub factor_ratio: Option<f64>,
+    /// Where the time of the run with the median main-solve time went
+    /// (absent in reports before it was recorded).
+    #[serde(default)]
+    pub split: Option<Split>,
+}
+
+/// A solve's wall time by stage (ms), of one run.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct Split {
+    /// The main solve's wall time.
+    pub wall_ms: f64,
+    pub timings: crate::solver::Timings,
+}
+
+impl Split {
+    /// The wall time the stages leave (gradients, line-search energies
+    /// and bookkeeping outside the timed stages).
+    pub fn other_ms(&self) -> f64 {
+        let t = &self.timings;
+        self.wall_ms
+            - (t.symbolic_ms + t.assembly_ms + t.factor_ms + t.solve_ms + t.energy_ms + t.patch_ms)
+    }
 }
 
 /// The reference of a scene.
@@ -578,7 +600,7 @@ fn repeated(
     budget_s: f64,
     want_u: bool,
     plan: &Plan,
-) -> (Measure, Vec<f64>, Option<FloorMedians>) {
+) -> (Measure, Vec<f64>, Option<FloorMedians>, Option<Split>) {
     let job = Job {
         spec,
         budget_s,
@@ -587,6 +609,7 @@ fn repeated(
     };
     let first = measure_in_child(&job);
     let mut runs = vec![(first.main_solve_ms, first.exact_factor_ms)];
+    let mut splits = vec![split_of(&first)];
     let mut times = vec![first.solve_ms];
     if first.converged && first.solve_ms < plan.repeat_below_ms {
         let job = Job {
@@ -597,9 +620,26 @@ fn repeated(
             let m = measure_in_child(&job);
             times.push(m.solve_ms);
             runs.push((m.main_solve_ms, m.exact_factor_ms));
+            splits.push(split_of(&m));
         }
     }
-    (first, times, floor_medians(&runs))
+    (first, times, floor_medians(&runs), median_split(splits))
+}
+
+fn split_of(m: &Measure) -> Split {
+    Split {
+        wall_ms: m.main_solve_ms,
+        timings: m.timings,
+    }
+}
+
+/// The split of the run with the median main-solve time (the lower of
+/// the two middle ones for an even count): one run's stages, which add up
+/// to its wall time, rather than medians per stage, which need not.
+pub fn median_split(mut splits: Vec<Split>) -> Option<Split> {
+    splits.sort_by(|a, b| a.wall_ms.total_cmp(&b.wall_ms));
+    let k = splits.len().checked_sub(1)? / 2;
+    Some(splits[k])
 }
 
 /// Medians over runs of `time/fact` and of the factorisation time.
@@ -632,6 +672,7 @@ pub fn row_from(
     m: &Measure,
     times: &[f64],
     floor: Option<FloorMedians>,
+    split: Option<Split>,
     reference: Option<&Measure>,
 ) -> Row {
     let one_factor = (m.factorizations > 0).then(|| m.factor_ms / m.factorizations as f64);
@@ -658,6 +699,7 @@ pub fn row_from(
         one_factor_ms: one_factor,
         exact_factor_ms: floor.map(|f| f.exact_ms),
         factor_ratio: floor.map(|f| f.ratio),
+        split,
     }
 }
 
@@ -685,6 +727,7 @@ pub fn skipped_row(scene: &str, c: &SolverCase, why: String) -> Row {
         one_factor_ms: None,
         exact_factor_ms: None,
         factor_ratio: None,
+        split: None,
     }
 }
 
@@ -796,8 +839,8 @@ fn run_scene(
         } else {
             budget_s
         };
-        let (m, times, floor) = repeated(spec, b, reference.is_some(), plan);
-        let row = row_from(&scene.name, c, &m, &times, floor, reference);
+        let (m, times, floor, split) = repeated(spec, b, reference.is_some(), plan);
+        let row = row_from(&scene.name, c, &m, &times, floor, split, reference);
         if c.family == "newton" && m.converged {
             newton_ms = row.time_ms.map(|t| t.median);
         }
@@ -834,7 +877,7 @@ fn scaling(
         let mut series = Vec::new();
         for &l in &plan.scaling_sizes {
             let spec = with_solver(&std_scene(l, p, 1e-6).spec, &json!({"method": "newton"}));
-            let (m, times, floor) = repeated(spec, plan.scaling_budget_s, false, plan);
+            let (m, times, floor, _) = repeated(spec, plan.scaling_budget_s, false, plan);
             let t = spread(&times);
             log(&format!(
                 "  scaling L={l} p={p}: {:.1} ms, dofs {}, peak {:.1} MB",

@@ -165,6 +165,52 @@ fn drift_cell(cal: &[Calibration], after: &str) -> String {
         .unwrap_or_else(|| "–".into())
 }
 
+/// Where Newton's time went on each standard scene (the run with the
+/// median time), against one exact factorisation: the floor of a direct
+/// method is the analysis, a factorisation and one back-substitution per
+/// Newton iteration, so this shows how far from it each stage is.
+fn split_section(o: &mut String, rep: &Report) {
+    let rows: Vec<&Row> = rep
+        .references
+        .iter()
+        .filter_map(|r| {
+            rep.rows
+                .iter()
+                .find(|x| x.scene == r.scene && x.solver == "newton")
+        })
+        .filter(|r| r.split.is_some())
+        .collect();
+    if rows.is_empty() {
+        return;
+    }
+    o.push_str("## Where Newton's time goes
+
+The run with the median solve time, by stage: ms and share of its wall time. `symbolic`: pattern, ordering and analyses; `factor`: its numeric factorisations (sparsified or exact) and the final check's; `solve`: PCG and back-substitutions (with PCG's Hessian products); `energy`: the energies of line searches and predictors; `patch`: the patches solved alone; `other`: gradients and the rest. `exact fact.`: one factorisation of the exact Hessian at the final state (the `time/fact` denominator).\n\n");
+    o.push_str("| scene | wall ms | symbolic | assembly | factor (count) | solve (PCG its) | energy | patch | other | exact fact. ms |\n|---|---|---|---|---|---|---|---|---|---|\n");
+    for r in rows {
+        let Some(sp) = r.split else { continue };
+        let t = &sp.timings;
+        let share = |x: f64| format!("{} ({:.0} %)", num(x), 100.0 * x / sp.wall_ms);
+        let _ = writeln!(
+            o,
+            "| {} | {} | {} | {} | {} ({}) | {} ({}) | {} | {} | {} | {} |",
+            cell(&r.scene),
+            num(sp.wall_ms),
+            share(t.symbolic_ms),
+            share(t.assembly_ms),
+            share(t.factor_ms),
+            r.factorizations,
+            share(t.solve_ms),
+            r.linear_iterations,
+            share(t.energy_ms),
+            share(t.patch_ms),
+            share(sp.other_ms()),
+            opt(r.exact_factor_ms),
+        );
+    }
+    o.push('\n');
+}
+
 /// The calibration section: every point, and the spread over the run.
 fn calibration_section(o: &mut String, cal: &[Calibration], runs: usize) {
     if cal.is_empty() {
@@ -270,6 +316,7 @@ pub fn markdown(rep: &Report) -> String {
         );
     }
     o.push('\n');
+    split_section(&mut o, rep);
     calibration_section(
         &mut o,
         &rep.calibration,

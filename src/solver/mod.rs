@@ -194,7 +194,8 @@ pub struct LinearSystem {
 }
 
 /// Per-stage timings (ms), so a user sees where the time went.
-#[derive(Debug, Clone, Copy, Serialize, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, Serialize, serde::Deserialize, PartialEq, Default)]
+#[serde(default)]
 pub struct Timings {
     pub symbolic_ms: f64,
     pub assembly_ms: f64,
