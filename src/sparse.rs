@@ -726,6 +726,33 @@ pub enum Ordering {
     NestedDissection,
 }
 
+/// Asks the kernel to back a large, not yet touched buffer with
+/// transparent huge pages (Linux, where they are on `madvise`): a factor's
+/// values are written once per factorisation, and their first touch
+/// otherwise takes a page fault per 4 KiB, which in a virtual machine cost
+/// ~6 % of an L = 64 p = 1 solve (`perf`: 41 of its 691 samples in the
+/// factor's page faults). Advice only: nothing changes where it is
+/// declined.
+fn advise_huge_pages<T>(v: &Vec<T>) {
+    #[cfg(target_os = "linux")]
+    {
+        const HUGE: usize = 2 << 20;
+        let start = v.as_ptr() as usize;
+        let end = start + v.capacity() * std::mem::size_of::<T>();
+        let (a, b) = (start.next_multiple_of(HUGE), end & !(HUGE - 1));
+        if b > a {
+            // SAFETY: madvise only advises on a range of pages this vector
+            // owns (whole huge pages inside its allocation); it reads and
+            // writes no memory and its failure is harmless.
+            unsafe {
+                libc::madvise(a as *mut libc::c_void, b - a, libc::MADV_HUGEPAGE);
+            }
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = v;
+}
+
 /// A node elimination order expanded to dofs (node `v` owns `2v, 2v+1`):
 /// `(fwd, inv)`.
 fn expand(perm: &[u32], n: usize) -> (Vec<u32>, Vec<u32>) {
@@ -1210,6 +1237,7 @@ impl Cholesky {
         );
         let solve_buf = MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq));
         let l_values = vec![0.0; symbolic.len_val()];
+        advise_huge_pages(&l_values);
         let permuted = analysis.permuted.is_some();
         Cholesky {
             l_values,
@@ -1417,6 +1445,10 @@ impl Cholesky {
         debug_assert!(self.valid);
         if !self.single_valid {
             self.l_single.clear();
+            if self.l_single.capacity() < self.l_values.len() {
+                self.l_single = Vec::with_capacity(self.l_values.len());
+                advise_huge_pages(&self.l_single);
+            }
             self.l_single
                 .extend(self.l_values.iter().map(|&x| x as f32));
             self.single_valid = true;
