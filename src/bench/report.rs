@@ -185,7 +185,7 @@ fn split_section(o: &mut String, rep: &Report) {
     }
     o.push_str("## Where Newton's time goes
 
-The run with the median solve time, by stage: ms and share of its wall time. `symbolic`: pattern, ordering and analyses; `factor`: its numeric factorisations (sparsified or exact) and the final check's; `solve`: PCG and back-substitutions (with PCG's Hessian products); `energy`: the energies of line searches and predictors; `patch`: the patches solved alone; `other`: gradients and the rest. `exact fact.`: one factorisation of the exact Hessian at the final state (the `time/fact` denominator).\n\n");
+The run with the median solve time, by stage: ms and share of its wall time (E_int scenes: the two-dipole solve alone). `symbolic`: pattern, ordering and analyses; `factor`: its numeric factorisations (sparsified or exact) and the final check's; `solve`: PCG and back-substitutions (with PCG's Hessian products); `energy`: the energies of line searches and predictors; `patch`: the patches solved alone; `other`: gradients and the rest. `exact fact.`: one factorisation of the exact Hessian at the final state (the `time/fact` denominator).\n\n");
     o.push_str("| scene | wall ms | symbolic | assembly | factor (count) | solve (PCG its) | energy | patch | other | exact fact. ms |\n|---|---|---|---|---|---|---|---|---|---|\n");
     for r in rows {
         let Some(sp) = r.split else { continue };
