@@ -500,11 +500,10 @@ impl Pattern {
     /// pattern.
     fn node_graph(&self) -> NodeGraph {
         let nn = self.n / 2;
-        // The distinct lower neighbours `r > v` of each node `v` (both of its
-        // columns, every row pair counted once), in increasing order since
-        // the rows are; the adjacency is then filled without sorting: a
-        // node's upper neighbours arrive in increasing order before its
-        // lower ones.
+        // The distinct lower neighbours `r > v` of each node `v` (from both
+        // of its columns, each node once, then sorted); the adjacency is
+        // then filled without sorting: a node's upper neighbours arrive in
+        // increasing order, and its sorted lower ones follow them.
         let mut mark = vec![u32::MAX; nn];
         let mut lower_ptr = Vec::with_capacity(nn + 1);
         let mut lower = Vec::new();
@@ -523,7 +522,7 @@ impl Pattern {
                 }
             }
             let mine = &mut lower[lower_ptr[v] as usize..];
-            // Rows are sorted per column; the two columns' merge may not be.
+            // Rows are sorted per column, the two columns' union need not be.
             mine.sort_unstable();
             degree[v] += mine.len() as u32;
             for &r in mine.iter() {
@@ -730,9 +729,10 @@ pub enum Ordering {
 /// transparent huge pages (Linux, where they are on `madvise`): a factor's
 /// values are written once per factorisation, and their first touch
 /// otherwise takes a page fault per 4 KiB, which in a virtual machine cost
-/// ~6 % of an L = 64 p = 1 solve (`perf`: 41 of its 691 samples in the
-/// factor's page faults). Advice only: nothing changes where it is
-/// declined.
+/// ~6 % of an L = 64 p = 1 kappa_tilde 1e-2 solve (`perf`: 41 of its 691
+/// samples in the factor's page faults; with the advice its page faults
+/// went 7884 -> 4266). Advice only: nothing changes where it is declined,
+/// and buffers under two huge pages are left alone.
 fn advise_huge_pages<T>(v: &Vec<T>) {
     #[cfg(target_os = "linux")]
     {
