@@ -162,6 +162,12 @@ fn errors_against_a_reference_on_a_tiny_scene() {
         "floor {floor} ms"
     );
     assert_eq!(row.factor_ratio, Some(newton.main_solve_ms / floor));
+    // Its own factorisations' mean time, from the solve's stage timings.
+    assert!(newton.factorizations > 0);
+    assert_eq!(
+        row.one_factor_ms,
+        Some(newton.timings.factor_ms / newton.factorizations as f64)
+    );
     assert_eq!(cg.exact_factor_ms, None);
     // A job that does not ask for it (a reference) gets none.
     let repeat = measure(&Job {
@@ -183,6 +189,7 @@ fn errors_against_a_reference_on_a_tiny_scene() {
         Some(&reference),
     );
     assert!(row.factor_ratio.is_none());
+    assert!(row.one_factor_ms.is_none(), "cg factors nothing");
 }
 
 #[test]
@@ -272,7 +279,10 @@ fn fake_rows() -> Vec<Row> {
                 elastic: 1.0 + 10f64.powi(-(k as i32) - 2),
                 tensile_n: 10 + k,
                 factorizations: if k == 0 { 2 } else { 0 },
-                factor_ms: 4.0,
+                timings: fibernet::solver::Timings {
+                    factor_ms: 4.0,
+                    ..Default::default()
+                },
                 main_solve_ms: 10.0,
                 max_force: 1e-9,
                 ..Measure::default()

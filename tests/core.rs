@@ -18,6 +18,12 @@ fn node(l: usize, i: usize, j: usize) -> usize {
     j * l + i
 }
 
+/// The default dipole (4 columns long) at the centre of an `l x l`
+/// network, as a spec's `dipoles`.
+fn centre_dipole(l: usize) -> serde_json::Value {
+    json!([{"nodes": [node(l, l / 2, l / 2), node(l, l / 2 + 4, l / 2)]}])
+}
+
 #[track_caller]
 fn assert_rel(a: f64, b: f64, tol: f64, what: &str) {
     let rel = (a - b).abs() / a.abs().max(b.abs()).max(1e-300);
@@ -334,7 +340,7 @@ fn slow_creep_near_rigidity_runs_on_instead_of_stalling() {
     let scene = |solver: serde_json::Value| {
         hard(json!({
             "network": {"size": l, "p": 0.44, "seed": 2, "kappa_tilde": 1e-6},
-            "dipoles": [{"nodes": [node(l, 16, 16), node(l, 20, 16)]}],
+            "dipoles": centre_dipole(l),
             "solver": solver
         }))
     };
@@ -369,7 +375,7 @@ fn floppy_steps_follow_their_arcs_under_a_small_shift() {
     let l = 32;
     let out = hard(json!({
         "network": {"size": l, "p": 0.44, "seed": 3, "kappa_tilde": 1e-2},
-        "dipoles": [{"nodes": [node(l, 16, 16), node(l, 20, 16)]}]
+        "dipoles": centre_dipole(l)
     }));
     let s = &out.result.solver;
     assert_at_minimum(s, "");
@@ -387,7 +393,7 @@ fn near_rigidity_newton_solves_the_patches_it_fails_on_alone() {
     let l = 32;
     let out = hard(json!({
         "network": {"size": l, "p": 0.67, "seed": 2, "kappa_tilde": 1e-6},
-        "dipoles": [{"nodes": [node(l, 16, 16), node(l, 20, 16)]}]
+        "dipoles": centre_dipole(l)
     }));
     let s = &out.result.solver;
     assert_at_minimum(s, "");
@@ -405,7 +411,7 @@ fn near_rigidity_newton_solves_the_patches_it_fails_on_alone() {
     // in every load step) no patch is solved: no work no result needs.
     let out = hard(json!({
         "network": {"size": l, "kappa_tilde": 1e-6},
-        "dipoles": [{"nodes": [node(l, 16, 16), node(l, 20, 16)]}]
+        "dipoles": centre_dipole(l)
     }));
     let s = &out.result.solver;
     assert!(s.converged, "{:?}", s.reason);
@@ -423,7 +429,7 @@ fn near_rigidity_newton_damps_the_steps_that_creep() {
     let l = 32;
     let out = hard(json!({
         "network": {"size": l, "p": 0.44, "seed": 3, "kappa_tilde": 1e-6},
-        "dipoles": [{"nodes": [node(l, 16, 16), node(l, 20, 16)]}]
+        "dipoles": centre_dipole(l)
     }));
     let s = &out.result.solver;
     assert_at_minimum(s, "");
@@ -438,7 +444,7 @@ fn near_rigidity_newton_damps_the_steps_that_creep() {
     for p in [1.0, 0.8] {
         let out = hard(json!({
             "network": {"size": l, "p": p, "seed": 1, "kappa_tilde": 1e-6},
-            "dipoles": [{"nodes": [node(l, 16, 16), node(l, 20, 16)]}]
+            "dipoles": centre_dipole(l)
         }));
         let s = &out.result.solver;
         assert!(s.converged, "p {p}: {:?}", s.reason);
@@ -523,7 +529,7 @@ fn a_loose_tolerance_that_ends_near_a_saddle_is_solved_on_to_the_minimum() {
     let scene = |tol: f64| {
         hard(json!({
             "network": {"size": l, "p": 0.48, "seed": 2, "kappa_tilde": 1e-2},
-            "dipoles": [{"nodes": [node(l, 16, 16), node(l, 20, 16)]}],
+            "dipoles": centre_dipole(l),
             "solver": {"force_tol": tol}
         }))
     };
@@ -862,7 +868,7 @@ fn hinged_off_parts_are_at_rest_with_their_hinge() {
     ] {
         let spec = spec_of(json!({
             "network": {"size": l, "p": p, "seed": seed, "kappa_tilde": kt},
-            "dipoles": [{"nodes": [node(l, 16, 16), node(l, 20, 16)]}],
+            "dipoles": centre_dipole(l),
             "solver": {"force_tol": 1e-11}
         }));
         let out = scene::run(&spec, &mut NoObserver);
@@ -914,7 +920,7 @@ fn factorisations_are_reused_across_load_steps_at_any_bending() {
     for kt in [1e-6, 1e-2, 1e-1] {
         let out = run(json!({
             "network": {"size": l, "kappa_tilde": kt},
-            "dipoles": [{"nodes": [node(l, 16, 16), node(l, 20, 16)]}]
+            "dipoles": centre_dipole(l)
         }));
         let s = &out.result.solver;
         assert!(s.converged, "kt {kt}: {:?}", s.reason);
@@ -938,7 +944,7 @@ fn the_predictor_leaves_one_newton_iteration_per_load_step_on_a_smooth_path() {
     for (p, kt) in [(1.0, 1e-6), (1.0, 1e-2), (0.8, 1e-2)] {
         let out = run(json!({
             "network": {"size": l, "p": p, "kappa_tilde": kt},
-            "dipoles": [{"nodes": [node(l, 16, 16), node(l, 20, 16)]}]
+            "dipoles": centre_dipole(l)
         }));
         let s = &out.result.solver;
         assert!(s.converged, "p {p} kt {kt}: {:?}", s.reason);

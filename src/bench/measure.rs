@@ -58,7 +58,6 @@ pub struct Measure {
     pub iterations: usize,
     pub factorizations: usize,
     pub linear_iterations: usize,
-    pub factor_ms: f64,
     /// Where the main solve's time went.
     #[serde(default)]
     pub timings: crate::solver::Timings,
@@ -89,6 +88,14 @@ pub struct Measure {
     pub exact_factor_ms: Option<f64>,
     /// Final mean-free displacement, 2 per node (when asked for).
     pub u: Option<Vec<f64>>,
+}
+
+impl Measure {
+    /// Mean time of the main solve's own numeric factorisations (None if
+    /// it made none).
+    pub fn one_factor_ms(&self) -> Option<f64> {
+        (self.factorizations > 0).then(|| self.timings.factor_ms / self.factorizations as f64)
+    }
 }
 
 /// A budget in seconds as a reason gives it: to 0.1 s (`15`, `33.3`).
@@ -248,7 +255,6 @@ pub fn measure(job: &Job) -> Result<Measure, String> {
         iterations: r.iterations,
         factorizations: r.factorizations,
         linear_iterations: r.linear_iterations,
-        factor_ms: r.timings.factor_ms,
         timings: r.timings,
         dofs: r.system.map(|s| s.dofs).unwrap_or(0),
         factor_nnz: r.system.map(|s| s.factor_nnz).unwrap_or(0),

@@ -675,7 +675,6 @@ pub fn row_from(
     split: Option<Split>,
     reference: Option<&Measure>,
 ) -> Row {
-    let one_factor = (m.factorizations > 0).then(|| m.factor_ms / m.factorizations as f64);
     Row {
         scene: scene.into(),
         solver: c.label.clone(),
@@ -696,7 +695,7 @@ pub fn row_from(
         tensile_n: m.tensile_n,
         e_int: m.e_int,
         errors: reference.map(|r| errors(m, r)).unwrap_or_default(),
-        one_factor_ms: one_factor,
+        one_factor_ms: m.one_factor_ms(),
         exact_factor_ms: floor.map(|f| f.exact_ms),
         factor_ratio: floor.map(|f| f.ratio),
         split,
@@ -893,8 +892,7 @@ fn scaling(
                 converged: m.converged,
                 reason: m.reason.clone(),
                 time_ms: t,
-                one_factor_ms: (m.factorizations > 0)
-                    .then(|| m.factor_ms / m.factorizations as f64),
+                one_factor_ms: m.one_factor_ms(),
                 exact_factor_ms: floor.map(|f| f.exact_ms),
                 factorizations: m.factorizations,
                 iterations: m.iterations,
