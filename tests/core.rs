@@ -540,10 +540,13 @@ fn a_loose_tolerance_that_ends_near_a_saddle_is_solved_on_to_the_minimum() {
         let s = &loose.result.solver;
         assert_at_minimum(s, &format!("force_tol {tol}"));
         assert!(s.max_force <= 1e-10, "force_tol {tol}: {}", s.max_force);
+        // The total energy, being minimised, is second order in the
+        // residual (the elastic part is not: at a residual of 1e-10 it
+        // moved by 2e-12 of itself); the saddle lay 7.6e-13 of it above.
         assert_rel(
-            loose.result.energy.elastic,
-            tight.result.energy.elastic,
-            1e-12,
+            loose.result.energy.total,
+            tight.result.energy.total,
+            1e-13,
             "loose against default tolerance",
         );
     }
