@@ -29,6 +29,7 @@ pub mod solver;
 pub mod sparse;
 pub mod spec;
 pub mod study;
+mod supernodal;
 
 /// The code version recorded with every result.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");

@@ -1,0 +1,411 @@
+//! Triangular solves with a supernodal Cholesky factor (faer's layout:
+//! per supernode a column-major block, its diagonal block on top, then the
+//! rows of its pattern), for `L L^T` and `L D L^T`, in the factor's own
+//! precision. `sparse::Cholesky` permutes around them.
+
+use faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky;
+
+/// The arithmetic of a factor's solves: each runs in its factor's own
+/// precision, the f32 copy's in f32 (twice the lanes per vector; its
+/// rounding is far below a stale factor's error).
+pub(crate) trait Real:
+    Copy
+    + Default
+    + PartialEq
+    + std::ops::Add<Output = Self>
+    + std::ops::Sub<Output = Self>
+    + std::ops::Mul<Output = Self>
+    + std::ops::Div<Output = Self>
+    + std::ops::AddAssign
+    + std::ops::SubAssign
+    + std::ops::DivAssign
+{
+    fn from_f64(v: f64) -> Self;
+    fn to_f64(self) -> f64;
+}
+impl Real for f64 {
+    #[inline(always)]
+    fn from_f64(v: f64) -> Self {
+        v
+    }
+    #[inline(always)]
+    fn to_f64(self) -> f64 {
+        self
+    }
+}
+impl Real for f32 {
+    #[inline(always)]
+    fn from_f64(v: f64) -> Self {
+        v as f32
+    }
+    #[inline(always)]
+    fn to_f64(self) -> f64 {
+        self as f64
+    }
+}
+
+/// `sum a_i b_i` in eight fixed lanes (the same rounding on every machine).
+#[inline(always)]
+fn lane_dot<T: Real>(a: &[T], b: &[T]) -> T {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    let mut acc = [T::default(); 8];
+    for (x, y) in ca.zip(cb) {
+        for k in 0..8 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    let mut s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+    for (&x, &y) in ra.iter().zip(rb) {
+        s += x * y;
+    }
+    s
+}
+
+/// `x <- F^-1 x` over a supernodal analysis, `x` in elimination order,
+/// `w` scratch, in `T`'s arithmetic. faer's own solve calls a general
+/// triangular solve and a general product per supernode, made for wide
+/// ones; these lattices' are narrow (at L = 64 half of them four columns
+/// or fewer). Here `[x_top; x_pattern]` is gathered into `w` and the
+/// columns are taken four at a time, so each panel is one pass over `w`
+/// (forward: the rows below updated by four columns at once; backward:
+/// four dot products at once). At L = 64 and 128 it takes 0.78-0.99x
+/// faer's time in f64 and 0.82-1.08x in f32 (`f32_table`); the diluted
+/// standard scenes' wall time 0.88-0.94x.
+pub(crate) fn supernodal_solve<T: Real>(
+    sn: &SymbolicSupernodalCholesky<u32>,
+    ldlt: bool,
+    l: &[T],
+    x: &mut [f64],
+    w: &mut Vec<T>,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above).
+        return unsafe { supernodal_solve_avx2(sn, ldlt, l, x, w) };
+    }
+    supernodal_solve_body(sn, ldlt, l, x, w)
+}
+
+/// The same body compiled for AVX2 (no FMA: products and sums round as in
+/// the portable one, so both give the same bits).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn supernodal_solve_avx2<T: Real>(
+    sn: &SymbolicSupernodalCholesky<u32>,
+    ldlt: bool,
+    l: &[T],
+    x: &mut [f64],
+    w: &mut Vec<T>,
+) {
+    supernodal_solve_body(sn, ldlt, l, x, w)
+}
+
+#[inline(always)]
+fn supernodal_solve_body<T: Real>(
+    sn: &SymbolicSupernodalCholesky<u32>,
+    ldlt: bool,
+    l: &[T],
+    x: &mut [f64],
+    w: &mut Vec<T>,
+) {
+    let begin = sn.supernode_begin();
+    let end = sn.supernode_end();
+    let ri_ptr = sn.col_ptr_for_row_idx();
+    let val_ptr = sn.col_ptr_for_val();
+    let nnz = sn.nnz_per_super();
+    let row_idx = sn.row_idx();
+    let block = |s: usize| {
+        let start = begin[s] as usize;
+        let ncols = end[s] as usize - start;
+        let pattern = &row_idx[ri_ptr[s] as usize..][..nnz[s] as usize];
+        let vals = &l[val_ptr[s] as usize..val_ptr[s + 1] as usize];
+        (start, ncols, pattern, vals)
+    };
+    for s in 0..sn.n_supernodes() {
+        let (start, ncols, pattern, vals) = block(s);
+        let nrows = ncols + pattern.len();
+        w.clear();
+        w.extend(x[start..start + ncols].iter().map(|&v| T::from_f64(v)));
+        w.resize(nrows, T::default());
+        let col = |j: usize| &vals[j * nrows..(j + 1) * nrows];
+        let mut j = 0;
+        while j < ncols {
+            let b = (ncols - j).min(COLS);
+            // The triangle of the panel's columns, then the rows below it
+            // updated by all of them at once (one pass over `w`).
+            for jj in j..j + b {
+                let c = col(jj);
+                if !ldlt {
+                    w[jj] /= c[jj];
+                }
+                let wj = w[jj];
+                for ii in jj + 1..j + b {
+                    w[ii] -= c[ii] * wj;
+                }
+            }
+            let rest = j + b..nrows;
+            if b == COLS {
+                let (c0, c1, c2, c3) = (col(j), col(j + 1), col(j + 2), col(j + 3));
+                let (w0, w1, w2, w3) = (w[j], w[j + 1], w[j + 2], w[j + 3]);
+                for i in rest {
+                    w[i] -= (c0[i] * w0 + c1[i] * w1) + (c2[i] * w2 + c3[i] * w3);
+                }
+            } else {
+                for jj in j..j + b {
+                    let (c, wj) = (col(jj), w[jj]);
+                    for i in rest.clone() {
+                        w[i] -= c[i] * wj;
+                    }
+                }
+            }
+            j += b;
+        }
+        for (&r, &v) in pattern.iter().zip(&w[ncols..]) {
+            x[r as usize] += v.to_f64();
+        }
+        for j in 0..ncols {
+            let v = if ldlt {
+                w[j] / vals[j * nrows + j]
+            } else {
+                w[j]
+            };
+            x[start + j] = v.to_f64();
+        }
+    }
+    for s in (0..sn.n_supernodes()).rev() {
+        let (start, ncols, pattern, vals) = block(s);
+        let nrows = ncols + pattern.len();
+        w.clear();
+        w.extend(x[start..start + ncols].iter().map(|&v| T::from_f64(v)));
+        w.extend(pattern.iter().map(|&r| T::from_f64(x[r as usize])));
+        let col = |j: usize| &vals[j * nrows..(j + 1) * nrows];
+        let mut e = ncols;
+        while e > 0 {
+            let b = e.min(COLS);
+            let j = e - b;
+            // The rows below the panel against all its columns at once,
+            // then the panel's triangle.
+            if b == COLS {
+                let d = lane_dot4(
+                    [
+                        &col(j)[e..],
+                        &col(j + 1)[e..],
+                        &col(j + 2)[e..],
+                        &col(j + 3)[e..],
+                    ],
+                    &w[e..],
+                );
+                for k in 0..COLS {
+                    w[j + k] -= d[k];
+                }
+            } else {
+                for jj in j..e {
+                    let d = lane_dot(&col(jj)[e..], &w[e..]);
+                    w[jj] -= d;
+                }
+            }
+            for jj in (j..e).rev() {
+                let c = col(jj);
+                let mut wj = w[jj] - lane_dot(&c[jj + 1..e], &w[jj + 1..e]);
+                if !ldlt {
+                    wj /= c[jj];
+                }
+                w[jj] = wj;
+            }
+            e = j;
+        }
+        for (v, &y) in x[start..start + ncols].iter_mut().zip(&w[..ncols]) {
+            *v = y.to_f64();
+        }
+    }
+}
+
+/// Columns of a supernode's panel in [`supernodal_solve`].
+const COLS: usize = 4;
+
+/// Four [`lane_dot`]s of `a[k]` with one `b` in one pass over `b`.
+#[inline(always)]
+fn lane_dot4<T: Real>(a: [&[T]; 4], b: &[T]) -> [T; 4] {
+    let n = b.len();
+    let a = a.map(|a| &a[..n]);
+    let mut acc = [[T::default(); 4]; 4];
+    let mut i = 0;
+    while i + 4 <= n {
+        for (k, ak) in a.iter().enumerate() {
+            for q in 0..4 {
+                acc[k][q] += ak[i + q] * b[i + q];
+            }
+        }
+        i += 4;
+    }
+    let mut out = acc.map(|v| (v[0] + v[2]) + (v[1] + v[3]));
+    for (k, ak) in a.iter().enumerate() {
+        for q in i..n {
+            out[k] += ak[q] * b[q];
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use faer::dyn_stack::{MemBuffer, MemStack};
+    use faer::linalg::cholesky::ldlt::factor::LdltRegularization;
+    use faer::linalg::cholesky::llt::factor::LltRegularization;
+    use faer::sparse::linalg::cholesky::{
+        factorize_symbolic_cholesky, CholeskySymbolicParams, SymbolicCholeskyRaw, SymmetricOrdering,
+    };
+    use faer::sparse::linalg::SupernodalThreshold;
+    use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+    use faer::{Conj, MatMut, Par, Side};
+
+    /// `supernodal_solve` against faer's own supernodal solve, on a scalar
+    /// grid Laplacian (AMD gives supernodes of every width mod 4, one
+    /// panel and less): the same solution in f64 for `L L^T` and for
+    /// `L D L^T` of an indefinite shift, and from f32 values as close to
+    /// it as faer's f32 solve; the portable body and the AVX2 one give the
+    /// same bits. (The permutations around it are checked by
+    /// `sparse::tests::cholesky_solves_the_assembled_system`.)
+    #[test]
+    fn supernodal_solve_matches_faers_on_every_panel_shape() {
+        use faer::sparse::linalg::cholesky::supernodal::{SupernodalLdltRef, SupernodalLltRef};
+        let side = 24;
+        let n = side * side;
+        let (mut col_ptr, mut row_idx) = (vec![0u32], Vec::new());
+        for c in 0..n {
+            let (x, y) = (c % side, c / side);
+            row_idx.push(c as u32);
+            if x + 1 < side {
+                row_idx.push(c as u32 + 1);
+            }
+            if y + 1 < side {
+                row_idx.push((c + side) as u32);
+            }
+            col_ptr.push(row_idx.len() as u32);
+        }
+        let sym = SymbolicSparseColMatRef::new_checked(n, n, &col_ptr, None, &row_idx);
+        let params = CholeskySymbolicParams {
+            supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+            ..Default::default()
+        };
+        let symbolic =
+            factorize_symbolic_cholesky(sym, Side::Lower, SymmetricOrdering::Amd, params).unwrap();
+        let SymbolicCholeskyRaw::Supernodal(sn) = symbolic.raw() else {
+            panic!("not supernodal");
+        };
+        let widths: Vec<u32> = (0..sn.n_supernodes())
+            .map(|s| sn.supernode_end()[s] - sn.supernode_begin()[s])
+            .collect();
+        for r in 0..4 {
+            assert!(widths.iter().any(|&w| w > 4 && w % 4 == r), "{widths:?}");
+        }
+        assert!(widths.iter().any(|&w| w < 4));
+        let rhs: Vec<f64> = (0..n).map(|i| (i as f64 * 0.37).sin()).collect();
+        let mut stack = MemBuffer::new(sn.solve_in_place_scratch::<f64>(1, Par::Seq));
+        let mut stack32 = MemBuffer::new(sn.solve_in_place_scratch::<f32>(1, Par::Seq));
+        let mut buf = MemBuffer::new(
+            symbolic
+                .factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default())
+                .or(symbolic.factorize_numeric_ldlt_scratch::<f64>(Par::Seq, Default::default())),
+        );
+        // 4 on the diagonal, -1 off it, shifted: definite, or with the
+        // grid's lowest modes negative. The solves act in faer's AMD order,
+        // both alike.
+        for (ldlt, shift) in [(false, 0.01), (true, -0.05)] {
+            let vals: Vec<f64> = (0..n)
+                .flat_map(|c| {
+                    let k = (col_ptr[c + 1] - col_ptr[c]) as usize;
+                    std::iter::once(4.0 + shift).chain(std::iter::repeat_n(-1.0, k - 1))
+                })
+                .collect();
+            let mat = SparseColMatRef::new(sym, &vals);
+            let mut l = vec![0.0; symbolic.len_val()];
+            let stack_f = MemStack::new(&mut buf);
+            if ldlt {
+                let reg = LdltRegularization::default();
+                symbolic
+                    .factorize_numeric_ldlt(
+                        &mut l,
+                        mat,
+                        Side::Lower,
+                        reg,
+                        Par::Seq,
+                        stack_f,
+                        Default::default(),
+                    )
+                    .unwrap();
+            } else {
+                let reg = LltRegularization::default();
+                symbolic
+                    .factorize_numeric_llt(
+                        &mut l,
+                        mat,
+                        Side::Lower,
+                        reg,
+                        Par::Seq,
+                        stack_f,
+                        Default::default(),
+                    )
+                    .unwrap();
+            }
+            let l32: Vec<f32> = l.iter().map(|&v| v as f32).collect();
+            let mut want = rhs.clone();
+            let mut want32: Vec<f32> = rhs.iter().map(|&v| v as f32).collect();
+            let x = MatMut::from_column_major_slice_mut(&mut want[..], n, 1);
+            let x32 = MatMut::from_column_major_slice_mut(&mut want32[..], n, 1);
+            let (st, st32) = (MemStack::new(&mut stack), MemStack::new(&mut stack32));
+            if ldlt {
+                SupernodalLdltRef::new(sn, &l).solve_in_place_with_conj(Conj::No, x, Par::Seq, st);
+                SupernodalLdltRef::new(sn, &l32).solve_in_place_with_conj(
+                    Conj::No,
+                    x32,
+                    Par::Seq,
+                    st32,
+                );
+            } else {
+                SupernodalLltRef::new(sn, &l).solve_in_place_with_conj(Conj::No, x, Par::Seq, st);
+                SupernodalLltRef::new(sn, &l32).solve_in_place_with_conj(
+                    Conj::No,
+                    x32,
+                    Par::Seq,
+                    st32,
+                );
+            }
+            let (mut got, mut got32) = (rhs.clone(), rhs.clone());
+            supernodal_solve(sn, ldlt, &l, &mut got, &mut Vec::new());
+            supernodal_solve(sn, ldlt, &l32, &mut got32, &mut Vec::new());
+            // The portable body gives the same bits as the AVX2 one.
+            let (mut portable, mut portable32) = (rhs.clone(), rhs.clone());
+            supernodal_solve_body(sn, ldlt, &l, &mut portable, &mut Vec::new());
+            supernodal_solve_body(sn, ldlt, &l32, &mut portable32, &mut Vec::new());
+            assert!(portable
+                .iter()
+                .zip(&got)
+                .all(|(a, b)| a.to_bits() == b.to_bits()));
+            assert!(portable32
+                .iter()
+                .zip(&got32)
+                .all(|(a, b)| a.to_bits() == b.to_bits()));
+            let big = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let off = |x: &mut dyn Iterator<Item = f64>| {
+                x.zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) / big
+            };
+            let ours = off(&mut got.iter().copied());
+            assert!(ours < 1e-11, "ldlt {ldlt}: {ours}");
+            let (ours32, faers32) = (
+                off(&mut got32.iter().copied()),
+                off(&mut want32.iter().map(|&v| v as f64)),
+            );
+            // f32 rounding grows with the condition number; ours is of the
+            // order of faer's.
+            assert!(
+                ours32 < 3.0 * faers32.max(1e-7),
+                "ldlt {ldlt}: {ours32}, faer's {faers32}"
+            );
+        }
+    }
+}
