@@ -620,6 +620,17 @@ fn quick_bench_writes_its_three_outputs() {
         assert!(c["newton_ms"].as_f64().unwrap_or(0.0) > 0.0, "{c}");
         assert!(c["fire_ms"].as_f64().unwrap_or(0.0) > 0.0, "{c}");
     }
+    // Newton on a standard scene ran as often again after the scene's cg
+    // and fire runs; every other row at most the plan's repeats.
+    let repeats = json["plan"]["repeats"].as_u64().unwrap();
+    for r in rows.iter().filter(|r| r["ran"] == json!(true)) {
+        let n = r["repeats"].as_u64().unwrap();
+        if r["solver"] == json!("newton") && r["converged"] == json!(true) {
+            assert_eq!(n, 2 * repeats, "{}", r["scene"]);
+        } else {
+            assert!(n <= repeats, "{} {}", r["scene"], r["solver"]);
+        }
+    }
     // Every row ran in a child that reported its own peak memory.
     assert!(rows
         .iter()

@@ -589,41 +589,67 @@ fn mb(kb: Option<u64>) -> Option<f64> {
     kb.map(|k| k as f64 / 1024.0)
 }
 
-/// Measures `spec` up to `repeats` times (a slow or failed first run is
-/// not repeated). Returns the first measure, the wall times, and, where the
-/// method factorises, the medians over the runs of `time/fact` and of the
-/// exact factorisation's time. Each run times its own factorisation right
-/// after its solve, in the same process, so a ratio is of one moment of
-/// the shared host; the median keeps one slow run from setting it.
-fn repeated(
-    spec: Value,
-    budget_s: f64,
-    want_u: bool,
-    plan: &Plan,
-) -> (Measure, Vec<f64>, Option<FloorMedians>, Option<Split>) {
-    let job = Job {
-        spec,
-        budget_s,
-        want_u,
-        time_floor: true,
-    };
-    let first = measure_in_child(&job);
-    let mut runs = vec![(first.main_solve_ms, first.exact_factor_ms)];
-    let mut splits = vec![split_of(&first)];
-    let mut times = vec![first.solve_ms];
-    if first.converged && first.solve_ms < plan.repeat_below_ms {
+/// The runs of one measurement: the first (whose measure the row reports),
+/// then repeats while it is quick and converged.
+struct Runs {
+    job: Job,
+    first: Measure,
+    times: Vec<f64>,
+    /// `(main solve ms, exact factorisation ms)` per run.
+    floors: Vec<(f64, Option<f64>)>,
+    splits: Vec<Split>,
+}
+
+impl Runs {
+    /// Measures `spec` up to `plan.repeats` times (a slow or failed first
+    /// run is not repeated).
+    fn measure(spec: Value, budget_s: f64, want_u: bool, plan: &Plan) -> Runs {
         let job = Job {
-            want_u: false,
-            ..job
+            spec,
+            budget_s,
+            want_u,
+            time_floor: true,
         };
-        for _ in 1..plan.repeats {
-            let m = measure_in_child(&job);
-            times.push(m.solve_ms);
-            runs.push((m.main_solve_ms, m.exact_factor_ms));
-            splits.push(split_of(&m));
+        let first = measure_in_child(&job);
+        let mut runs = Runs {
+            floors: vec![(first.main_solve_ms, first.exact_factor_ms)],
+            splits: vec![split_of(&first)],
+            times: vec![first.solve_ms],
+            job: Job {
+                want_u: false,
+                ..job
+            },
+            first,
+        };
+        runs.more(plan.repeats - 1, plan);
+        runs
+    }
+
+    /// `n` more runs, if the first is repeatable.
+    fn more(&mut self, n: usize, plan: &Plan) {
+        if !(self.first.converged && self.first.solve_ms < plan.repeat_below_ms) {
+            return;
+        }
+        for _ in 0..n {
+            let m = measure_in_child(&self.job);
+            self.times.push(m.solve_ms);
+            self.floors.push((m.main_solve_ms, m.exact_factor_ms));
+            self.splits.push(split_of(&m));
         }
     }
-    (first, times, floor_medians(&runs), median_split(splits))
+
+    /// Where the method factorises, the medians over the runs of
+    /// `time/fact` and of the exact factorisation's time. Each run times
+    /// its own factorisation right after its solve, in the same process,
+    /// so a ratio is of one moment of the shared host; the median keeps
+    /// one slow run from setting it.
+    fn floor(&self) -> Option<FloorMedians> {
+        floor_medians(&self.floors)
+    }
+
+    fn split(&self) -> Option<Split> {
+        median_split(self.splits.clone())
+    }
 }
 
 fn split_of(m: &Measure) -> Split {
@@ -813,6 +839,8 @@ fn run_scene(
     // family -> (tolerance, failure class) of a failure that bars tighter runs
     let mut barred: Vec<(String, f64, String)> = Vec::new();
     let mut newton_ms: Option<f64> = None;
+    let mut newton: Option<(usize, SolverCase)> = None;
+    let mut newton_runs: Option<Runs> = None;
     for c in cases {
         if let Some(t) = c.force_tol {
             if let Some((_, t0, why)) = barred.iter().find(|(f, _, _)| *f == c.family) {
@@ -838,8 +866,17 @@ fn run_scene(
         } else {
             budget_s
         };
-        let (m, times, floor, split) = repeated(spec, b, reference.is_some(), plan);
-        let row = row_from(&scene.name, c, &m, &times, floor, split, reference);
+        let runs = Runs::measure(spec, b, reference.is_some(), plan);
+        let m = &runs.first;
+        let row = row_from(
+            &scene.name,
+            c,
+            m,
+            &runs.times,
+            runs.floor(),
+            runs.split(),
+            reference,
+        );
         if c.family == "newton" && m.converged {
             newton_ms = row.time_ms.map(|t| t.median);
         }
@@ -859,7 +896,28 @@ fn run_scene(
                 }
             }
         }
+        if c.family == "newton" && reference.is_some() {
+            newton = Some((rows.len(), c.clone()));
+            newton_runs = Some(runs);
+        }
         rows.push(row);
+    }
+    // On a standard scene newton is timed as often again after the cg and
+    // fire runs, so its median spans the stretch of the shared host's time
+    // that theirs (single runs of seconds to minutes) do, not only the
+    // first few seconds of it.
+    if let (Some((k, c)), Some(mut runs)) = (newton, newton_runs) {
+        runs.more(plan.repeats, plan);
+        let (m, times) = (&runs.first, &runs.times);
+        rows[k] = row_from(
+            &scene.name,
+            &c,
+            m,
+            times,
+            runs.floor(),
+            runs.split(),
+            reference,
+        );
     }
     rows
 }
@@ -876,8 +934,9 @@ fn scaling(
         let mut series = Vec::new();
         for &l in &plan.scaling_sizes {
             let spec = with_solver(&std_scene(l, p, 1e-6).spec, &json!({"method": "newton"}));
-            let (m, times, floor, _) = repeated(spec, plan.scaling_budget_s, false, plan);
-            let t = spread(&times);
+            let runs = Runs::measure(spec, plan.scaling_budget_s, false, plan);
+            let (m, floor) = (&runs.first, runs.floor());
+            let t = spread(&runs.times);
             log(&format!(
                 "  scaling L={l} p={p}: {:.1} ms, dofs {}, peak {:.1} MB",
                 t.map(|s| s.median).unwrap_or(f64::NAN),
