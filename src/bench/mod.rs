@@ -839,8 +839,8 @@ fn run_scene(
     // family -> (tolerance, failure class) of a failure that bars tighter runs
     let mut barred: Vec<(String, f64, String)> = Vec::new();
     let mut newton_ms: Option<f64> = None;
-    let mut newton: Option<(usize, SolverCase)> = None;
-    let mut newton_runs: Option<Runs> = None;
+    // The standard scene's newton row: its index, case and runs.
+    let mut newton: Option<(usize, SolverCase, Runs)> = None;
     for c in cases {
         if let Some(t) = c.force_tol {
             if let Some((_, t0, why)) = barred.iter().find(|(f, _, _)| *f == c.family) {
@@ -897,8 +897,7 @@ fn run_scene(
             }
         }
         if c.family == "newton" && reference.is_some() {
-            newton = Some((rows.len(), c.clone()));
-            newton_runs = Some(runs);
+            newton = Some((rows.len(), c.clone(), runs));
         }
         rows.push(row);
     }
@@ -906,7 +905,7 @@ fn run_scene(
     // fire runs, so its median spans the stretch of the shared host's time
     // that theirs (single runs of seconds to minutes) do, not only the
     // first few seconds of it.
-    if let (Some((k, c)), Some(mut runs)) = (newton, newton_runs) {
+    if let Some((k, c, mut runs)) = newton {
         runs.more(plan.repeats, plan);
         let (m, times) = (&runs.first, &runs.times);
         rows[k] = row_from(
