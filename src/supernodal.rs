@@ -67,8 +67,8 @@ fn lane_dot<T: Real>(a: &[T], b: &[T]) -> T {
 /// `x <- F^-1 x` over a supernodal analysis, `x` in elimination order,
 /// `w` scratch, in `T`'s arithmetic. faer's own solve calls a general
 /// triangular solve and a general product per supernode, made for wide
-/// ones; these lattices' are narrow (at L = 64 half of them four columns
-/// or fewer). Here `[x_top; x_pattern]` is gathered into `w` and the
+/// ones; these lattices' are narrow (at L = 64 45-50 % of them four
+/// columns or fewer). Here `[x_top; x_pattern]` is gathered into `w` and the
 /// columns are taken four at a time, so each panel is one pass over `w`
 /// (forward: the rows below updated by four columns at once; backward:
 /// four dot products at once). At L = 64 and 128 it takes 0.78-0.99x
