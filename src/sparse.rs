@@ -1246,7 +1246,8 @@ impl Cholesky {
         Cholesky {
             l_values,
             permuted_values: vec![0.0; if permuted { p.nnz() } else { 0 }],
-            permuted_rhs: vec![0.0; if permuted { p.n } else { 0 }],
+            // Also faer's own AMD order's (`solve_with`).
+            permuted_rhs: vec![0.0; p.n],
             analysis,
             factor_buf,
             solve_buf,
@@ -1471,37 +1472,22 @@ impl Cholesky {
     fn solve_with(&mut self, rhs: &mut [f64], single: bool) {
         let n = rhs.len();
         let symbolic = &self.analysis.symbolic;
-        let SymbolicCholeskyRaw::Supernodal(sn) = symbolic.raw() else {
+        let sn = match symbolic.raw() {
+            SymbolicCholeskyRaw::Supernodal(sn) => Some(sn),
             // Not built (`symbolic_of` forces supernodal); faer's solve
-            // applies its own permutation, the f64 factor serves both.
-            let x = match &self.analysis.permuted {
-                Some(pm) => {
-                    for (x, &f) in self.permuted_rhs.iter_mut().zip(&pm.fwd) {
-                        *x = rhs[f as usize];
-                    }
-                    &mut self.permuted_rhs[..]
-                }
-                None => &mut rhs[..],
-            };
-            let x = MatMut::from_column_major_slice_mut(x, n, 1);
-            let stack = MemStack::new(&mut self.solve_buf);
-            solve_factor(symbolic, self.ldlt, &self.l_values, x, stack);
-            if let Some(pm) = &self.analysis.permuted {
-                for (&x, &f) in self.permuted_rhs.iter().zip(&pm.fwd) {
-                    rhs[f as usize] = x;
-                }
-            }
-            return;
+            // would apply its own permutation, and its f64 factor serve both.
+            SymbolicCholeskyRaw::Simplicial(_) => None,
         };
         // Elimination order: ours (a node order, the pattern permuted
-        // once), faer's (its AMD on dofs), or none.
-        let fwd: Option<&[u32]> = match &self.analysis.permuted {
-            Some(pm) => Some(&pm.fwd),
-            None => symbolic.perm().map(|p| p.arrays().0),
+        // once), faer's (its AMD on dofs; our solves do not apply it), or
+        // none.
+        let fwd: Option<&[u32]> = match (&self.analysis.permuted, sn) {
+            (Some(pm), _) => Some(&pm.fwd),
+            (None, Some(_)) => symbolic.perm().map(|p| p.arrays().0),
+            (None, None) => None,
         };
         let x = match fwd {
             Some(fwd) => {
-                self.permuted_rhs.resize(n, 0.0);
                 for (x, &f) in self.permuted_rhs.iter_mut().zip(fwd) {
                     *x = rhs[f as usize];
                 }
@@ -1509,16 +1495,17 @@ impl Cholesky {
             }
             None => &mut rhs[..],
         };
-        if single {
-            supernodal_solve(
-                sn,
-                self.ldlt,
-                &self.l_single,
-                x,
-                &mut self.solve_scratch_single,
-            );
-        } else {
-            supernodal_solve(sn, self.ldlt, &self.l_values, x, &mut self.solve_scratch);
+        match sn {
+            Some(sn) if single => {
+                let w = &mut self.solve_scratch_single;
+                supernodal_solve(sn, self.ldlt, &self.l_single, x, w);
+            }
+            Some(sn) => supernodal_solve(sn, self.ldlt, &self.l_values, x, &mut self.solve_scratch),
+            None => {
+                let x = MatMut::from_column_major_slice_mut(x, n, 1);
+                let stack = MemStack::new(&mut self.solve_buf);
+                solve_factor(symbolic, self.ldlt, &self.l_values, x, stack);
+            }
         }
         if let Some(fwd) = fwd {
             for (&x, &f) in self.permuted_rhs.iter().zip(fwd) {
@@ -2226,7 +2213,7 @@ mod tests {
                     );
                     let (mut y, mut y32) = (rhs.clone(), vec![0f32; pat.n]);
                     for _ in 0..5 {
-                        // faer's solves, on the permuted right-hand side.
+                        // faer's solves of the same factors (timed only).
                         y.copy_from_slice(&rhs);
                         let t0 = std::time::Instant::now();
                         let m = MatMut::from_column_major_slice_mut(&mut y[..], pat.n, 1);
