@@ -631,6 +631,13 @@ fn quick_bench_writes_its_three_outputs() {
             assert!(n <= repeats, "{} {}", r["scene"], r["solver"]);
         }
     }
+    // Every converged scaling point was timed the plan's repeats (all are
+    // far below the threshold in the quick plan).
+    for s in json["scaling"].as_array().unwrap() {
+        if s["converged"] == json!(true) {
+            assert_eq!(s["runs"].as_u64().unwrap(), repeats, "{s}");
+        }
+    }
     // Every row ran in a child that reported its own peak memory.
     assert!(rows
         .iter()

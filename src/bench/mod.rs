@@ -42,8 +42,14 @@ fn cap(method: &str) -> usize {
         ITERATION_CAP
     }
 }
-/// A first run slower than this (ms) is not repeated.
+/// A first run slower than this (ms) is not repeated...
 pub const REPEAT_BELOW_MS: f64 = 2_000.0;
+/// ...except a scaling point's, below this: the fitted exponent leans on
+/// the L = 256 points, and one run of those on this shared host can fall
+/// in a slow spell (the run at `e290dce`: p = 0.8 took 18.2 s in one,
+/// with the calibration after it 1.15-1.37x slow). Three runs cost
+/// ~45 s more.
+pub const SCALING_REPEAT_BELOW_MS: f64 = 30_000.0;
 
 /// One solver configuration of the bench.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -307,6 +313,10 @@ pub struct Plan {
     #[serde(default)]
     pub fire_iteration_cap: usize,
     pub repeat_below_ms: f64,
+    /// The same for scaling points; 0 in reports from before it (there
+    /// `repeat_below_ms` applied to them too).
+    #[serde(default)]
+    pub scaling_repeat_below_ms: f64,
     /// On the standard scenes a cg or fire run to a force tolerance may run
     /// until it is this many times slower than newton there (so a target
     /// ratio can be shown, or shown to be missed), when that stays within
@@ -344,6 +354,7 @@ impl Plan {
             iteration_cap: ITERATION_CAP,
             fire_iteration_cap: FIRE_ITERATION_CAP,
             repeat_below_ms: REPEAT_BELOW_MS,
+            scaling_repeat_below_ms: SCALING_REPEAT_BELOW_MS,
             // A single ~0.1 s run on this shared host varies by up to 1.5x
             // from one to the next; the fastest of five is steadier.
             calibration_repeats: if quick { 1 } else { 5 },
@@ -445,6 +456,9 @@ pub struct ScalePoint {
     pub converged: bool,
     pub reason: Option<String>,
     pub time_ms: Option<Spread>,
+    /// Runs timed (0 in reports from before it was recorded).
+    #[serde(default)]
+    pub runs: usize,
     pub one_factor_ms: Option<f64>,
     #[serde(default)]
     pub exact_factor_ms: Option<f64>,
@@ -601,9 +615,20 @@ struct Runs {
 }
 
 impl Runs {
-    /// Measures `spec` up to `plan.repeats` times (a slow or failed first
-    /// run is not repeated).
+    /// Measures `spec` up to `plan.repeats` times (a failed first run, or
+    /// one slower than `plan.repeat_below_ms`, is not repeated).
     fn measure(spec: Value, budget_s: f64, want_u: bool, plan: &Plan) -> Runs {
+        Self::measure_below(spec, budget_s, want_u, plan, plan.repeat_below_ms)
+    }
+
+    /// [`Runs::measure`] with its own bound on a repeated first run.
+    fn measure_below(
+        spec: Value,
+        budget_s: f64,
+        want_u: bool,
+        plan: &Plan,
+        repeat_below_ms: f64,
+    ) -> Runs {
         let job = Job {
             spec,
             budget_s,
@@ -621,13 +646,17 @@ impl Runs {
             },
             first,
         };
-        runs.more(plan.repeats - 1, plan);
+        runs.more_below(plan.repeats - 1, repeat_below_ms);
         runs
     }
 
     /// `n` more runs, if the first is repeatable.
     fn more(&mut self, n: usize, plan: &Plan) {
-        if !(self.first.converged && self.first.solve_ms < plan.repeat_below_ms) {
+        self.more_below(n, plan.repeat_below_ms)
+    }
+
+    fn more_below(&mut self, n: usize, repeat_below_ms: f64) {
+        if !(self.first.converged && self.first.solve_ms < repeat_below_ms) {
             return;
         }
         for _ in 0..n {
@@ -933,7 +962,12 @@ fn scaling(
         let mut series = Vec::new();
         for &l in &plan.scaling_sizes {
             let spec = with_solver(&std_scene(l, p, 1e-6).spec, &json!({"method": "newton"}));
-            let runs = Runs::measure(spec, plan.scaling_budget_s, false, plan);
+            let below = if plan.scaling_repeat_below_ms > 0.0 {
+                plan.scaling_repeat_below_ms
+            } else {
+                plan.repeat_below_ms
+            };
+            let runs = Runs::measure_below(spec, plan.scaling_budget_s, false, plan, below);
             let (m, floor) = (&runs.first, runs.floor());
             let t = spread(&runs.times);
             log(&format!(
@@ -950,6 +984,7 @@ fn scaling(
                 converged: m.converged,
                 reason: m.reason.clone(),
                 time_ms: t,
+                runs: runs.times.len(),
                 one_factor_ms: m.one_factor_ms(),
                 exact_factor_ms: floor.map(|f| f.exact_ms),
                 factorizations: m.factorizations,

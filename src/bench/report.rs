@@ -272,9 +272,14 @@ pub fn markdown(rep: &Report) -> String {
     let p = &rep.plan;
     let _ = writeln!(
         o,
-        "- plan: {} repeats (a first run slower than {} ms or failed is not repeated); iteration cap per load step cg {}, fire {}; wall budget {} s per run ({} s for cg/fire on hard cases, newton at least {} s; on a standard scene cg/fire to a force tolerance may take up to {}x newton's time there, if that is at most {} s); newton on a standard scene is run as many times again after the scene's cg and fire runs, so that its median spans the host's time theirs did; time = solver wall time (E_int scenes: the whole three-solve scene); peak MB = VmHWM of the child process running that one measurement\n",
+        "- plan: {} repeats (a first run slower than {} ms{} or failed is not repeated); iteration cap per load step cg {}, fire {}; wall budget {} s per run ({} s for cg/fire on hard cases, newton at least {} s; on a standard scene cg/fire to a force tolerance may take up to {}x newton's time there, if that is at most {} s); newton on a standard scene is run as many times again after the scene's cg and fire runs, so that its median spans the host's time theirs did; time = solver wall time (E_int scenes: the whole three-solve scene); peak MB = VmHWM of the child process running that one measurement\n",
         p.repeats,
         p.repeat_below_ms,
+        if p.scaling_repeat_below_ms > 0.0 {
+            format!(" ({} ms for a scaling point)", p.scaling_repeat_below_ms)
+        } else {
+            String::new()
+        },
         p.iteration_cap,
         if p.fire_iteration_cap > 0 {
             p.fire_iteration_cap
@@ -443,11 +448,11 @@ pub fn markdown(rep: &Report) -> String {
     }
 
     // Scaling.
-    o.push_str("## Scaling of newton\n\n| L | p | dofs | factor nnz | conv | time ms | own factorisation ms | exact factorisation ms | factorisations | iterations | peak MB |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
+    o.push_str("## Scaling of newton\n\n| L | p | dofs | factor nnz | conv | time ms | runs | own factorisation ms | exact factorisation ms | factorisations | iterations | peak MB |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for s in &rep.scaling {
         let _ = writeln!(
             o,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             s.size,
             s.p,
             s.dofs,
@@ -456,6 +461,11 @@ pub fn markdown(rep: &Report) -> String {
             s.time_ms
                 .map(|t| format!("{} [{}, {}]", num(t.median), num(t.min), num(t.max)))
                 .unwrap_or_else(|| "–".into()),
+            if s.runs > 0 {
+                s.runs.to_string()
+            } else {
+                "–".into()
+            },
             opt(s.one_factor_ms),
             opt(s.exact_factor_ms),
             s.factorizations,
