@@ -259,6 +259,9 @@ pub struct Newton<'a> {
     path_len: usize,
     /// PCG iterations with a stale factor beyond which it is renewed.
     refresh: usize,
+    /// The exact factor may serve stale (see [`stale_worth`]); always
+    /// while the factor is of the sparsified pattern.
+    stale_worth: bool,
     /// Diagonal shift of the current factor (0 unless H was indefinite).
     shift: f64,
     /// Last shift that made the factor definite, decaying while it is not
@@ -352,6 +355,7 @@ impl<'a> Newton<'a> {
         let n = p.n_free;
         let full = 2 * p.model.nodes;
         let refresh = refresh_for(chol.as_ref(), &pattern);
+        let stale_worth = pre.is_some() || stale_worth(chol.as_ref(), &pattern);
         Newton {
             p,
             tol: s.force_tol.unwrap_or(1e-10),
@@ -384,6 +388,7 @@ impl<'a> Newton<'a> {
                 .map_or(Vec::new(), |s| s.probe_start(p.model)),
             spectral,
             refresh,
+            stale_worth,
             history: Vec::new(),
             extrapolated: false,
             smooth: false,
@@ -470,6 +475,7 @@ impl<'a> Newton<'a> {
                     self.pre = None;
                     self.chol = Some(c);
                     self.refresh = refresh_for(self.chol.as_ref(), &self.pattern);
+                    self.stale_worth = stale_worth(self.chol.as_ref(), &self.pattern);
                     self.refactor_next = true;
                 }
             }
@@ -1136,9 +1142,31 @@ fn stale_hopeless(q: f64, target: f64, probe: usize, limit: usize) -> bool {
 /// one PCG iteration (two triangular solves, one matvec with `exact`).
 fn refresh_for(chol: Option<&Cholesky>, exact: &Pattern) -> usize {
     let Some(c) = chol else { return REFRESH };
+    (factor_worth(c, exact).round() as usize).clamp(REFRESH, 50)
+}
+
+/// PCG iterations one factorisation of `chol` is worth, unclamped.
+fn factor_worth(c: &Cholesky, exact: &Pattern) -> f64 {
     let per_iteration = pcg_iteration_flops(c.factor_nnz(), exact.nnz());
-    let ratio = c.factor_flops() / per_iteration.max(1.0) / FLOPS_PER_PCG_TIME;
-    (ratio.round() as usize).clamp(REFRESH, 50)
+    c.factor_flops() / per_iteration.max(1.0) / FLOPS_PER_PCG_TIME
+}
+
+/// Whether the exact pattern's factor `chol` is worth reusing stale: not
+/// when one factorisation costs fewer PCG iterations than a stale solve
+/// takes before it can be judged ([`STALE_PROBE`]), for then the fresh
+/// factor and its one PCG iteration cost less than the stale solve even
+/// when it converges, and far less than a failed one and the refactoring
+/// after it. Such are the sparse networks near their rigidity threshold
+/// (L = 64 p = 0.48, ~1.6; p = 0.6 ~5.1): there every stale solve failed
+/// (p = 0.48 at kappa_tilde 1e-2: 20 of 20), each after three or more
+/// iterations. Measured (`fibernet solve`, interleaved, min of 2) on the
+/// 90-scene grid of L = 32 and 64, p = 0.44-0.8, kappa_tilde 1e-6 to 1e-2,
+/// seeds 1-3: 0.975x the time (L = 32 0.94x), 1.02x factorisations,
+/// 0.90x PCG iterations, all 90 still converged; the L = 64 standard
+/// scenes at p = 0.48 the same iteration and factorisation counts, 87 ->
+/// 22 PCG iterations at kappa_tilde 1e-2.
+fn stale_worth(chol: Option<&Cholesky>, exact: &Pattern) -> bool {
+    chol.is_none_or(|c| factor_worth(c, exact) >= STALE_PROBE as f64)
 }
 
 /// Lagrange extrapolation to load `t` of a path of `n`-vectors through its
@@ -1434,6 +1462,9 @@ impl StepSolver for Newton<'_> {
                 self.damping = 0.0;
             }
             prev_rmax = rmax;
+            if !self.stale_worth && self.spectral.is_none() {
+                self.refactor_next = true;
+            }
             if !self.factor_due() && std::mem::take(&mut self.stale_failed) {
                 self.refactor_next = true;
             }
@@ -1861,6 +1892,35 @@ mod tests {
                 "load step {} ends on a saddle",
                 k + 1
             );
+        }
+    }
+
+    #[test]
+    fn exact_factors_serve_stale_only_where_a_factorisation_costs_more_than_a_probe() {
+        use crate::energy::{Dipole, Model};
+        use crate::lattice::Network;
+        let worth = |l: usize, p: f64| {
+            let spec: crate::spec::NetworkSpec =
+                serde_json::from_value(serde_json::json!({"size": l, "p": p, "seed": 1})).unwrap();
+            let c = (l / 2) * l + l / 2;
+            let (net, _) = Network::build(&spec, &[[c, c + 4]]);
+            let (label, _) = net.components();
+            let keep = |v: usize| label[v] == label[c];
+            let d = vec![Dipole::new(&net.lattice, c, c + 4, 0.1, 1.0)];
+            let model = Model::new(&net, 1.0, 1e-2, d, keep);
+            let pin = (0..l * l).find(|&v| keep(v)).unwrap();
+            let problem = Problem::new(&model, |v| keep(v) && v != pin, l * l);
+            let pat = Pattern::new(&model, &problem.dof, problem.n_free);
+            let chol = Cholesky::new(&pat).unwrap();
+            (factor_worth(&chol, &pat), stale_worth(Some(&chol), &pat))
+        };
+        // Near the rigidity threshold a factorisation costs less than the
+        // probe's iterations; in denser networks several times more.
+        let (w, stale) = worth(64, 0.48);
+        assert!(!stale, "p = 0.48: a factorisation worth {w} PCG iterations");
+        for p in [0.6, 0.8, 1.0] {
+            let (w, stale) = worth(64, p);
+            assert!(stale, "p = {p}: a factorisation worth {w} PCG iterations");
         }
     }
 
