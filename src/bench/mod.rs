@@ -47,8 +47,8 @@ pub const REPEAT_BELOW_MS: f64 = 2_000.0;
 /// ...except a scaling point's, below this: the fitted exponent leans on
 /// the L = 256 points, and one run of those on this shared host can fall
 /// in a slow spell (the run at `e290dce`: p = 0.8 took 18.2 s in one,
-/// with the calibration after it 1.15-1.37x slow). Three runs cost
-/// ~45 s more.
+/// with the calibration after it 1.15-1.37x slow). The two more runs of
+/// both L = 256 points cost ~40 s (2.2 s and 16.4 s each at `44af779`).
 pub const SCALING_REPEAT_BELOW_MS: f64 = 30_000.0;
 
 /// One solver configuration of the bench.
@@ -313,8 +313,9 @@ pub struct Plan {
     #[serde(default)]
     pub fire_iteration_cap: usize,
     pub repeat_below_ms: f64,
-    /// The same for scaling points; 0 in reports from before it (there
-    /// `repeat_below_ms` applied to them too).
+    /// The same for scaling points; 0 in reports from before it, where
+    /// `repeat_below_ms` applied to them too (only a measuring plan,
+    /// always new, reads it).
     #[serde(default)]
     pub scaling_repeat_below_ms: f64,
     /// On the standard scenes a cg or fire run to a force tolerance may run
@@ -962,11 +963,7 @@ fn scaling(
         let mut series = Vec::new();
         for &l in &plan.scaling_sizes {
             let spec = with_solver(&std_scene(l, p, 1e-6).spec, &json!({"method": "newton"}));
-            let below = if plan.scaling_repeat_below_ms > 0.0 {
-                plan.scaling_repeat_below_ms
-            } else {
-                plan.repeat_below_ms
-            };
+            let below = plan.scaling_repeat_below_ms;
             let runs = Runs::measure_below(spec, plan.scaling_budget_s, false, plan, below);
             let (m, floor) = (&runs.first, runs.floor());
             let t = spread(&runs.times);
