@@ -1161,10 +1161,10 @@ fn factor_worth(c: &Cholesky, exact: &Pattern) -> f64 {
 /// (p = 0.48 at kappa_tilde 1e-2: 20 of 20), each after three or more
 /// iterations. Measured (`fibernet solve`, interleaved, min of 2) on the
 /// 90-scene grid of L = 32 and 64, p = 0.44-0.8, kappa_tilde 1e-6 to 1e-2,
-/// seeds 1-3: 0.975x the time (L = 32 0.94x), 1.02x factorisations,
-/// 0.90x PCG iterations, all 90 still converged; the L = 64 standard
-/// scenes at p = 0.48 the same iteration and factorisation counts, 87 ->
-/// 22 PCG iterations at kappa_tilde 1e-2.
+/// seeds 1-3 at L = 32 and 1-2 at L = 64: 0.975x the time (L = 32 0.94x),
+/// 1.02x factorisations, 0.90x PCG iterations, all 90 still converged; the
+/// L = 64 standard scenes at p = 0.48 the same iteration and factorisation
+/// counts, 87 -> 22 PCG iterations at kappa_tilde 1e-2.
 fn stale_worth(chol: Option<&Cholesky>, exact: &Pattern) -> bool {
     chol.is_none_or(|c| factor_worth(c, exact) >= STALE_PROBE as f64)
 }
