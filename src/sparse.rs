@@ -1516,7 +1516,7 @@ impl Cholesky {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::energy::Dipole;
     use crate::lattice::{Lattice, Network};
@@ -1912,7 +1912,7 @@ mod tests {
     }
 
     /// [`reduced`] on the network of `seed`.
-    fn reduced_seeded(l: usize, p: f64, seed: u64) -> (Model, Vec<u32>, usize) {
+    pub(crate) fn reduced_seeded(l: usize, p: f64, seed: u64) -> (Model, Vec<u32>, usize) {
         let spec: crate::spec::NetworkSpec =
             serde_json::from_value(serde_json::json!({"size": l, "p": p, "seed": seed})).unwrap();
         let c = (l / 2) * l + l / 2;

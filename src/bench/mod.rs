@@ -605,9 +605,10 @@ fn mb(kb: Option<u64>) -> Option<f64> {
 }
 
 /// The runs of one measurement: the first (whose measure the row reports),
-/// then repeats while it is quick and converged.
+/// then repeats while it is converged and quicker than `repeat_below_ms`.
 struct Runs {
     job: Job,
+    repeat_below_ms: f64,
     first: Measure,
     times: Vec<f64>,
     /// `(main solve ms, exact factorisation ms)` per run.
@@ -617,13 +618,8 @@ struct Runs {
 
 impl Runs {
     /// Measures `spec` up to `plan.repeats` times (a failed first run, or
-    /// one slower than `plan.repeat_below_ms`, is not repeated).
-    fn measure(spec: Value, budget_s: f64, want_u: bool, plan: &Plan) -> Runs {
-        Self::measure_below(spec, budget_s, want_u, plan, plan.repeat_below_ms)
-    }
-
-    /// [`Runs::measure`] with its own bound on a repeated first run.
-    fn measure_below(
+    /// one slower than `repeat_below_ms`, is not repeated).
+    fn measure(
         spec: Value,
         budget_s: f64,
         want_u: bool,
@@ -645,19 +641,16 @@ impl Runs {
                 want_u: false,
                 ..job
             },
+            repeat_below_ms,
             first,
         };
-        runs.more_below(plan.repeats - 1, repeat_below_ms);
+        runs.more(plan.repeats - 1);
         runs
     }
 
     /// `n` more runs, if the first is repeatable.
-    fn more(&mut self, n: usize, plan: &Plan) {
-        self.more_below(n, plan.repeat_below_ms)
-    }
-
-    fn more_below(&mut self, n: usize, repeat_below_ms: f64) {
-        if !(self.first.converged && self.first.solve_ms < repeat_below_ms) {
+    fn more(&mut self, n: usize) {
+        if !(self.first.converged && self.first.solve_ms < self.repeat_below_ms) {
             return;
         }
         for _ in 0..n {
@@ -896,7 +889,7 @@ fn run_scene(
         } else {
             budget_s
         };
-        let runs = Runs::measure(spec, b, reference.is_some(), plan);
+        let runs = Runs::measure(spec, b, reference.is_some(), plan, plan.repeat_below_ms);
         let m = &runs.first;
         let row = row_from(
             &scene.name,
@@ -936,7 +929,7 @@ fn run_scene(
     // that theirs (single runs of seconds to minutes) do, not only the
     // first few seconds of it.
     if let Some((k, c, mut runs)) = newton {
-        runs.more(plan.repeats, plan);
+        runs.more(plan.repeats);
         let (m, times) = (&runs.first, &runs.times);
         rows[k] = row_from(
             &scene.name,
@@ -964,7 +957,7 @@ fn scaling(
         for &l in &plan.scaling_sizes {
             let spec = with_solver(&std_scene(l, p, 1e-6).spec, &json!({"method": "newton"}));
             let below = plan.scaling_repeat_below_ms;
-            let runs = Runs::measure_below(spec, plan.scaling_budget_s, false, plan, below);
+            let runs = Runs::measure(spec, plan.scaling_budget_s, false, plan, below);
             let (m, floor) = (&runs.first, runs.floor());
             let t = spread(&runs.times);
             log(&format!(

@@ -1157,9 +1157,9 @@ fn factor_worth(c: &Cholesky, exact: &Pattern) -> f64 {
 /// factor and its one PCG iteration cost less than the stale solve even
 /// when it converges, and far less than a failed one and the refactoring
 /// after it. Such are the sparse networks near their rigidity threshold
-/// (L = 64 p = 0.48, ~1.6; p = 0.6 ~5.1): there every stale solve failed
-/// (p = 0.48 at kappa_tilde 1e-2: 20 of 20), each after three or more
-/// iterations. Measured (`fibernet solve`, interleaved, min of 2) on the
+/// (L = 64 p = 0.48, ~1.6; p = 0.6 ~5.1). On p = 0.48 at kappa_tilde 1e-2
+/// all 20 stale solves had failed, each after three or more iterations.
+/// Measured (`fibernet solve`, interleaved, min of 2) on the
 /// 90-scene grid of L = 32 and 64, p = 0.44-0.8, kappa_tilde 1e-6 to 1e-2,
 /// seeds 1-3 at L = 32 and 1-2 at L = 64: 0.975x the time (L = 32 0.94x),
 /// 1.02x factorisations, 0.90x PCG iterations, all 90 still converged; the
@@ -1897,20 +1897,11 @@ mod tests {
 
     #[test]
     fn exact_factors_serve_stale_only_where_a_factorisation_costs_more_than_a_probe() {
-        use crate::energy::{Dipole, Model};
-        use crate::lattice::Network;
+        // The exact pattern (and so the cost model) does not depend on the
+        // bending stiffness.
         let worth = |l: usize, p: f64| {
-            let spec: crate::spec::NetworkSpec =
-                serde_json::from_value(serde_json::json!({"size": l, "p": p, "seed": 1})).unwrap();
-            let c = (l / 2) * l + l / 2;
-            let (net, _) = Network::build(&spec, &[[c, c + 4]]);
-            let (label, _) = net.components();
-            let keep = |v: usize| label[v] == label[c];
-            let d = vec![Dipole::new(&net.lattice, c, c + 4, 0.1, 1.0)];
-            let model = Model::new(&net, 1.0, 1e-2, d, keep);
-            let pin = (0..l * l).find(|&v| keep(v)).unwrap();
-            let problem = Problem::new(&model, |v| keep(v) && v != pin, l * l);
-            let pat = Pattern::new(&model, &problem.dof, problem.n_free);
+            let (model, dof, n) = crate::sparse::tests::reduced_seeded(l, p, 1);
+            let pat = Pattern::new(&model, &dof, n);
             let chol = Cholesky::new(&pat).unwrap();
             (factor_worth(&chol, &pat), stale_worth(Some(&chol), &pat))
         };
