@@ -733,25 +733,45 @@ pub enum Ordering {
 /// ~6 % of an L = 64 p = 1 kappa_tilde 1e-2 solve (`perf`: 41 of its 691
 /// samples in the factor's page faults; with the advice its page faults
 /// went 7884 -> 4266). Advice only: nothing changes where it is declined,
-/// and buffers under two huge pages are left alone.
+/// and buffers holding no whole huge page, or more than
+/// [`HUGE_PAGES_MAX`] of them, are left alone.
+/// The largest buffer [`advise_huge_pages`] advises. Huge pages come from
+/// the kernel's large free blocks, and in a VM that reports free memory to
+/// its host (this machine: Firecracker, free page reporting at order 11)
+/// those are the blocks the host has taken back: touching them first costs
+/// a host fault per page. Fresh processes here (`mmap`, `madvise`,
+/// `memset`, 4 s apart): up to 32 MiB, huge pages 3.7-4.4 GB/s against
+/// 0.5-2.3 GB/s for 4 KiB pages; from 64 MiB, 100-120 MB/s against
+/// 1.0-1.3 GB/s. A solve's wall time (min of 3 interleaved runs, advising
+/// every buffer -> this bound; same counts): L = 256 p = 0.8 kappa_tilde
+/// 1e-6 21.2 -> 18.2 s (the sparsified factor and the final check's exact
+/// one, 30M nonzeros), p = 1 3.50 -> 2.14 s, L = 128 p = 0.8 1.84 ->
+/// 1.51 s; L = 64 unchanged (its factors are under 6 MB).
+const HUGE_PAGES_MAX: usize = 32 << 20;
+
 fn advise_huge_pages<T>(v: &Vec<T>) {
     #[cfg(target_os = "linux")]
     {
-        const HUGE: usize = 2 << 20;
         let start = v.as_ptr() as usize;
-        let end = start + v.capacity() * std::mem::size_of::<T>();
-        let (a, b) = (start.next_multiple_of(HUGE), end & !(HUGE - 1));
-        if b > a {
+        if let Some((a, len)) = huge_range(start, v.capacity() * std::mem::size_of::<T>()) {
             // SAFETY: madvise only advises on a range of pages this vector
             // owns (whole huge pages inside its allocation); it reads and
             // writes no memory and its failure is harmless.
             unsafe {
-                libc::madvise(a as *mut libc::c_void, b - a, libc::MADV_HUGEPAGE);
+                libc::madvise(a as *mut libc::c_void, len, libc::MADV_HUGEPAGE);
             }
         }
     }
     #[cfg(not(target_os = "linux"))]
     let _ = v;
+}
+
+/// The whole 2 MiB pages inside `len` bytes from `start`, `(first, bytes)`,
+/// if they are at least one and at most [`HUGE_PAGES_MAX`].
+fn huge_range(start: usize, len: usize) -> Option<(usize, usize)> {
+    const HUGE: usize = 2 << 20;
+    let (a, b) = (start.next_multiple_of(HUGE), (start + len) & !(HUGE - 1));
+    (b > a && b - a <= HUGE_PAGES_MAX).then_some((a, b - a))
 }
 
 /// A node elimination order expanded to dofs (node `v` owns `2v, 2v+1`):
@@ -1520,6 +1540,29 @@ pub(crate) mod tests {
     use super::*;
     use crate::energy::Dipole;
     use crate::lattice::{Lattice, Network};
+
+    #[test]
+    fn huge_page_advice_covers_whole_pages_of_buffers_up_to_the_bound() {
+        const H: usize = 2 << 20;
+        // Whole pages inside the buffer only: an unaligned start skips to
+        // the next boundary, the partial tail is left.
+        assert_eq!(huge_range(4 * H + 8, 3 * H), Some((5 * H, 2 * H)));
+        assert_eq!(huge_range(4 * H, 3 * H), Some((4 * H, 3 * H)));
+        // No whole page inside.
+        assert_eq!(huge_range(4 * H + 8, H + H / 2), None);
+        assert_eq!(huge_range(4 * H, H - 1), None);
+        // Up to the bound, and not beyond (a cold first touch, see
+        // `HUGE_PAGES_MAX`).
+        assert_eq!(
+            huge_range(4 * H, HUGE_PAGES_MAX),
+            Some((4 * H, HUGE_PAGES_MAX))
+        );
+        assert_eq!(huge_range(4 * H, HUGE_PAGES_MAX + H), None);
+        assert_eq!(
+            huge_range(4 * H + 8, HUGE_PAGES_MAX + H),
+            Some((5 * H, HUGE_PAGES_MAX))
+        );
+    }
 
     /// An 8x8 lattice with every node free, displaced so triplets are bent.
     fn model() -> (Model, Vec<u32>, Vec<f64>) {
