@@ -497,6 +497,34 @@ fn iterative_runs_may_last_long_enough_to_show_the_target_ratio() {
 }
 
 #[test]
+fn cheap_scaling_points_are_timed_again_up_to_the_bounds() {
+    use bench::{wants_run, SCALING_MAX_RUNS as MAX, SCALING_RUNS_WITHIN_MS as WITHIN};
+    // L = 32: 40 ms a run, the full nine.
+    let mut times = vec![40.0; 3];
+    while wants_run(&times, WITHIN, MAX) {
+        times.push(40.0);
+    }
+    assert_eq!(times.len(), MAX);
+    // L = 128 p = 0.8: three runs already add up to more than the bound.
+    assert!(!wants_run(&[1700.0, 1690.0, 1720.0], WITHIN, MAX));
+    // Under the bound, one more; at the count, none.
+    assert!(wants_run(&[1000.0, 900.0], WITHIN, MAX));
+    assert!(!wants_run(&[1.0; 9], WITHIN, 9));
+    // The quick plan's bounds add none.
+    let quick = bench::Plan::new(true, None);
+    assert!(!wants_run(
+        &[1.0],
+        quick.scaling_runs_within_ms,
+        quick.scaling_max_runs
+    ));
+    let full = bench::Plan::new(false, None);
+    assert_eq!(
+        (full.scaling_runs_within_ms, full.scaling_max_runs),
+        (WITHIN, MAX)
+    );
+}
+
+#[test]
 fn the_factorisation_ratio_is_the_median_of_each_runs_own() {
     // Each run's solve over the factorisation timed after it: a slow first
     // run (the host was busy for both) does not set the row's ratio.

@@ -50,6 +50,16 @@ pub const REPEAT_BELOW_MS: f64 = 2_000.0;
 /// with the calibration after it 1.15-1.37x slow). The two more runs of
 /// both L = 256 points cost ~40 s (2.2 s and 16.4 s each at `44af779`).
 pub const SCALING_REPEAT_BELOW_MS: f64 = 30_000.0;
+/// A scaling point's runs go on past the plan's repeats, up to
+/// `SCALING_MAX_RUNS` in all, while they add up to less than this (ms):
+/// every point weighs the same in the fit, and the small ones are cheap to
+/// time again. Their run-to-run spread here is wide (L = 32 p = 0.8: 27-46
+/// ms over 8 back-to-back runs; its median of three was 41.7 ms at
+/// `b3792eb` against 27.9 ms the run before, with the same counts, and
+/// moved the p = 0.8 exponent from 1.49 to 1.41). With 3 s, the L = 32 and
+/// 64 points get 9 runs each (~3 s more in all), the others the repeats.
+pub const SCALING_RUNS_WITHIN_MS: f64 = 3_000.0;
+pub const SCALING_MAX_RUNS: usize = 9;
 
 /// One solver configuration of the bench.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -318,6 +328,12 @@ pub struct Plan {
     /// always new, reads it).
     #[serde(default)]
     pub scaling_repeat_below_ms: f64,
+    /// A scaling point's runs go on, up to `scaling_max_runs` in all, while
+    /// they add up to less than this (ms); 0 in reports from before it.
+    #[serde(default)]
+    pub scaling_runs_within_ms: f64,
+    #[serde(default)]
+    pub scaling_max_runs: usize,
     /// On the standard scenes a cg or fire run to a force tolerance may run
     /// until it is this many times slower than newton there (so a target
     /// ratio can be shown, or shown to be missed), when that stays within
@@ -356,6 +372,10 @@ impl Plan {
             fire_iteration_cap: FIRE_ITERATION_CAP,
             repeat_below_ms: REPEAT_BELOW_MS,
             scaling_repeat_below_ms: SCALING_REPEAT_BELOW_MS,
+            // The quick plan's points keep its repeats (the CI test counts
+            // them).
+            scaling_runs_within_ms: if quick { 0.0 } else { SCALING_RUNS_WITHIN_MS },
+            scaling_max_runs: if quick { 0 } else { SCALING_MAX_RUNS },
             // A single ~0.1 s run on this shared host varies by up to 1.5x
             // from one to the next; the fastest of five is steadier.
             calibration_repeats: if quick { 1 } else { 5 },
@@ -661,6 +681,17 @@ impl Runs {
         }
     }
 
+    /// More runs, up to `max_runs` in all, while they add up to less than
+    /// `within_ms` (if the first is repeatable).
+    fn more_within(&mut self, within_ms: f64, max_runs: usize) {
+        if !(self.first.converged && self.first.solve_ms < self.repeat_below_ms) {
+            return;
+        }
+        while wants_run(&self.times, within_ms, max_runs) {
+            self.more(1);
+        }
+    }
+
     /// Where the method factorises, the medians over the runs of
     /// `time/fact` and of the exact factorisation's time. Each run times
     /// its own factorisation right after its solve, in the same process,
@@ -673,6 +704,12 @@ impl Runs {
     fn split(&self) -> Option<Split> {
         median_split(self.splits.clone())
     }
+}
+
+/// Whether runs timed `times` (ms) get one more: fewer than `max_runs`, and
+/// adding up to less than `within_ms`.
+pub fn wants_run(times: &[f64], within_ms: f64, max_runs: usize) -> bool {
+    times.len() < max_runs && times.iter().sum::<f64>() < within_ms
 }
 
 fn split_of(m: &Measure) -> Split {
@@ -957,7 +994,8 @@ fn scaling(
         for &l in &plan.scaling_sizes {
             let spec = with_solver(&std_scene(l, p, 1e-6).spec, &json!({"method": "newton"}));
             let below = plan.scaling_repeat_below_ms;
-            let runs = Runs::measure(spec, plan.scaling_budget_s, false, plan, below);
+            let mut runs = Runs::measure(spec, plan.scaling_budget_s, false, plan, below);
+            runs.more_within(plan.scaling_runs_within_ms, plan.scaling_max_runs);
             let (m, floor) = (&runs.first, runs.floor());
             let t = spread(&runs.times);
             log(&format!(

@@ -275,10 +275,13 @@ pub fn markdown(rep: &Report) -> String {
         "- plan: {} repeats (a first run slower than {} ms{} or failed is not repeated); iteration cap per load step cg {}, fire {}; wall budget {} s per run ({} s for cg/fire on hard cases, newton at least {} s; on a standard scene cg/fire to a force tolerance may take up to {}x newton's time there, if that is at most {} s); newton on a standard scene is run as many times again after the scene's cg and fire runs, so that its median spans the host's time theirs did; time = solver wall time (E_int scenes: the whole three-solve scene); peak MB = VmHWM of the child process running that one measurement\n",
         p.repeats,
         p.repeat_below_ms,
-        if p.scaling_repeat_below_ms > 0.0 {
-            format!(" ({} ms for a scaling point)", p.scaling_repeat_below_ms)
-        } else {
-            String::new()
+        match (p.scaling_repeat_below_ms > 0.0, p.scaling_max_runs > p.repeats) {
+            (true, true) => format!(
+                " ({} ms for a scaling point, whose runs go on up to {} in all while they add up to under {} ms)",
+                p.scaling_repeat_below_ms, p.scaling_max_runs, p.scaling_runs_within_ms
+            ),
+            (true, false) => format!(" ({} ms for a scaling point)", p.scaling_repeat_below_ms),
+            _ => String::new(),
         },
         p.iteration_cap,
         if p.fire_iteration_cap > 0 {
