@@ -726,20 +726,11 @@ pub enum Ordering {
     NestedDissection,
 }
 
-/// Asks the kernel to back a large, not yet touched buffer with
-/// transparent huge pages (Linux, where they are on `madvise`): a factor's
-/// values are written once per factorisation, and their first touch
-/// otherwise takes a page fault per 4 KiB, which in a virtual machine cost
-/// ~6 % of an L = 64 p = 1 kappa_tilde 1e-2 solve (`perf`: 41 of its 691
-/// samples in the factor's page faults; with the advice its page faults
-/// went 7884 -> 4266). Advice only: nothing changes where it is declined,
-/// and buffers holding no whole huge page, or more than
-/// [`HUGE_PAGES_MAX`] of them, are left alone.
 /// The largest buffer [`advise_huge_pages`] advises. Huge pages come from
 /// the kernel's large free blocks, and in a VM that reports free memory to
 /// its host (this machine: Firecracker, free page reporting at order 11)
-/// those are the blocks the host has taken back: touching them first costs
-/// a host fault per page. Fresh processes here (`mmap`, `madvise`,
+/// those are the blocks the host has taken back: touching them first waits
+/// for the host to back them again. Fresh processes here (`mmap`, `madvise`,
 /// `memset`, 4 s apart): up to 32 MiB, huge pages 3.7-4.4 GB/s against
 /// 0.5-2.3 GB/s for 4 KiB pages; from 64 MiB, 100-120 MB/s against
 /// 1.0-1.3 GB/s. A solve's wall time (min of 3 interleaved runs, advising
@@ -749,6 +740,15 @@ pub enum Ordering {
 /// 1.51 s; L = 64 unchanged (its factors are under 6 MB).
 const HUGE_PAGES_MAX: usize = 32 << 20;
 
+/// Asks the kernel to back a large, not yet touched buffer with
+/// transparent huge pages (Linux, where they are on `madvise`): a factor's
+/// values are written once per factorisation, and their first touch
+/// otherwise takes a page fault per 4 KiB, which in a virtual machine cost
+/// ~6 % of an L = 64 p = 1 kappa_tilde 1e-2 solve (`perf`: 41 of its 691
+/// samples in the factor's page faults; with the advice its page faults
+/// went 7884 -> 4266). Advice only: nothing changes where it is declined,
+/// and buffers holding no whole huge page, or whole huge pages of more
+/// than [`HUGE_PAGES_MAX`] bytes, are left alone.
 fn advise_huge_pages<T>(v: &Vec<T>) {
     #[cfg(target_os = "linux")]
     {

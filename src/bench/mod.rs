@@ -57,8 +57,10 @@ pub const SCALING_REPEAT_BELOW_MS: f64 = 30_000.0;
 /// ms over 8 back-to-back runs; its median of three was 41.7 ms at
 /// `b3792eb` against 27.9 ms the run before, with the same counts, and
 /// moved the p = 0.8 exponent from 1.49 to 1.41). With 3 s, the L = 32 and
-/// 64 points get 9 runs each (~3 s more in all), the others the repeats.
+/// 64 points get 9 runs each and p = 1 at L = 128 eight (at `66433cb`; ~5 s
+/// more in all), the others the repeats.
 pub const SCALING_RUNS_WITHIN_MS: f64 = 3_000.0;
+/// See [`SCALING_RUNS_WITHIN_MS`].
 pub const SCALING_MAX_RUNS: usize = 9;
 
 /// One solver configuration of the bench.
