@@ -672,7 +672,7 @@ impl Runs {
 
     /// `n` more runs, if the first is repeatable.
     fn more(&mut self, n: usize) {
-        if !(self.first.converged && self.first.solve_ms < self.repeat_below_ms) {
+        if !self.repeatable() {
             return;
         }
         for _ in 0..n {
@@ -686,12 +686,14 @@ impl Runs {
     /// More runs, up to `max_runs` in all, while they add up to less than
     /// `within_ms` (if the first is repeatable).
     fn more_within(&mut self, within_ms: f64, max_runs: usize) {
-        if !(self.first.converged && self.first.solve_ms < self.repeat_below_ms) {
-            return;
-        }
-        while wants_run(&self.times, within_ms, max_runs) {
+        while self.repeatable() && wants_run(&self.times, within_ms, max_runs) {
             self.more(1);
         }
+    }
+
+    /// The first run converged within `repeat_below_ms`.
+    fn repeatable(&self) -> bool {
+        self.first.converged && self.first.solve_ms < self.repeat_below_ms
     }
 
     /// Where the method factorises, the medians over the runs of
