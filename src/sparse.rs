@@ -733,7 +733,10 @@ pub enum Ordering {
 /// for the host to back them again. Fresh processes here (`mmap`, `madvise`,
 /// `memset`, 4 s apart): up to 32 MiB, huge pages 3.7-4.4 GB/s against
 /// 0.5-2.3 GB/s for 4 KiB pages; from 64 MiB, 100-120 MB/s against
-/// 1.0-1.3 GB/s. A solve's wall time (min of 3 interleaved runs, advising
+/// 1.0-1.3 GB/s. Smaller buffers can be cold too, less often: one of four
+/// L = 96 p = 1 solves (a 14.5 MB factor) took 142 ms in its
+/// factorisation against 22-33 ms; over eight interleaved runs the advice
+/// still gave the lower median there (23 against 26 ms). A solve's wall time (min of 3 interleaved runs, advising
 /// every buffer -> this bound; same counts): L = 256 p = 0.8 kappa_tilde
 /// 1e-6 21.2 -> 18.2 s (the sparsified factor and the final check's exact
 /// one, 30M nonzeros), p = 1 3.50 -> 2.14 s, L = 128 p = 0.8 1.84 ->
