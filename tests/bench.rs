@@ -441,6 +441,7 @@ fn the_headline_bounds_a_skipped_tolerance_by_the_failure_that_barred_it() {
     let md = report::markdown(&fake_report(rows));
     let line = md
         .lines()
+        .skip_while(|l| !l.starts_with("## Newton against the iterative solvers"))
         .find(|l| l.starts_with("| A |"))
         .expect("headline row of scene A");
     assert!(line.contains("| 200 ms (20.000x) |"), "{line}");
@@ -451,6 +452,145 @@ fn the_headline_bounds_a_skipped_tolerance_by_the_failure_that_barred_it() {
     // A converged run whose Hessian is semidefinite, not definite, has
     // zero modes: never "a saddle" (that fails the solve).
     assert!(md.contains("| newton | yes (zero modes) |"), "{md}");
+}
+
+/// Issue 6's targets, judged from the rows: a ratio below its target is
+/// missed, a lower bound above it met, a lower bound below it open; the
+/// speed-ups are asked of the L = 64 single-dipole scenes only (20x at
+/// p = 1, 100x diluted); the JSON carries them and still reads back.
+#[test]
+fn targets_are_judged_from_the_rows() {
+    use fibernet::bench::targets::{self, Target};
+    let cases = bench::solver_cases(&[1e-6, 1e-8], true);
+    let reference = fake_reference();
+    let (diluted, complete, pair) = (
+        "L=64 p=0.8 k=1e-6",
+        "L=64 p=1 k=1e-2",
+        "L=64 p=1 k=1e-6 E_int d_x=16",
+    );
+    let mut rows = Vec::new();
+    let mut add = |scene: &str, label: &str, ok: bool, ms: f64, err: f64, ratio: Option<f64>| {
+        let c = cases.iter().find(|c| c.label == label).unwrap();
+        let m = Measure {
+            converged: ok,
+            reason: (!ok).then(|| "wall budget 15 s exceeded after 9 iterations".to_string()),
+            elastic: 1.0 + err,
+            tensile_n: 10,
+            max_force: 1e-11,
+            main_solve_ms: ms,
+            ..Measure::default()
+        };
+        let floor = ratio.and_then(|r| bench::floor_medians(&[(10.0 * r, Some(10.0))]));
+        rows.push(bench::row_from(
+            scene,
+            c,
+            &m,
+            &[ms],
+            floor,
+            None,
+            Some(&reference),
+        ));
+    };
+    add(diluted, "newton", true, 10.0, 1e-12, Some(13.0));
+    add(diluted, "cg f<=1e-6", true, 300.0, 1e-6, None);
+    add(diluted, "cg f<=1e-8", true, 500.0, 1e-9, None);
+    add(diluted, "fire f<=1e-6", false, 1500.0, 1e-6, None);
+    add(diluted, "cg 2e-6 |l|", true, 5.0, 1e-3, None);
+    add(complete, "newton", true, 10.0, 1e-12, Some(4.0));
+    add(complete, "cg f<=1e-8", true, 300.0, 1e-9, None);
+    add(complete, "fire f<=1e-6", true, 100.0, 1e-6, None);
+    add(complete, "fire f<=1e-8", false, 150.0, 1e-8, None);
+    add(complete, "cg 2e-6 |l|", true, 30.0, 1e-9, None);
+    add(pair, "newton", true, 10.0, 1e-12, Some(3.0));
+    add(pair, "cg f<=1e-8", true, 50.0, 1e-9, None);
+    let fire8 = cases.iter().find(|c| c.label == "fire f<=1e-8").unwrap();
+    rows.push(bench::skipped_row(diluted, fire8, "not run: test".into()));
+    let mut rep = fake_report(rows);
+    let r0 = rep.references[0].clone();
+    rep.references = [diluted, complete, pair]
+        .iter()
+        .map(|s| bench::Reference {
+            scene: s.to_string(),
+            ..r0.clone()
+        })
+        .collect();
+    rep.scaling_fits = vec![bench::ScaleFit {
+        p: 0.8,
+        time_vs_dofs: Some(stats::PowerFit {
+            exponent: 1.6,
+            prefactor: 1.0,
+            points: 4,
+        }),
+        memory_vs_dofs: None,
+    }];
+    let all = targets::judge(&rep);
+    let get = |scene: &str, kind: &str| -> &Target {
+        all.iter()
+            .find(|t| t.scene == scene && t.kind == kind)
+            .unwrap_or_else(|| panic!("{kind} on {scene}"))
+    };
+    let close = |t: &Target, v: f64| (t.value.unwrap() - v).abs() < 1e-9 * v;
+    // Diluted: cg 50x is short of 100x; fire's looser tolerance failed at
+    // 150x, a lower bound above the target.
+    let t = get(diluted, "speedup_cg");
+    assert!(
+        close(t, 50.0) && !t.lower_bound && t.met == Some(false),
+        "{t:?}"
+    );
+    let t = get(diluted, "speedup_fire");
+    assert!(
+        close(t, 150.0) && t.lower_bound && t.met == Some(true),
+        "{t:?}"
+    );
+    assert_eq!(t.threshold, 100.0);
+    let t = get(diluted, "paper_rule_speed");
+    assert!(close(t, 0.5) && t.met == Some(false), "{t:?}");
+    let t = get(diluted, "paper_rule_accuracy");
+    assert!(
+        (t.value.unwrap() / 1e9 - 1.0).abs() < 1e-3 && t.met == Some(true),
+        "{t:?}"
+    );
+    let t = get(diluted, "factor_ratio");
+    assert!(t.at_most && close(t, 13.0) && t.met == Some(false), "{t:?}");
+    // Complete: 30x meets 20x; fire's failure at 15x bounds nothing.
+    let t = get(complete, "speedup_cg");
+    assert!(
+        close(t, 30.0) && t.threshold == 20.0 && t.met == Some(true),
+        "{t:?}"
+    );
+    let t = get(complete, "speedup_fire");
+    assert!(close(t, 15.0) && t.lower_bound && t.met.is_none(), "{t:?}");
+    assert_eq!(get(complete, "paper_rule_speed").met, Some(true));
+    // The rule's error only 1e3 times newton's: short of 1e4.
+    assert_eq!(get(complete, "paper_rule_accuracy").met, Some(false));
+    assert_eq!(get(complete, "factor_ratio").met, Some(true));
+    // The interaction scene is not asked the speed-ups.
+    assert!(!all
+        .iter()
+        .any(|t| t.scene == pair && t.kind.starts_with("speedup")));
+    assert_eq!(get(pair, "factor_ratio").met, Some(true));
+    assert_eq!(get("scaling p=0.8", "scaling").met, Some(false));
+    // The markdown's summary counts them; the JSON carries them.
+    let md = report::markdown(&rep);
+    let count = |m: Option<bool>| all.iter().filter(|t| t.met == m).count();
+    let summary = format!(
+        "{} met, {} missed, {} open",
+        count(Some(true)),
+        count(Some(false)),
+        count(None)
+    );
+    assert!(md.contains("## Targets") && md.contains(&summary), "{md}");
+    assert!(
+        md.contains("| L=64 p=0.8 k=1e-6 | **missed**: 50.000 | met: > 150 |"),
+        "{md}"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    bench::write(&rep, dir.path()).unwrap();
+    let text = std::fs::read_to_string(dir.path().join("bench.json")).unwrap();
+    let json: Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(json["targets"].as_array().unwrap().len(), all.len());
+    let back: Report = serde_json::from_str(&text).unwrap();
+    assert_eq!(targets::judge(&back), all);
 }
 
 #[test]

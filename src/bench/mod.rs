@@ -15,6 +15,7 @@
 mod measure;
 pub mod report;
 pub mod stats;
+pub mod targets;
 
 use std::path::Path;
 
@@ -1155,9 +1156,13 @@ pub fn run(plan: &Plan, command: String, log: &mut dyn FnMut(&str)) -> Report {
 /// Writes `bench.json`, `bench.md` and `time_vs_error.svg` into `out`.
 pub fn write(report: &Report, out: &Path) -> std::io::Result<()> {
     std::fs::create_dir_all(out)?;
+    // The targets are derived from the rows (`targets::judge`), written
+    // beside them for readers of the JSON, and judged again on reading.
+    let mut json = serde_json::to_value(report).expect("report serialises");
+    json["targets"] = serde_json::to_value(targets::judge(report)).expect("targets serialise");
     std::fs::write(
         out.join("bench.json"),
-        serde_json::to_string_pretty(report).expect("report serialises"),
+        serde_json::to_string_pretty(&json).expect("report serialises"),
     )?;
     write_views(report, out)
 }

@@ -128,25 +128,83 @@ fn speedup(newton: &Row, other: Option<&Row>) -> String {
 /// failure that barred it, taken as a lower bound on the tighter one's
 /// ratio: each of its load steps passes the looser tolerance on the way.
 fn family_speedup(newton: &Row, family: &[&Row]) -> String {
-    let by_tol = |a: &&&Row, b: &&&Row| a.force_tol.partial_cmp(&b.force_tol).expect("finite");
-    let tight = family.iter().min_by(by_tol).copied();
-    let failed = family
-        .iter()
-        .filter(|x| x.ran && !x.converged)
-        .max_by(by_tol);
-    match (tight, failed, median(newton)) {
-        (Some(t), Some(f), Some(tn)) if !t.ran => match median(f) {
-            Some(tf) => format!(
-                "not run: {} failed after {} ms (> {}x; {})",
-                f.solver,
-                num(tf),
-                num(tf / tn),
-                super::stats::failure_class(f.reason.as_deref().unwrap_or(""))
-            ),
-            None => speedup(newton, Some(t)),
-        },
-        _ => speedup(newton, tight),
+    match super::targets::headline(family) {
+        Some(h) if h.force_tol != family.iter().filter_map(|x| x.force_tol).reduce(f64::min) => {
+            match (median(h), median(newton)) {
+                (Some(tf), Some(tn)) => format!(
+                    "not run: {} failed after {} ms (> {}x; {})",
+                    h.solver,
+                    num(tf),
+                    num(tf / tn),
+                    super::stats::failure_class(h.reason.as_deref().unwrap_or(""))
+                ),
+                _ => speedup(newton, Some(h)),
+            }
+        }
+        h => speedup(newton, h),
     }
+}
+
+/// Issue 6's targets as this report's rows judge them
+/// ([`super::targets::judge`]): one row per scene, one column per target.
+fn targets_section(o: &mut String, rep: &Report) {
+    use super::targets::Target;
+    let all = super::targets::judge(rep);
+    if all.is_empty() {
+        return;
+    }
+    let count = |m: Option<bool>| all.iter().filter(|t| t.met == m).count();
+    let _ = writeln!(
+        o,
+        "## Targets\n\nIssue 6's targets, judged from this run's rows (`targets` in bench.json): {} met, {} missed, {} open (the other solver failed within its budget, at a speed-up below the target: the true one may be above it), of {}.\n",
+        count(Some(true)),
+        count(Some(false)),
+        count(None),
+        all.len()
+    );
+    let cell = |t: Option<&Target>| -> String {
+        let Some(t) = t else { return "–".into() };
+        let Some(v) = t.value else {
+            return "not measured".into();
+        };
+        let v = format!("{}{}", if t.lower_bound { "> " } else { "" }, num(v));
+        match t.met {
+            Some(true) => format!("met: {v}"),
+            Some(false) => format!("**missed**: {v}"),
+            None => format!("open: {v}"),
+        }
+    };
+    let kinds = [
+        ("speedup_cg", "vs cg at 1e-10 (>= 20x p=1, 100x diluted)"),
+        ("speedup_fire", "vs fire at 1e-10 (same)"),
+        ("paper_rule_speed", "vs cg 2e-6 rule (> 1x)"),
+        (
+            "paper_rule_accuracy",
+            "E_el error, 2e-6 rule / newton (>= 1e4)",
+        ),
+        ("factor_ratio", "time/fact (<= 12)"),
+    ];
+    o.push_str("| scene |");
+    for (_, head) in kinds {
+        let _ = write!(o, " {head} |");
+    }
+    o.push_str("\n|---|");
+    for _ in kinds {
+        o.push_str("---|");
+    }
+    o.push('\n');
+    for r in &rep.references {
+        let _ = write!(o, "| {} |", self::cell(&r.scene));
+        for (kind, _) in kinds {
+            let t = all.iter().find(|t| t.scene == r.scene && t.kind == kind);
+            let _ = write!(o, " {} |", cell(t));
+        }
+        o.push('\n');
+    }
+    for t in all.iter().filter(|t| t.kind == "scaling") {
+        let _ = writeln!(o, "\n{}: exponent {}.", t.scene, cell(Some(t)));
+    }
+    o.push('\n');
 }
 
 /// How the host's speed changed over the measurement that ended at the
@@ -297,7 +355,7 @@ pub fn markdown(rep: &Report) -> String {
     );
     o.push_str("Errors are against a Newton reference of the same scene (tolerance and residual below). `max |F|` is the core's reported residual `max_i |dE/dr_i|` over all loaded nodes including the pinned one. `max |Δu|` is the largest per-node distance between the mean-free displacement fields. `ΔN`: change of the tensile-cluster size (eps > 0.003). `yes (zero modes)`: converged, and the Hessian at the final state is positive semidefinite but not definite (floppy parts that carry no load; negative curvature there would have failed the solve as a saddle). `time/fact`: Newton's wall time over the cost of one numeric factorisation of the exact Hessian at the final state (timed after each run's solve in the same process, best of three; the median over the row's runs of each run's ratio): the floor of a direct method. Newton's own factorisations may be cheaper (at kappa_tilde < 2e-3 it factors a sparsified Hessian).\n\n");
 
-    // Targets summary.
+    targets_section(&mut o, rep);
     o.push_str("## Newton against the iterative solvers\n\n");
     o.push_str("| scene | newton ms | time/fact | cg f<=1e-10 | fire f<=1e-10 | cg 2e-6 \\|l\\| | rel err E_el: newton / cg 2e-6 \\|l\\| / cg 2e-6 \\|l\\|-l0 | drift newton / fire |\n");
     o.push_str("|---|---|---|---|---|---|---|---|\n");
