@@ -257,6 +257,21 @@ pub struct Newton<'a> {
     /// factorisations per grid, 0.99-1.04x the time (run interleaved; runs
     /// with identical counts varied by up to 30 % on this host).
     stale_failed: bool,
+    /// The stale factor failed PCG at the first iteration of the last load
+    /// step that tried one there: the next load step's first iteration is
+    /// factored outright, once (the step after that tries a stale factor
+    /// again). Load steps along one stretch of the path start alike, and
+    /// each failed try cost up to `refresh + 2` PCG iterations. Measured
+    /// (`fibernet solve`, counts): the L = 32/64 grid's 60 scenes at
+    /// kappa_tilde 1e-2 and 1e-4 with the 12 standard ones 12918 -> 12611
+    /// PCG iterations, its 30 at 1e-6 21962 -> 21707; iterations 7557 ->
+    /// 7554, factorisations 7753 -> 7751, all 102 converged as before;
+    /// L = 64 p = 0.8 kappa_tilde 1e-6 189 -> 165 PCG iterations (the same
+    /// 35 iterations and 18 factorisations; 259 -> 244 ms, min of 5
+    /// interleaved), p = 0.6 at 1e-2 73 -> 56 with 13 factorisations
+    /// instead of 12, L = 128 p = 0.8 240 -> 172 with 19 instead of 18
+    /// (1.65 s either way); L = 256 p = 0.8 unchanged.
+    start_failed: bool,
     /// Levenberg-Marquardt shift of the damped steps; 0 while Newton's own
     /// steps serve (see [`Self::damped_step`]).
     damping: f64,
@@ -389,6 +404,7 @@ impl<'a> Newton<'a> {
             fresh: false,
             refactor_next: true,
             stale_failed: false,
+            start_failed: false,
             damping: 0.0,
             cut_steps: 0,
             whole_damped: 0,
@@ -1488,6 +1504,9 @@ impl StepSolver for Newton<'_> {
             if !self.factor_due() && std::mem::take(&mut self.stale_failed) {
                 self.refactor_next = true;
             }
+            if out.iterations == 0 && t_prev > 0.0 && std::mem::take(&mut self.start_failed) {
+                self.refactor_next = true;
+            }
             self.assemble(u, t, self.factor_due(), timings);
             // Forcing term: loose far away, tight near the solution, so the
             // outer iteration stays quadratic without oversolving.
@@ -1620,6 +1639,9 @@ impl StepSolver for Newton<'_> {
                     // factor preconditions it poorly: the shift is too big.
                     self.shift_memory /= 30.0;
                     self.refactor_next = true;
+                }
+                if !pcg.converged && !fresh && out.iterations == 0 {
+                    self.start_failed = true;
                 }
                 if !pcg.converged && !fresh {
                     // The stale factor is no longer a good preconditioner:
