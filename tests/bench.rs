@@ -572,12 +572,29 @@ fn targets_are_judged_from_the_rows() {
     assert_eq!(get("scaling p=0.8", "scaling").met, Some(false));
     // The markdown's summary counts them; the JSON carries them.
     let md = report::markdown(&rep);
-    let count = |m: Option<bool>| all.iter().filter(|t| t.met == m).count();
+    // Open: a bound below the target; the pair's two paper-rule targets
+    // have no rule run at all.
+    let count = |m: Option<bool>| {
+        all.iter()
+            .filter(|t| t.met == m && t.value.is_some())
+            .count()
+    };
+    assert_eq!(
+        (
+            count(None),
+            all.iter().filter(|t| t.value.is_none()).count()
+        ),
+        (1, 2)
+    );
     let summary = format!(
         "{} met, {} missed, {} open",
         count(Some(true)),
         count(Some(false)),
         count(None)
+    );
+    assert!(
+        md.contains("the true one may be above it), 2 not measured, of"),
+        "{md}"
     );
     assert!(md.contains("## Targets") && md.contains(&summary), "{md}");
     assert!(

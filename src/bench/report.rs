@@ -100,7 +100,7 @@ fn row_table(out: &mut String, rows: &[&Row]) {
     }
 }
 
-fn median(r: &Row) -> Option<f64> {
+pub(super) fn median(r: &Row) -> Option<f64> {
     r.time_ms.map(|t| t.median)
 }
 
@@ -153,13 +153,19 @@ fn targets_section(o: &mut String, rep: &Report) {
     if all.is_empty() {
         return;
     }
-    let count = |m: Option<bool>| all.iter().filter(|t| t.met == m).count();
+    let count = |m: Option<bool>| {
+        all.iter()
+            .filter(|t| t.met == m && t.value.is_some())
+            .count()
+    };
+    let unmeasured = all.iter().filter(|t| t.value.is_none()).count();
     let _ = writeln!(
         o,
-        "## Targets\n\nIssue 6's targets, judged from this run's rows (`targets` in bench.json): {} met, {} missed, {} open (the other solver failed within its budget, at a speed-up below the target: the true one may be above it), of {}.\n",
+        "## Targets\n\nIssue 6's targets, judged from this run's rows (`targets` in bench.json): {} met, {} missed, {} open (the other solver failed within its budget, at a speed-up below the target: the true one may be above it){}, of {}.\n",
         count(Some(true)),
         count(Some(false)),
         count(None),
+        if unmeasured > 0 { format!(", {unmeasured} not measured") } else { String::new() },
         all.len()
     );
     let cell = |t: Option<&Target>| -> String {

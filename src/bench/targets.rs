@@ -5,6 +5,7 @@
 
 use serde::Serialize;
 
+use super::report::median;
 use super::{Report, Row};
 
 /// Newton's speed over `cg` and `fire` at residual 1e-10 on L = 64 p = 1.
@@ -94,10 +95,6 @@ fn standard(scene: &str) -> Option<(usize, f64)> {
     let p = parts.next()?.strip_prefix("p=")?.parse().ok()?;
     parts.next()?.strip_prefix("k=")?;
     parts.next().is_none().then_some((l, p))
-}
-
-fn median(r: &Row) -> Option<f64> {
-    r.time_ms.map(|t| t.median)
 }
 
 /// The row that decides a cg or fire family's headline against newton: its
