@@ -129,19 +129,17 @@ fn speedup(newton: &Row, other: Option<&Row>) -> String {
 /// ratio: each of its load steps passes the looser tolerance on the way.
 fn family_speedup(newton: &Row, family: &[&Row]) -> String {
     match super::targets::headline(family) {
-        Some(h) if h.force_tol != family.iter().filter_map(|x| x.force_tol).reduce(f64::min) => {
-            match (median(h), median(newton)) {
-                (Some(tf), Some(tn)) => format!(
-                    "not run: {} failed after {} ms (> {}x; {})",
-                    h.solver,
-                    num(tf),
-                    num(tf / tn),
-                    super::stats::failure_class(h.reason.as_deref().unwrap_or(""))
-                ),
-                _ => speedup(newton, Some(h)),
-            }
-        }
-        h => speedup(newton, h),
+        Some((h, true)) => match (median(h), median(newton)) {
+            (Some(tf), Some(tn)) => format!(
+                "not run: {} failed after {} ms (> {}x; {})",
+                h.solver,
+                num(tf),
+                num(tf / tn),
+                super::stats::failure_class(h.reason.as_deref().unwrap_or(""))
+            ),
+            _ => speedup(newton, Some(h)),
+        },
+        h => speedup(newton, h.map(|h| h.0)),
     }
 }
 

@@ -100,18 +100,18 @@ fn standard(scene: &str) -> Option<(usize, f64)> {
 /// The row that decides a cg or fire family's headline against newton: its
 /// tightest tolerance, or, where that was not run because a looser one
 /// failed, the failed one (a lower bound on the tighter one's time: each
-/// of its load steps passes the looser tolerance on the way).
-pub fn headline<'r>(family: &[&'r Row]) -> Option<&'r Row> {
+/// of its load steps passes the looser tolerance on the way), with `true`.
+pub fn headline<'r>(family: &[&'r Row]) -> Option<(&'r Row, bool)> {
     let by_tol = |a: &&&Row, b: &&&Row| a.force_tol.partial_cmp(&b.force_tol).expect("finite");
     let tight = family.iter().min_by(by_tol).copied()?;
     if tight.ran {
-        return Some(tight);
+        return Some((tight, false));
     }
     let failed = family
         .iter()
         .filter(|x| x.ran && !x.converged)
         .max_by(by_tol);
-    Some(failed.copied().unwrap_or(tight))
+    Some(failed.map_or((tight, false), |f| (*f, true)))
 }
 
 /// `other`'s time over newton's, and whether it is a lower bound.
@@ -146,7 +146,7 @@ pub fn judge(rep: &Report) -> Vec<Target> {
                     kind,
                     format!("newton >= {want}x faster than {name} at the tightest force tolerance"),
                     &r.scene,
-                    ratio(nt, headline(&fam)),
+                    ratio(nt, headline(&fam).map(|h| h.0)),
                     want,
                 ));
             }

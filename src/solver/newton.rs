@@ -56,11 +56,11 @@ const MAX_PCG: usize = 25;
 ///
 /// What a stale factor leaves (L = 64 p = 0.67 kappa_tilde 1e-2, every
 /// eigenvalue of each factored Hessian against the one factored before it,
-/// dense): a bulk within [0.78, 1.32] and one or two outliers, one small
-/// (1e-4 to 0.18) and one large (67 to 1e4), both on the same two
-/// neighbouring nodes from one factor to the next. PCG to 1e-8 relative on
-/// those pairs: 8-18 iterations; 5-8 with the two outliers' exact vectors
-/// deflated; 6-11 with the previous pair's. Measured and not adopted:
+/// dense, seven pairs): a bulk within [0.77, 1.33] and two outliers, one
+/// small (4e-7 to 0.18) and one large (67 to 1.1e4), both on the same two
+/// neighbouring nodes in every pair. PCG to 1e-8 relative on those pairs
+/// (a random right-hand side): 8-18 iterations; 5-8 with the two outliers'
+/// exact vectors deflated; 7-11 with the previous pair's. Measured and not adopted:
 /// deflated PCG (Saad et al. 2000) with `W` the Ritz vectors of the
 /// outlying Ritz values of the PCG runs before (from CG's own
 /// coefficients, kept across load steps and factorisations). On that scene
@@ -71,8 +71,8 @@ const MAX_PCG: usize = 25;
 /// 64 grid: 1323 instead of 1333 factorisations, 1302 instead of 1292
 /// iterations (most factorisations there are near rigidity, where the
 /// exact factor is never reused); the 90-scene grid 1.000x the time. No
-/// outliers at all on p = 0.8 (Ritz values within [0.75, 1.31]), where
-/// stale PCG takes 2-6 iterations.
+/// outliers at all on p = 0.8 at 1e-2 (Ritz values within [0.75, 1.31]),
+/// where stale PCG takes 2-7 iterations.
 const STALE_EXTRA: usize = 2;
 
 /// PCG iterations (or half of `refresh`, if more) after which a stale
