@@ -108,7 +108,10 @@ impl DipoleKind {
 
 /// Orientation of a placed dipole.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
-#[serde(untagged)]
+#[serde(
+    untagged,
+    expecting = "an orientation: \"x\", \"y\" or an angle in degrees"
+)]
 pub enum Orientation {
     /// `"x"` (along a row) or `"y"` (across rows, not a lattice direction).
     Axis(Axis),

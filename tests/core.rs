@@ -765,6 +765,13 @@ fn bad_specs_name_their_field() {
         let err = spec::from_value(v.clone()).expect_err("invalid");
         assert_eq!(err.field, field, "{v}: {err}");
     }
+    // An untagged enum's error says what it accepts.
+    let err = spec::from_value(json!({
+        "network": {"size": 8}, "dipoles": [{"center": 20, "orientation": "diag"}]
+    }))
+    .expect_err("invalid");
+    assert_eq!(err.field, "dipoles[0].orientation");
+    assert!(err.message.contains("angle in degrees"), "{err}");
     let err = spec::parse("{not json").expect_err("malformed");
     assert!(err.malformed);
 }
@@ -807,6 +814,56 @@ fn hard_cases_at_bench_size() {
         "{:?}",
         s.reason
     );
+}
+
+/// A strong dipole on a stiff-bending diluted network pushes the nodes of a
+/// compressed bond through each other (a harmonic bond's energy is finite
+/// at zero length; the bending terms are singular there): every solver
+/// then stalls, and the reason names the bond, whose final length is ~0.
+/// And a state already at a minimum to roundoff (a zero load) meets the
+/// paper's CG rule at once, as Numerical Recipes' frprmn would.
+#[test]
+fn collapsed_bonds_are_named_and_a_zero_load_meets_the_paper_rule() {
+    let out = run(json!({
+        "network": {"size": 12, "p": 0.6, "seed": 6, "kappa_tilde": 1.0},
+        "dipoles": [{"center": 78, "force": 5.0}],
+        "loading": {"steps": 1}
+    }));
+    let s = &out.result.solver;
+    assert!(!s.converged);
+    let why = s.reason.as_deref().expect("a reason");
+    let named = why
+        .split("bond ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|ij| ij.split_once('-'))
+        .map(|(i, j)| [i.parse::<usize>().unwrap(), j.parse::<usize>().unwrap()])
+        .unwrap_or_else(|| panic!("no bond named: {why}"));
+    assert!(why.contains("collapsed"), "{why}");
+    let k = out
+        .strains
+        .bonds
+        .iter()
+        .position(|b| *b == named || *b == [named[1], named[0]])
+        .expect("the named bond is present");
+    assert!(
+        out.strains.eps[k] < -0.998,
+        "{why}: eps {}",
+        out.strains.eps[k]
+    );
+
+    for method in ["cg", "newton", "fire"] {
+        let out = run(json!({
+            "network": {"size": 12, "p": 0.9, "seed": 30, "kappa_tilde": 1e-4},
+            "dipoles": [{"center": 78, "force": 0.0}],
+            "loading": {"steps": 1},
+            "solver": {"method": method}
+        }));
+        let s = &out.result.solver;
+        assert!(s.converged, "{method}: {:?}", s.reason);
+        assert!(s.max_force <= 1e-10 && s.iterations <= 1, "{method}: {s:?}");
+        assert_eq!(out.result.energy.elastic, 0.0, "{method}");
+    }
 }
 
 /// Shared symbolic analyses (the service and sweeps switch them on) are

@@ -12,6 +12,12 @@ use super::{dot, energy_noise, residual, Problem, StepEnd, StepOut, StepSolver, 
 use crate::energy::Energies;
 use crate::spec::{EnergyZero, ResolvedSolver};
 
+/// Residual below which the rule's line minimisation finding no lower point
+/// is a minimum to roundoff: the default force tolerance of the other
+/// methods. Above it a failed search is a stall, reported as one (a kink
+/// where the energy is flat and the forces are not, say).
+const ROUNDOFF_RESIDUAL: f64 = 1e-10;
+
 pub struct Cg<'a> {
     p: &'a Problem<'a>,
     s: ResolvedSolver,
@@ -199,6 +205,14 @@ impl StepSolver for Cg<'_> {
                 // No descent along d: restart along -g once, else stall.
                 let restart = (0..u.len()).all(|k| self.d[k] == -self.g[k]);
                 if restart {
+                    if self.s.force_tol.is_none() && rmax <= ROUNDOFF_RESIDUAL {
+                        // No lower point along -g at a residual this small:
+                        // a minimum to roundoff (a zero load, say). The
+                        // line minimisation left the energy as it was, which
+                        // meets the rule (as in Numerical Recipes' frprmn).
+                        out.rel_energy_change = 0.0;
+                        return out;
+                    }
                     if self.s.force_tol.is_none() {
                         // The energy rule cannot be met either: report honestly.
                         out.end =

@@ -307,6 +307,31 @@ pub(crate) fn collapsed_within(model: &Model, u: &[f64], margin: f64) -> Option<
         })
 }
 
+/// Why a failed load step failed, if a bond collapsed on the way: its two
+/// nodes met (a compressed harmonic bond has finite energy at zero length,
+/// so a strong enough load can push them through each other, where the
+/// bending terms are singular and every method stalls). Checked only on
+/// failure: the hot paths check the dipoles alone.
+pub(crate) fn collapsed_bond(model: &Model, u: &[f64]) -> Option<String> {
+    let r_min = 2.0 * COLLAPSE_FRACTION;
+    model
+        .bonds
+        .iter()
+        .find(|b| {
+            let d = [
+                b.e0[0] + u[2 * b.j] - u[2 * b.i],
+                b.e0[1] + u[2 * b.j + 1] - u[2 * b.i + 1],
+            ];
+            !(d[0].hypot(d[1]) > r_min)
+        })
+        .map(|b| {
+            format!(
+                "bond {}-{} collapsed (its nodes met): the network cannot resist the load",
+                b.i, b.j
+            )
+        })
+}
+
 /// Energies (the method's own, else the nonlinear ones) and the max and
 /// RMS residual force at `(u, t)`: what a load step and the result report.
 fn state_at(problem: &Problem, engine: &dyn StepSolver, u: &[f64], t: f64) -> (Energies, f64, f64) {
@@ -411,7 +436,10 @@ pub fn solve(
         if tracker.stopped {
             failure = Some("stopped by request".to_string());
         } else if let StepEnd::Failed(why) = out.end {
-            failure = Some(format!("load step {step}: {why}"));
+            failure = Some(match collapsed_bond(problem.model, &u) {
+                Some(c) if !why.contains("collapsed") => format!("load step {step}: {c}; {why}"),
+                _ => format!("load step {step}: {why}"),
+            });
         } else if !(e.objective().is_finite() && max_force.is_finite()) {
             failure = Some(format!("load step {step}: non-finite energy or force"));
         }
