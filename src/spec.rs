@@ -540,11 +540,74 @@ pub fn parse(text: &str) -> Result<SceneSpec, SpecError> {
     from_value(value)
 }
 
+/// What a JSON value is, for messages.
+fn kind_of(v: &serde_json::Value) -> &'static str {
+    use serde_json::Value::*;
+    match v {
+        Null => "null",
+        Bool(_) => "a boolean",
+        Number(_) => "a number",
+        String(_) => "a string",
+        Array(_) => "an array",
+        Object(_) => "an object",
+    }
+}
+
+/// The spec and its sections are objects. serde's derived structs would
+/// also take an array, field by field in declaration order (`"network":
+/// [64, 0.8]` as size and p): not a documented form, and too easy to get
+/// wrong silently.
+fn check_objects(value: &serde_json::Value) -> Result<(), SpecError> {
+    let object = |field: &str, v: &serde_json::Value| match v {
+        serde_json::Value::Object(_) => Ok(()),
+        other => Err(SpecError::new(
+            field,
+            format!("must be an object, got {}", kind_of(other)),
+        )),
+    };
+    if !value.is_object() {
+        return Err(SpecError::new(
+            "",
+            format!(
+                "a scene spec is a JSON object ({{\"network\": {{..}}, \"dipoles\": [..]}}), got {}",
+                kind_of(value)
+            ),
+        ));
+    }
+    for section in ["network", "loading", "solver", "analysis"] {
+        if let Some(v) = value.get(section) {
+            object(section, v)?;
+        }
+    }
+    if let Some(serde_json::Value::Array(dipoles)) = value.get("dipoles") {
+        for (k, d) in dipoles.iter().enumerate() {
+            object(&format!("dipoles[{k}]"), d)?;
+            if let Some(o) = d.get("offset") {
+                object(&format!("dipoles[{k}].offset"), o)?;
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Parses and validates a spec from a JSON value.
 pub fn from_value(value: serde_json::Value) -> Result<SceneSpec, SpecError> {
+    check_objects(&value)?;
     let spec: SceneSpec = serde_path_to_error::deserialize(value).map_err(|e| {
         let path = e.path().to_string();
         let inner = e.into_inner().to_string();
+        // A missing field is named by the message alone; the path is its
+        // parent's.
+        if let Some(name) = inner
+            .strip_prefix("missing field `")
+            .and_then(|r| r.split('`').next())
+        {
+            let field = match path.as_str() {
+                "." => name.to_string(),
+                p => format!("{p}.{name}"),
+            };
+            return SpecError::new(field, "required");
+        }
         // Usually the path already ends in an unknown field's name, but not
         // inside hand-written deserialisers (e.g. `decay: true | {..}`).
         let unknown = inner

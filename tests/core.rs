@@ -724,6 +724,27 @@ fn same_spec_same_numbers() {
 #[test]
 fn bad_specs_name_their_field() {
     for (v, field) in [
+        // Missing fields are named with their parent's path.
+        (json!({"dipoles": [{"nodes": [1, 2]}]}), "network"),
+        (
+            json!({"network": {}, "dipoles": [{"nodes": [1, 2]}]}),
+            "network.size",
+        ),
+        (json!({"network": {"size": 8}}), "dipoles"),
+        // Sections are objects: not serde's positional array form.
+        (
+            json!({"network": [8], "dipoles": [{"nodes": [1, 2]}]}),
+            "network",
+        ),
+        (
+            json!({"network": {"size": 8}, "dipoles": [[[1, 2]]]}),
+            "dipoles[0]",
+        ),
+        (
+            json!({"network": {"size": 8}, "dipoles": [{"nodes": [1, 2]}], "solver": ["cg"]}),
+            "solver",
+        ),
+        (json!(null), ""),
         (
             json!({"network": {"size": 7}, "dipoles": [{"nodes": [1, 2]}]}),
             "network.size",
