@@ -841,10 +841,11 @@ fn hard_cases_at_bench_size() {
 /// compressed bond through each other (a harmonic bond's energy is finite
 /// at zero length; the bending terms are singular there): every solver
 /// then stalls, and the reason names the bond, whose final length is ~0.
-/// And a state already at a minimum to roundoff (a zero load) meets the
-/// paper's CG rule at once, as Numerical Recipes' frprmn would.
+/// A dipole's collapse ends every method's solve. And a state already at a
+/// minimum to roundoff (a zero load) meets the paper's CG rule at once, as
+/// Numerical Recipes' frprmn would.
 #[test]
-fn collapsed_bonds_are_named_and_a_zero_load_meets_the_paper_rule() {
+fn collapses_are_reported_and_a_zero_load_meets_the_paper_rule() {
     let out = run(json!({
         "network": {"size": 12, "p": 0.6, "seed": 6, "kappa_tilde": 1.0},
         "dipoles": [{"center": 78, "force": 5.0}],
@@ -872,6 +873,33 @@ fn collapsed_bonds_are_named_and_a_zero_load_meets_the_paper_rule() {
         "{why}: eps {}",
         out.strains.eps[k]
     );
+
+    // A dipole the network cannot hold: every method says so. CG's line
+    // search treats the collapse as a wall and used to creep along it (to
+    // the 200000-iteration limit at 1e-8; the paper's rule even "converged"
+    // there at a residual of 0.85).
+    for solver in [
+        json!({"method": "newton"}),
+        json!({"method": "cg"}),
+        json!({"method": "cg", "force_tol": 1e-8}),
+        json!({"method": "fire"}),
+    ] {
+        let out = run(json!({
+            "network": {"size": 16, "p": 0.8, "seed": 1},
+            "dipoles": [{"center": 136, "force": 2.0}],
+            "solver": solver
+        }));
+        let s = &out.result.solver;
+        let why = s.reason.as_deref().unwrap_or("");
+        assert!(
+            !s.converged && why.contains("dipole 0 collapsed"),
+            "{solver}: {why}"
+        );
+        let last = s.steps.last().expect("steps");
+        if solver["method"] == "cg" {
+            assert!(last.iterations < 1000, "{solver}: {}", last.iterations);
+        }
+    }
 
     for method in ["cg", "newton", "fire"] {
         let out = run(json!({

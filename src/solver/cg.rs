@@ -178,6 +178,16 @@ impl StepSolver for Cg<'_> {
                 out.end = StepEnd::iteration_limit(self.s.max_iterations, rmax);
                 return out;
             }
+            // The line search treats a collapsed dipole as a wall (infinite
+            // energy): a network that cannot resist the load leaves CG
+            // creeping along it until the iteration limit (L = 20, 200000
+            // iterations, 91 s at a residual of 2e-2). Stop at the wall.
+            if out.iterations % 64 == 0 {
+                if let Some(why) = super::collapsed_within(p.model, u, 2.0) {
+                    out.end = StepEnd::Failed(why);
+                    return out;
+                }
+            }
             let g_old = self.g.clone();
             let gg = dot(&g_old, &g_old);
             if gg == 0.0 {
