@@ -60,7 +60,7 @@ pub enum Command {
         #[arg(long, value_parser = positive_seconds, allow_hyphen_values = true)]
         budget: Option<f64>,
         /// Longest wall budget in seconds of a cg/fire run on a standard
-        /// scene: each such run may go on until it is 120x slower than
+        /// scene: each such run may go on until it is 150x slower than
         /// newton there, if that fits in this (default 60; 2 with --quick).
         /// Raise it to measure the ratio on the near-rigid scenes, where
         /// newton takes seconds.

@@ -635,8 +635,8 @@ fn the_split_is_the_median_runs_own() {
 fn iterative_runs_may_last_long_enough_to_show_the_target_ratio() {
     let full = Plan::new(false, None);
     let b = |ms| bench::ratio_budget(full.budget_s, ms, &full);
-    // 120x newton's 0.4 s, within the minute.
-    assert!((b(Some(400.0)) - 48.0).abs() < 1e-9);
+    // 150x newton's 0.3 s, within the minute.
+    assert!((b(Some(300.0)) - 45.0).abs() < 1e-9);
     // Never below the plain budget...
     assert_eq!(b(Some(100.0)), full.budget_s);
     // ...nor stretched where even a minute cannot show the ratio, or

@@ -382,8 +382,13 @@ impl Plan {
             // A single ~0.1 s run on this shared host varies by up to 1.5x
             // from one to the next; the fastest of five is steadier.
             calibration_repeats: if quick { 1 } else { 5 },
-            // Above the 100x; the quick plan never extends.
-            ratio_budget: 120.0,
+            // Above the 100x by the host's drift: the budget is set
+            // from Newton's runs before cg and fire, the row's median also
+            // covers the runs after, and at 120x that left p = 0.48
+            // kappa_tilde 1e-2's failures at "> 98x" (the row's median
+            // 1.22x the earlier runs', `4d7f422`). The quick plan never
+            // extends.
+            ratio_budget: 150.0,
             long_budget_s: if quick { 2.0 } else { 60.0 },
         }
     }
