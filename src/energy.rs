@@ -291,6 +291,13 @@ impl Model {
         }
     }
 
+    /// Current bond lengths, in [`Model::bonds`] order.
+    pub fn bond_lengths<'m>(&'m self, u: &'m [f64]) -> impl Iterator<Item = f64> + 'm {
+        self.bonds
+            .iter()
+            .map(|b| norm(add(b.e0, disp(u, b.i, b.j))))
+    }
+
     /// Current dipole lengths `|l|`.
     pub fn dipole_lengths(&self, u: &[f64]) -> Vec<f64> {
         self.dipoles

@@ -183,7 +183,7 @@ impl StepSolver for Cg<'_> {
             // creeping along it until the iteration limit (L = 20, 200000
             // iterations, 91 s at a residual of 2e-2). Stop at the wall.
             if out.iterations % 64 == 0 {
-                if let Some(why) = super::collapsed_within(p.model, u, 2.0) {
+                if let Some(why) = super::near_collapse(p.model, u) {
                     out.end = StepEnd::Failed(why);
                     return out;
                 }

@@ -294,6 +294,15 @@ pub(crate) fn collapsed(model: &Model, u: &[f64]) -> Option<String> {
     collapsed_within(model, u, 1.0)
 }
 
+/// The margin of [`near_collapse`].
+const NEAR_COLLAPSE: f64 = 2.0;
+
+/// A collapse a solver whose line search will not cross the threshold
+/// has met: within [`NEAR_COLLAPSE`] times it.
+pub(crate) fn near_collapse(model: &Model, u: &[f64]) -> Option<String> {
+    collapsed_within(model, u, NEAR_COLLAPSE)
+}
+
 /// As [`collapsed`], with the threshold scaled by `margin`: a solver stuck
 /// just outside it (its line search will not cross) has met a collapse.
 pub(crate) fn collapsed_within(model: &Model, u: &[f64], margin: f64) -> Option<String> {
@@ -313,18 +322,13 @@ pub(crate) fn collapsed_within(model: &Model, u: &[f64], margin: f64) -> Option<
 /// bending terms are singular and every method stalls). Checked only on
 /// failure: the hot paths check the dipoles alone.
 pub(crate) fn collapsed_bond(model: &Model, u: &[f64]) -> Option<String> {
-    let r_min = 2.0 * COLLAPSE_FRACTION;
+    let r_min = NEAR_COLLAPSE * COLLAPSE_FRACTION;
     model
         .bonds
         .iter()
-        .find(|b| {
-            let d = [
-                b.e0[0] + u[2 * b.j] - u[2 * b.i],
-                b.e0[1] + u[2 * b.j + 1] - u[2 * b.i + 1],
-            ];
-            !(d[0].hypot(d[1]) > r_min)
-        })
-        .map(|b| {
+        .zip(model.bond_lengths(u))
+        .find(|(_, r)| !(*r > r_min))
+        .map(|(b, _)| {
             format!(
                 "bond {}-{} collapsed (its nodes met): the network cannot resist the load",
                 b.i, b.j

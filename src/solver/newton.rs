@@ -1267,10 +1267,6 @@ fn factored<'b>(
 /// A stall with a dipole at the collapse threshold (the line search will
 /// not cross it) is a collapse: `E_d = f|l|` pulls the nodes together and
 /// the network gives way.
-fn near_collapse(model: &crate::energy::Model, u: &[f64]) -> Option<String> {
-    super::collapsed_within(model, u, 2.0)
-}
-
 impl StepSolver for Newton<'_> {
     fn step(
         &mut self,
@@ -1445,7 +1441,7 @@ impl StepSolver for Newton<'_> {
                     best.1 = out.iterations;
                     window_f = f_now;
                 } else {
-                    out.end = StepEnd::Failed(near_collapse(model, u).unwrap_or_else(|| {
+                    out.end = StepEnd::Failed(super::near_collapse(model, u).unwrap_or_else(|| {
                         let node = super::worst_node(&self.g);
                         format!("stalled at residual {rmax:.3e}, largest at node {node} (no progress in {STALL} iterations, energy flat to roundoff: ill-conditioned, near-floppy network)")
                     }));
@@ -1703,7 +1699,7 @@ impl StepSolver for Newton<'_> {
                     self.fresh = false;
                     break;
                 }
-                out.end = StepEnd::Failed(near_collapse(model, u).unwrap_or_else(|| {
+                out.end = StepEnd::Failed(super::near_collapse(model, u).unwrap_or_else(|| {
                     let node = super::worst_node(&self.g);
                     format!("line search stalled at residual {rmax:.3e}, largest at node {node} (energy flat to roundoff)")
                 }));
