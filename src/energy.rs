@@ -438,20 +438,25 @@ fn triplet_hessian(out: &mut [f64; 36], a: [f64; 2], c: [f64; 2], kappa: f64) {
             hac[p][q] = kappa / (la * lc) * ((id - ch[p] * ch[q]) - ah[p] * v[q]);
         }
     }
-    // Local node order (j, i, k); a = u_j - u_i, c = u_k - u_i.
-    // Coefficients of (a, c) in each node's displacement.
-    const B: [[f64; 2]; 3] = [[1.0, 0.0], [-1.0, -1.0], [0.0, 1.0]];
-    for x in 0..3 {
-        for y in 0..3 {
-            for p in 0..2 {
-                for q in 0..2 {
-                    let val = B[x][0] * B[y][0] * haa[p][q]
-                        + B[x][0] * B[y][1] * hac[p][q]
-                        + B[x][1] * B[y][0] * hac[q][p]
-                        + B[x][1] * B[y][1] * hcc[p][q];
-                    out[6 * (2 * x + p) + 2 * y + q] = val;
-                }
-            }
+    // Local node order (j, i, k); a = u_j - u_i, c = u_k - u_i, so the
+    // blocks are (jj, jk, kk) = (haa, hac, hcc) and the i rows and columns
+    // are minus the sums of the others. Written block by block (this was a
+    // loop over the chain rule's coefficients, most of them 0, at ~8 % of
+    // an L = 64 p = 1 solve); the sums keep its order, so the values are
+    // the same bit for bit.
+    for p in 0..2 {
+        for q in 0..2 {
+            let (aa, ac, ca, cc) = (haa[p][q], hac[p][q], hac[q][p], hcc[p][q]);
+            let at = |x: usize, y: usize| 6 * (2 * x + p) + 2 * y + q;
+            out[at(0, 0)] = aa;
+            out[at(0, 1)] = -aa - ac;
+            out[at(0, 2)] = ac;
+            out[at(1, 0)] = -aa - ca;
+            out[at(1, 1)] = aa + ac + ca + cc;
+            out[at(1, 2)] = -ac - cc;
+            out[at(2, 0)] = ca;
+            out[at(2, 1)] = -ca - cc;
+            out[at(2, 2)] = cc;
         }
     }
 }
