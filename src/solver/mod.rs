@@ -404,6 +404,8 @@ pub fn solve(
     }
     let mut prev_t = 0.0;
     let mut step_states = Vec::new();
+    // The last load step's state at `u` (the final one unless `u` moves).
+    let mut last_state = None;
     for step in 1..=steps {
         if failure.is_some() {
             break;
@@ -416,7 +418,10 @@ pub fn solve(
         if problem.record_steps {
             step_states.push(u.clone());
         }
-        let (e, max_force, rms_force) = state_at(problem, engine.as_ref(), &u, t);
+        let (e, max_force, rms_force) = out
+            .state
+            .unwrap_or_else(|| state_at(problem, engine.as_ref(), &u, t));
+        last_state = Some((e, max_force, rms_force));
         totals.0 += out.iterations;
         totals.1 += out.factorizations;
         totals.2 += out.linear_iterations;
@@ -473,7 +478,10 @@ pub fn solve(
             totals.3 += out.patch_steps;
             totals.4 += out.damped_steps;
             if let Some(last) = logs.last_mut() {
-                let (e, max_force, rms_force) = state_at(problem, engine.as_ref(), &u, prev_t);
+                let (e, max_force, rms_force) = out
+                    .state
+                    .unwrap_or_else(|| state_at(problem, engine.as_ref(), &u, prev_t));
+                last_state = Some((e, max_force, rms_force));
                 (last.energy, last.max_force, last.rms_force) = (e.into(), max_force, rms_force);
                 last.iterations += out.iterations;
                 last.factorizations += out.factorizations;
@@ -505,9 +513,11 @@ pub fn solve(
     // A non-finite state is never reported: fall back to the last finite one.
     if u.iter().any(|x| !x.is_finite()) {
         u.iter_mut().for_each(|x| *x = 0.0);
+        last_state = None;
     }
     let t_final = prev_t;
-    let (energies, max_force, rms_force) = state_at(problem, engine.as_ref(), &u, t_final);
+    let (energies, max_force, rms_force) =
+        last_state.unwrap_or_else(|| state_at(problem, engine.as_ref(), &u, t_final));
     if hessian.as_ref().is_some_and(|h| !h.positive_semidefinite) {
         failure = Some(
             "the Hessian at the final state has negative curvature: a saddle, not a stable equilibrium".into(),
@@ -553,6 +563,10 @@ pub(crate) struct StepOut {
     pub patch_steps: usize,
     pub damped_steps: usize,
     pub rel_energy_change: f64,
+    /// The state at the returned `u` as [`state_at`] would compute it, when
+    /// the method has it in hand (Newton's last iteration evaluated both):
+    /// the driver then does not evaluate it again.
+    pub state: Option<(Energies, f64, f64)>,
 }
 
 impl Default for StepOut {
@@ -565,6 +579,7 @@ impl Default for StepOut {
             patch_steps: 0,
             damped_steps: 0,
             rel_energy_change: 0.0,
+            state: None,
         }
     }
 }

@@ -1418,6 +1418,9 @@ impl StepSolver for Newton<'_> {
             if rmax <= self.tol {
                 self.remember(u, t);
                 self.smooth = self.extrapolated && out.iterations <= 1;
+                // `g` and `e0` are of this very `u`: the step's reported state.
+                let (max_force, rms_force) = residual(&self.g, self.p.loaded_nodes);
+                out.state = Some((e0, max_force, rms_force));
                 return out;
             }
             // Stall detector: neither a halving of the residual nor an energy
