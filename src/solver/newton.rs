@@ -727,11 +727,15 @@ impl<'a> Newton<'a> {
         self.pv.copy_from_slice(&self.z);
         let mut rz = dot(&self.r, &self.z);
         let mut negative = false;
-        for _ in 0..PROBE {
+        for step in 0..PROBE {
             self.pattern.matvec(&self.values, &self.pv, &mut self.hp);
             let php = dot(&self.pv, &self.hp);
             if !(php > 0.0) {
                 negative = true;
+                break;
+            }
+            // The last curvature is known: no next direction is needed.
+            if step + 1 == PROBE {
                 break;
             }
             let alpha = rz / php;
