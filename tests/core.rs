@@ -839,8 +839,8 @@ fn hard_cases_at_bench_size() {
 
 /// A strong dipole on a stiff-bending diluted network pushes the nodes of a
 /// compressed bond through each other (a harmonic bond's energy is finite
-/// at zero length; the bending terms are singular there): every solver
-/// then stalls, and the reason names the bond, whose final length is ~0.
+/// at zero length; the bending terms are singular there): Newton then
+/// stalls, and the reason names the bond, whose final length is ~0.
 /// A dipole's collapse ends every method's solve. And a state already at a
 /// minimum to roundoff (a zero load) meets the paper's CG rule at once, as
 /// Numerical Recipes' frprmn would.

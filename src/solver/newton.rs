@@ -1268,9 +1268,6 @@ fn factored<'b>(
     }
 }
 
-/// A stall with a dipole at the collapse threshold (the line search will
-/// not cross it) is a collapse: `E_d = f|l|` pulls the nodes together and
-/// the network gives way.
 impl StepSolver for Newton<'_> {
     fn step(
         &mut self,
