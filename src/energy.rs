@@ -291,6 +291,54 @@ impl Model {
         }
     }
 
+    /// The Hessians of the bonds and dipoles alone, `f(element, local
+    /// Hessian)` with element ids as in [`Model::for_each_hessian`].
+    pub fn for_each_pair_hessian(&self, u: &[f64], t: f64, mut f: impl FnMut(usize, &[f64])) {
+        let mut h4 = [0.0; 16];
+        for (e, b) in self.bonds.iter().enumerate() {
+            let v = add(b.e0, disp(u, b.i, b.j));
+            let (r, dr) = stretch_of(b.e0, disp(u, b.i, b.j));
+            pair_block(&mut h4, central_block(v, r, self.mu, self.mu * dr / r));
+            f(e, &h4);
+        }
+        let e0 = self.bonds.len() + self.triplets.len();
+        for (e, d) in self.dipoles.iter().enumerate() {
+            let l = add(d.l0, disp(u, d.m, d.n));
+            let len = norm(l);
+            pair_block(&mut h4, central_block(l, len, 0.0, t * d.sf / len));
+            f(e0 + e, &h4);
+        }
+    }
+
+    /// For each bending triplet `k`, `f(k, c)` with `H_t >= -c T^T T` (its
+    /// 6x6 Hessian at `u`, in the Loewner order), `T` the map from its
+    /// nodes' displacements `(u_j, u_i, u_k)` to `(a, c) = (u_j - u_i,
+    /// u_k - u_i)`: `T^T T` is the Laplacian of the path j-i-k (times the
+    /// 2x2 identity), with no j-k coupling.
+    ///
+    /// Why: a triplet's energy is `kappa (1 + cos psi)`, `psi` the angle
+    /// between `a = r_j - r_i` and `c = r_k - r_i`, so in `(a, c)` its
+    /// Hessian is `G = kappa (-cos psi dpsi dpsi^T - sin psi d2psi)`, with
+    /// `|dpsi|^2 = 1/|a|^2 + 1/|c|^2` and `d2psi` block diagonal with
+    /// eigenvalues `±1/|a|^2`, `±1/|c|^2` (those of a polar angle's
+    /// Hessian). The first term is PSD while the triplet is bent by less
+    /// than a right angle (`cos psi <= 0`). So `G >= -c I` and `H_t = T^T G
+    /// T >= -c T^T T`. Near straight, `c ~ kappa theta`.
+    pub fn bend_floors(&self, u: &[f64], mut f: impl FnMut(usize, f64)) {
+        for (k, tr) in self.triplets.iter().enumerate() {
+            let a = add(tr.e0, disp(u, tr.i, tr.j));
+            let c = add(neg(tr.e0), disp(u, tr.i, tr.k));
+            let (la, lc) = (norm(a), norm(c));
+            let cos = dot(a, c) / (la * lc);
+            let sin = (a[0] * c[1] - a[1] * c[0]).abs() / (la * lc);
+            let (ia, ic) = (1.0 / (la * la), 1.0 / (lc * lc));
+            f(
+                k,
+                self.kappa * (cos.max(0.0) * (ia + ic) + sin * ia.max(ic)),
+            );
+        }
+    }
+
     /// Current bond lengths, in [`Model::bonds`] order.
     pub fn bond_lengths<'m>(&'m self, u: &'m [f64]) -> impl Iterator<Item = f64> + 'm {
         self.bonds
@@ -817,4 +865,85 @@ mod tests {
         assert!((dr - eps).abs() < 1e-22);
     }
     const SQRT3_2_T: f64 = crate::lattice::SQRT3_2;
+
+    /// `bend_floors`' bound: `H_t + c T^T T` is PSD for every triplet
+    /// shape (near straight, bent past a right angle, bonds stretched and
+    /// compressed), with `H_t`'s own negative eigenvalues met, and `c` is
+    /// small near straight (~kappa theta), which is what makes it useful.
+    #[test]
+    fn bend_floor_bounds_the_triplet_hessian_from_below() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let kappa = 0.3;
+        let e0 = [1.0, 0.0];
+        let mut most_negative: f64 = 0.0;
+        for case in 0..400 {
+            // Deviation from straight: small for the first half.
+            let theta = if case < 200 {
+                1e-3 * rand_unit(&mut rng)
+            } else {
+                6.0 * rand_unit(&mut rng)
+            };
+            let (la, lc) = (
+                1.0 + 0.8 * rand_unit(&mut rng),
+                1.0 + 0.8 * rand_unit(&mut rng),
+            );
+            let phi = 6.0 * rand_unit(&mut rng);
+            let a = [la * phi.cos(), la * phi.sin()];
+            let c = [-lc * (phi + theta).cos(), -lc * (phi + theta).sin()];
+            // Node order (j, i, k): u_i = 0, u_j = a - e0, u_k = c + e0.
+            let u = [
+                a[0] - e0[0],
+                a[1] - e0[1],
+                0.0,
+                0.0,
+                c[0] + e0[0],
+                c[1] + e0[1],
+            ];
+            let m = Model {
+                nodes: 3,
+                mu: 1.0,
+                kappa,
+                bonds: vec![],
+                triplets: vec![TripletEl {
+                    j: 0,
+                    i: 1,
+                    k: 2,
+                    e0,
+                }],
+                dipoles: vec![],
+            };
+            let mut h = [0.0; 36];
+            let a2 = add(e0, disp(&u, 1, 0));
+            let c2 = add(neg(e0), disp(&u, 1, 2));
+            assert!((a2[0] - a[0]).abs() < 1e-12 && (c2[1] - c[1]).abs() < 1e-12);
+            triplet_hessian(&mut h, a2, c2, kappa);
+            let mut floor = f64::NAN;
+            m.bend_floors(&u, |_, c| floor = c);
+            if case < 200 {
+                let bound = kappa * 1.1e-3 / (la.min(lc) * la.min(lc));
+                assert!(floor <= bound, "near straight: c {floor} > {bound}");
+            }
+            const PATH: [[f64; 3]; 3] = [[1.0, -1.0, 0.0], [-1.0, 2.0, -1.0], [0.0, -1.0, 1.0]];
+            let ht = faer::Mat::<f64>::from_fn(6, 6, |r, q| h[6 * r + q]);
+            let lifted = faer::Mat::<f64>::from_fn(6, 6, |r, q| {
+                let m = if r % 2 == q % 2 {
+                    PATH[r / 2][q / 2]
+                } else {
+                    0.0
+                };
+                h[6 * r + q] + floor * m
+            });
+            let low =
+                |x: &faer::Mat<f64>| x.self_adjoint_eigenvalues(faer::Side::Lower).unwrap()[0];
+            let scale = kappa / (la.min(lc) * la.min(lc));
+            most_negative = most_negative.min(low(&ht) / scale);
+            let l = low(&lifted);
+            assert!(
+                l >= -1e-12 * scale,
+                "case {case}: H_t + c T^T T has eigenvalue {l}"
+            );
+        }
+        // The bound had work to do: bent triplets' Hessians are indefinite.
+        assert!(most_negative < -0.1, "most negative {most_negative}");
+    }
 }

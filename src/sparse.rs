@@ -593,6 +593,52 @@ impl Pattern {
         model.for_each_hessian(u, t, |e, h| self.add_element(e, h, values, -1.0));
     }
 
+    /// Assembles a matrix the Hessian dominates *without bending* (on a
+    /// sparsified pattern): the bonds' and dipoles' Hessians, and for each
+    /// bending triplet minus its bound `c` times the path Laplacian of its
+    /// nodes ([`Model::bend_floors`]), which has no end-to-end coupling.
+    /// Where stretching alone holds the network (a complete lattice), its
+    /// Cholesky proves `H` positive definite even at strong bending, where
+    /// [`Pattern::assemble_below`]'s bound fails: its `|B|_F ~ kappa` per
+    /// triplet on the diagonals exceeds the softest mode (L = 64 p = 1 at
+    /// kappa_tilde 1e-3), while `c ~ kappa theta` on a Laplacian barely
+    /// touches the long waves. Returns false (the values are then no
+    /// bound) if a triplet's bound is not finite (a bond of length 0).
+    pub fn assemble_stretch_below(
+        &self,
+        model: &Model,
+        u: &[f64],
+        t: f64,
+        values: &mut [f64],
+    ) -> bool {
+        values.iter_mut().for_each(|v| *v = 0.0);
+        model.for_each_pair_hessian(u, t, |e, h| {
+            for &(local, p) in &self.scatter[self.offset[e]..self.offset[e + 1]] {
+                values[p as usize] += h[local as usize];
+            }
+        });
+        let mut finite = true;
+        let nb = model.bonds.len();
+        // The path Laplacian of (j, i, k), node by node.
+        const PATH: [[f64; 3]; 3] = [[1.0, -1.0, 0.0], [-1.0, 2.0, -1.0], [0.0, -1.0, 1.0]];
+        let mut h6 = [0.0; 36];
+        model.bend_floors(u, |k, c| {
+            finite &= c.is_finite();
+            for (a, row) in PATH.iter().enumerate() {
+                for (b, &m) in row.iter().enumerate() {
+                    for p in 0..2 {
+                        h6[6 * (2 * a + p) + 2 * b + p] = -c * m;
+                    }
+                }
+            }
+            let e = nb + k;
+            for &(local, p) in &self.scatter[self.offset[e]..self.offset[e + 1]] {
+                values[p as usize] += h6[local as usize];
+            }
+        });
+        finite
+    }
+
     /// Assembles into two patterns of the same model at once (each local
     /// Hessian is computed once).
     pub fn assemble_two(
@@ -1681,12 +1727,15 @@ pub(crate) mod tests {
         // At any state, deformed and loaded too: Lo <= H <= P, where Lo is
         // the dominated assembly (the Hessian check's certificate), and
         // both gaps are real (the dropped blocks are not zero).
-        let mut lo = vec![0.0; sparse.nnz()];
+        // So is St, the assembly without bending (the check's certificate
+        // on complete lattices).
+        let (mut lo, mut st) = (vec![0.0; sparse.nnz()], vec![0.0; sparse.nnz()]);
         exact.assemble(&m, &u, 1.0, &mut h);
         sparse.assemble(&m, &u, 1.0, &mut p);
         sparse.assemble_below(&m, &u, 1.0, &mut lo);
-        let mut lx = vec![0.0; 128];
-        let (mut gap_lo, mut gap_p) = (0.0f64, 0.0f64);
+        assert!(sparse.assemble_stretch_below(&m, &u, 1.0, &mut st));
+        let (mut lx, mut sx) = (vec![0.0; 128], vec![0.0; 128]);
+        let (mut gap_lo, mut gap_p, mut gap_st) = (0.0f64, 0.0f64, 0.0f64);
         for s in 0..20 {
             let x: Vec<f64> = (0..128)
                 .map(|k| (((k + 11 * s) * 2654435761usize) % 1000) as f64 / 500.0 - 1.0)
@@ -1694,15 +1743,21 @@ pub(crate) mod tests {
             exact.matvec(&h, &x, &mut hx);
             sparse.matvec(&p, &x, &mut px);
             sparse.matvec(&lo, &x, &mut lx);
+            sparse.matvec(&st, &x, &mut sx);
             let q = |y: &[f64]| -> f64 { x.iter().zip(y).map(|(a, b)| a * b).sum() };
-            let (xhx, xpx, xlx) = (q(&hx), q(&px), q(&lx));
+            let (xhx, xpx, xlx, xsx) = (q(&hx), q(&px), q(&lx), q(&sx));
             let tol = 1e-12 * xhx.abs();
             assert!(xpx >= xhx - tol, "deformed: x.Px {xpx} < x.Hx {xhx}");
             assert!(xlx <= xhx + tol, "deformed: x.Lo x {xlx} > x.Hx {xhx}");
+            assert!(xsx <= xhx + tol, "deformed: x.St x {xsx} > x.Hx {xhx}");
             gap_lo = gap_lo.max(xhx - xlx);
             gap_p = gap_p.max(xpx - xhx);
+            gap_st = gap_st.max(xhx - xsx);
         }
-        assert!(gap_lo > 1e-6 && gap_p > 1e-6, "gaps {gap_lo} {gap_p}");
+        assert!(
+            gap_lo > 1e-6 && gap_p > 1e-6 && gap_st > 1e-6,
+            "gaps {gap_lo} {gap_p} {gap_st}"
+        );
         // On the exact pattern nothing is dropped: the bound is H itself.
         let mut hb = vec![0.0; exact.nnz()];
         exact.assemble_below(&m, &u, 1.0, &mut hb);
@@ -1742,26 +1797,40 @@ pub(crate) mod tests {
         let (mut h, mut lo) = (vec![0.0; exact.nnz()], vec![0.0; sparse.nnz()]);
         exact.assemble(&m, &u, 0.3, &mut h);
         sparse.assemble_below(&m, &u, 0.3, &mut lo);
+        // The same for the bound without bending, on this complete lattice.
+        let mut st = vec![0.0; sparse.nnz()];
+        assert!(sparse.assemble_stretch_below(&m, &u, 0.3, &mut st));
         let mut ch = Cholesky::new(&exact).unwrap();
         let mut cl = Cholesky::with_ordering(&sparse, Ordering::Amd).unwrap();
-        let (mut hs, mut ls) = (h.clone(), lo.clone());
-        let mut seen = [0usize; 3];
+        let (mut hs, mut ls, mut ss) = (h.clone(), lo.clone(), st.clone());
+        let (mut seen, mut seen_st) = ([0usize; 3], [0usize; 3]);
         for k in 0..200 {
             let sigma = 0.01 * k as f64 - 0.5;
             hs.copy_from_slice(&h);
             ls.copy_from_slice(&lo);
+            ss.copy_from_slice(&st);
             exact.shift_diag(&mut hs, -sigma);
             sparse.shift_diag(&mut ls, -sigma);
+            sparse.shift_diag(&mut ss, -sigma);
             let h_pd = ch.factor(&exact, &hs, None) == Some(FactorKind::Exact);
             let lo_pd = cl.factor(&sparse, &ls, None) == Some(FactorKind::Exact);
+            let st_pd = cl.factor(&sparse, &ss, None) == Some(FactorKind::Exact);
             assert!(
                 !lo_pd || h_pd,
                 "sigma {sigma}: bound certified an indefinite H"
             );
+            assert!(
+                !st_pd || h_pd,
+                "sigma {sigma}: bound without bending certified an indefinite H"
+            );
             seen[usize::from(h_pd) + usize::from(lo_pd)] += 1;
+            seen_st[usize::from(h_pd) + usize::from(st_pd)] += 1;
         }
-        // Neither definite; H only (the bound is one-sided); both.
+        // Neither definite; H only (the bound is one-sided); both. The
+        // bound without bending is tight enough here that no shift of this
+        // scan's step falls between the two.
         assert!(seen.iter().all(|&c| c > 0), "cases seen {seen:?}");
+        assert!(seen_st[0] > 0 && seen_st[2] > 0, "cases seen {seen_st:?}");
     }
 
     #[test]

@@ -553,6 +553,38 @@ fn a_loose_tolerance_that_ends_near_a_saddle_is_solved_on_to_the_minimum() {
 }
 
 #[test]
+fn complete_lattice_minimum_is_certified_without_bending() {
+    // On a complete lattice stretching alone holds the network, so the
+    // final check proves H positive definite with one factorisation of a
+    // bound without bending, on the sparsified pattern, at every bending
+    // stiffness: the same factor size as at kappa_tilde 1e-6 (where the
+    // solve factors that pattern itself), no exact analysis. The bound
+    // that keeps the bending but moves each dropped end-to-end block onto
+    // the diagonals failed from kappa_tilde ~1e-3 on, and the exact
+    // Hessian (three times the fill) was factored after it.
+    let l = 32;
+    let nnz = |kt: f64| {
+        let out = run(json!({
+            "network": {"size": l, "kappa_tilde": kt},
+            "dipoles": centre_dipole(l)
+        }));
+        let s = out.result.solver;
+        assert!(s.converged, "kappa_tilde {kt}: {:?}", s.reason);
+        assert!(
+            s.hessian.is_some_and(|h| h.positive_definite),
+            "kappa_tilde {kt}"
+        );
+        assert_eq!(s.factorizations, 1, "kappa_tilde {kt}");
+        let sys = s.system.expect("a factor");
+        (sys.factor_nnz, sys.hessian_nnz)
+    };
+    let soft = nnz(1e-6);
+    for kt in [1e-3, 1e-2, 0.1] {
+        assert_eq!(nnz(kt), soft, "kappa_tilde {kt}");
+    }
+}
+
+#[test]
 fn a_node_that_buckles_alone_leaves_the_line_without_the_check() {
     // A segment through one 2-coordinated node: the symmetric path leads
     // onto the straight saddle, but the node's own block of H is indefinite
@@ -926,7 +958,10 @@ fn shared_symbolic_factorisations_are_reused_and_change_nothing() {
     let spec = |b: usize| {
         json!({
             // Below `SPARSIFY_BELOW`: a sparsified and an exact pattern.
-            "network": {"size": l, "kappa_tilde": 1e-3},
+            // One bond removed, far from the dipoles: on a complete
+            // lattice the check's bound without bending succeeds and no
+            // exact analysis is made.
+            "network": {"size": l, "kappa_tilde": 1e-3, "removed_bonds": [[0, 1]]},
             "dipoles": [{"nodes": [node(l, 4, 8), node(l, b, 8)]}]
         })
     };

@@ -230,6 +230,15 @@ const SLIDE_MAX: f64 = 64.0;
 
 pub struct Newton<'a> {
     p: &'a Problem<'a>,
+    /// A complete lattice (stretching alone holds it): the final check
+    /// tries a bound without bending first.
+    complete: bool,
+    /// That check's own sparsified pattern, values and factor, where the
+    /// solve made none (strong bending): made on first use.
+    bound: Option<(Pattern, Vec<f64>, Cholesky)>,
+    /// The exact pattern's analysis is put off until a factor is wanted
+    /// ([`Newton::ensure_chol`]).
+    exact_pending: bool,
     tol: f64,
     max_it: usize,
     predictor: bool,
@@ -374,7 +383,12 @@ impl<'a> Newton<'a> {
             Some(_) => crate::sparse::complete_lattice_ordering(pattern.n),
             None => Ordering::Auto,
         };
-        let (chol, setup_error) = if p.n_free > 0 {
+        // On a complete lattice at strong bending the spectral inverse
+        // serves and the final check needs only its own sparsified bound
+        // (`check_minimum`): the exact analysis waits until a factor is
+        // wanted (L = 64 p = 1 kappa_tilde 1e-2: ~8 ms of a ~80 ms solve).
+        let exact_pending = spectral.is_some() && pre.is_none() && p.n_free > 0;
+        let (chol, setup_error) = if p.n_free > 0 && !exact_pending {
             let first = match &pre {
                 Some((q, _)) => Cholesky::with_ordering(q, Ordering::Amd),
                 None => Cholesky::with_ordering(&pattern, exact_ordering),
@@ -416,6 +430,9 @@ impl<'a> Newton<'a> {
             abs: !p.model.triplets.is_empty(),
             exact_ordering,
             exact_cost: None,
+            complete: spectral.is_some(),
+            bound: None,
+            exact_pending,
             shifted: Vec::new(),
             relax: Relax::new(p.model, |a| p.dof[2 * a] != u32::MAX),
             patches: None,
@@ -472,6 +489,35 @@ impl<'a> Newton<'a> {
         }
         self.pre_current = true;
         timings.assembly_ms += ms(t0);
+    }
+
+    /// Makes the exact pattern's analysis if it was put off. False if that
+    /// fails (the error then ends the next load step).
+    fn ensure_chol(&mut self, timings: &mut Timings) -> bool {
+        if self.exact_pending {
+            self.exact_pending = false;
+            let t0 = Instant::now();
+            match Cholesky::with_ordering(&self.pattern, self.exact_ordering) {
+                Ok(c) => {
+                    self.chol = Some(c);
+                    self.refresh = refresh_for(self.chol.as_ref(), &self.pattern);
+                    self.stale_worth = stale_worth(self.chol.as_ref(), &self.pattern);
+                }
+                Err(e) => self.setup_error = Some(e),
+            }
+            timings.symbolic_ms += ms(t0);
+        }
+        self.chol.is_some()
+    }
+
+    /// Gives up the spectral inverse for factors; keeps it if no factor
+    /// can be made ([`Newton::ensure_chol`]).
+    fn drop_spectral(&mut self, timings: &mut Timings) -> bool {
+        if !self.ensure_chol(timings) {
+            return false;
+        }
+        self.spectral = None;
+        true
     }
 
     /// A factorisation is due before the next PCG solve (never while the
@@ -611,7 +657,8 @@ impl<'a> Newton<'a> {
     /// but the first-iteration breakdown.
     fn pcg(&mut self, eta: f64, limit: usize, timings: &mut Timings) -> Pcg {
         let t0 = Instant::now();
-        let chol = self.chol.as_mut().expect("factor exists");
+        // None only while the spectral inverse serves (`ensure_chol`).
+        let mut chol = self.chol.as_mut();
         let n = self.pattern.n;
         for k in 0..n {
             self.d[k] = 0.0;
@@ -650,10 +697,13 @@ impl<'a> Newton<'a> {
         let mut precondition = |z: &mut [f64]| {
             if let Some(s) = spectral.as_mut() {
                 s.apply(z)
-            } else if single {
-                chol.solve_single(z)
             } else {
-                chol.solve(z)
+                let chol = chol.as_mut().expect("a factor or the spectral inverse");
+                if single {
+                    chol.solve_single(z)
+                } else {
+                    chol.solve(z)
+                }
             }
         };
         self.z.copy_from_slice(&self.r);
@@ -1403,11 +1453,15 @@ impl StepSolver for Newton<'_> {
                 out.end = StepEnd::Failed("non-finite residual force".into());
                 return out;
             }
-            if rmax <= self.tol && self.spectral.is_some() && t < 1.0 && self.unstable(timings) {
+            if rmax <= self.tol
+                && self.spectral.is_some()
+                && t < 1.0
+                && self.unstable(timings)
+                && self.drop_spectral(timings)
+            {
                 // A saddle: leave it along the negative curvature found,
                 // and let the factors, which show H's inertia, take over.
                 tracing::debug!(target: "fibernet::newton", t, "probe: unstable, spectral preconditioner dropped");
-                self.spectral = None;
                 self.refactor_next = true;
                 self.p.gather(&self.g, &mut self.gr);
                 if self.curvature_step(u, t, &e0, timings).is_some() {
@@ -1591,11 +1645,13 @@ impl StepSolver for Newton<'_> {
                     limit,
                     "pcg"
                 );
-                if spectral && (!pcg.converged || pcg.negative_curvature) {
+                if spectral
+                    && (!pcg.converged || pcg.negative_curvature)
+                    && self.drop_spectral(timings)
+                {
                     // H has left H0's neighbourhood (or is indefinite):
                     // factors from now on.
                     tracing::debug!(target: "fibernet::newton", iterations = pcg.iterations, negative_curvature = pcg.negative_curvature, "spectral preconditioner dropped");
-                    self.spectral = None;
                     self.refactor_next = true;
                     if tries < 12 {
                         continue;
@@ -1686,8 +1742,7 @@ impl StepSolver for Newton<'_> {
                         break;
                     }
                 }
-                if !fresh && tries < 12 {
-                    self.spectral = None;
+                if !fresh && tries < 12 && self.drop_spectral(timings) {
                     self.refactor_next = true;
                     continue;
                 }
@@ -1714,7 +1769,7 @@ impl StepSolver for Newton<'_> {
     }
 
     fn escape_saddle(&mut self, u: &mut [f64], t: f64, timings: &mut Timings) -> (bool, usize) {
-        if self.chol.is_none() || self.setup_error.is_some() {
+        if !self.ensure_chol(timings) || self.setup_error.is_some() {
             return (false, 0);
         }
         // A saddle: H is indefinite, H0 no longer preconditions it.
@@ -1783,7 +1838,9 @@ impl StepSolver for Newton<'_> {
     }
 
     fn system(&self) -> Option<super::LinearSystem> {
-        self.chol.as_ref().map(|c| super::LinearSystem {
+        // The solve's factor, or the check's where the solve needed none.
+        let chol = self.chol.as_ref().or(self.bound.as_ref().map(|b| &b.2));
+        chol.map(|c| super::LinearSystem {
             dofs: self.pattern.n,
             hessian_nnz: self.pattern.nnz(),
             factor_nnz: c.factor_nnz(),
@@ -1797,6 +1854,62 @@ impl StepSolver for Newton<'_> {
         timings: &mut Timings,
     ) -> (Option<super::HessianCheck>, usize) {
         let mut count = 0;
+        // On a complete lattice stretching alone holds the network: a
+        // matrix H dominates without its bending ([`Pattern::
+        // assemble_stretch_below`]) on the sparsified pattern, its plain
+        // Cholesky succeeding proves H positive definite. At strong bending
+        // the solve made no sparsified analysis (the spectral inverse
+        // served), so the check makes one.
+        if self.complete {
+            let t0 = Instant::now();
+            let model = self.p.model;
+            let dof = &self.p.dof;
+            let n_free = self.p.n_free;
+            let with_pre = self.pre.is_some();
+            let own = if with_pre {
+                None
+            } else {
+                if self.bound.is_none() {
+                    let q = Pattern::sparsified(model, dof, n_free);
+                    if let Ok(c) = Cholesky::with_ordering(&q, Ordering::Amd) {
+                        let v = vec![0.0; q.nnz()];
+                        self.bound = Some((q, v, c));
+                    }
+                }
+                self.bound.as_mut()
+            };
+            timings.symbolic_ms += ms(t0);
+            let parts = match own {
+                Some((q, v, c)) => Some((&*q, v, c)),
+                None => match (self.pre.as_mut(), self.chol.as_mut()) {
+                    (Some((q, v)), Some(c)) if with_pre => Some((&*q, v, c)),
+                    _ => None,
+                },
+            };
+            if let Some((q, v, chol)) = parts {
+                let t0 = Instant::now();
+                let finite = q.assemble_stretch_below(model, u, t, v);
+                timings.assembly_ms += ms(t0);
+                let t0 = Instant::now();
+                let pd = finite && chol.factor(q, v, None) == Some(FactorKind::Exact);
+                timings.factor_ms += ms(t0);
+                count += 1;
+                if with_pre {
+                    // The factor is of neither H nor its sparsified approximation.
+                    self.pre_current = false;
+                    self.refactor_next = true;
+                    self.fresh = false;
+                    self.negatives = 0;
+                }
+                if pd {
+                    let check = super::HessianCheck {
+                        positive_definite: true,
+                        positive_semidefinite: true,
+                    };
+                    return (Some(check), count);
+                }
+            }
+        }
         // First a matrix H dominates, over the sparsified analysis the solve
         // already made: its plain Cholesky succeeding proves H positive
         // definite at a third of the fill and with no second analysis
@@ -1826,7 +1939,7 @@ impl StepSolver for Newton<'_> {
             }
         }
         self.use_exact(None, timings);
-        if self.pre.is_some() || self.chol.is_none() {
+        if self.pre.is_some() || !self.ensure_chol(timings) {
             return (None, count);
         }
         self.assemble(u, t, false, timings);
