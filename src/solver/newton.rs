@@ -386,7 +386,7 @@ impl<'a> Newton<'a> {
         // On a complete lattice at strong bending the spectral inverse
         // serves and the final check needs only its own sparsified bound
         // (`check_minimum`): the exact analysis waits until a factor is
-        // wanted (L = 64 p = 1 kappa_tilde 1e-2: ~8 ms of a ~80 ms solve).
+        // wanted, which on most such scenes is never.
         let exact_pending = spectral.is_some() && pre.is_none() && p.n_free > 0;
         let (chol, setup_error) = if p.n_free > 0 && !exact_pending {
             let first = match &pre {
@@ -1859,7 +1859,12 @@ impl StepSolver for Newton<'_> {
         // assemble_stretch_below`]) on the sparsified pattern, its plain
         // Cholesky succeeding proves H positive definite. At strong bending
         // the solve made no sparsified analysis (the spectral inverse
-        // served), so the check makes one.
+        // served), so the check makes one. It fails near a dipole strong
+        // enough that bending keeps compressed members straight: on 90
+        // complete lattices (L = 16-48, kappa_tilde 1e-4 to 1, f = 0.4-2,
+        // both kinds) it saved a factorisation on 20 (where the bound
+        // below failed) and cost one or two on 17, all at f = 2; the results
+        // were identical.
         if self.complete {
             let t0 = Instant::now();
             let model = self.p.model;
