@@ -1318,6 +1318,77 @@ fn factored<'b>(
     }
 }
 
+/// A matrix the Hessian dominates, on the sparsified pattern, for the final
+/// check ([`Newton::bound_holds`]).
+#[derive(Debug, Clone, Copy)]
+enum Bound {
+    /// Bonds and dipoles, each triplet's negative part bounded by a path
+    /// Laplacian ([`Pattern::assemble_stretch_below`]): for complete
+    /// lattices, which stretching alone holds.
+    WithoutBending,
+    /// Each dropped end-to-end block's `|B|_F` off its ends' diagonals
+    /// ([`Pattern::assemble_below`]).
+    KeepingBending,
+}
+
+impl Newton<'_> {
+    /// Whether a plain Cholesky of the `kind` bound at `u` succeeds (which
+    /// proves H positive definite), on the sparsified pattern: the solve's
+    /// own, whose factor it overwrites, or where the solve has none (a
+    /// complete lattice at strong bending) the check's own, analysed here
+    /// on first use (`WithoutBending` only). None if it was not tried.
+    fn bound_holds(
+        &mut self,
+        kind: Bound,
+        u: &[f64],
+        t: f64,
+        timings: &mut Timings,
+    ) -> Option<bool> {
+        let model = self.p.model;
+        let own = self.pre.is_none();
+        if own && matches!(kind, Bound::WithoutBending) && self.bound.is_none() {
+            let t0 = Instant::now();
+            let q = Pattern::sparsified(model, &self.p.dof, self.p.n_free);
+            if let Ok(c) = Cholesky::with_ordering(&q, Ordering::Amd) {
+                let v = vec![0.0; q.nnz()];
+                self.bound = Some((q, v, c));
+            }
+            timings.symbolic_ms += ms(t0);
+        }
+        let (q, v, chol) = match (own, kind) {
+            (true, Bound::WithoutBending) => {
+                let (q, v, c) = self.bound.as_mut()?;
+                (&*q, v, c)
+            }
+            (true, Bound::KeepingBending) => return None,
+            (false, _) => {
+                let (q, v) = self.pre.as_mut()?;
+                (&*q, v, self.chol.as_mut()?)
+            }
+        };
+        let t0 = Instant::now();
+        let finite = match kind {
+            Bound::WithoutBending => q.assemble_stretch_below(model, u, t, v),
+            Bound::KeepingBending => {
+                q.assemble_below(model, u, t, v);
+                true
+            }
+        };
+        timings.assembly_ms += ms(t0);
+        let t0 = Instant::now();
+        let pd = finite && chol.factor(q, v, None) == Some(FactorKind::Exact);
+        timings.factor_ms += ms(t0);
+        if !own {
+            // The factor is of neither H nor its sparsified approximation.
+            self.pre_current = false;
+            self.refactor_next = true;
+            self.fresh = false;
+            self.negatives = 0;
+        }
+        Some(pd)
+    }
+}
+
 impl StepSolver for Newton<'_> {
     fn step(
         &mut self,
@@ -1854,58 +1925,28 @@ impl StepSolver for Newton<'_> {
         timings: &mut Timings,
     ) -> (Option<super::HessianCheck>, usize) {
         let mut count = 0;
-        // On a complete lattice stretching alone holds the network: a
-        // matrix H dominates without its bending ([`Pattern::
-        // assemble_stretch_below`]) on the sparsified pattern, its plain
-        // Cholesky succeeding proves H positive definite. At strong bending
-        // the solve made no sparsified analysis (the spectral inverse
-        // served), so the check makes one. It fails near a dipole strong
-        // enough that bending keeps compressed members straight: on 90
-        // complete lattices (L = 16-48, kappa_tilde 1e-4 to 1, f = 0.4-2,
-        // both kinds) it saved a factorisation on 20 (where the bound
-        // below failed) and cost one or two on 17, all at f = 2; the results
-        // were identical.
-        if self.complete {
-            let t0 = Instant::now();
-            let model = self.p.model;
-            let dof = &self.p.dof;
-            let n_free = self.p.n_free;
-            let with_pre = self.pre.is_some();
-            let own = if with_pre {
-                None
-            } else {
-                if self.bound.is_none() {
-                    let q = Pattern::sparsified(model, dof, n_free);
-                    if let Ok(c) = Cholesky::with_ordering(&q, Ordering::Amd) {
-                        let v = vec![0.0; q.nnz()];
-                        self.bound = Some((q, v, c));
-                    }
-                }
-                self.bound.as_mut()
-            };
-            timings.symbolic_ms += ms(t0);
-            let parts = match own {
-                Some((q, v, c)) => Some((&*q, v, c)),
-                None => match (self.pre.as_mut(), self.chol.as_mut()) {
-                    (Some((q, v)), Some(c)) if with_pre => Some((&*q, v, c)),
-                    _ => None,
-                },
-            };
-            if let Some((q, v, chol)) = parts {
-                let t0 = Instant::now();
-                let finite = q.assemble_stretch_below(model, u, t, v);
-                timings.assembly_ms += ms(t0);
-                let t0 = Instant::now();
-                let pd = finite && chol.factor(q, v, None) == Some(FactorKind::Exact);
-                timings.factor_ms += ms(t0);
+        // First matrices H dominates, on the sparsified pattern: a plain
+        // Cholesky of one succeeding proves H positive definite at a third
+        // of the fill, with no exact analysis (L = 64 p = 1 kappa_tilde
+        // 1e-6: ~11 ms against ~77 ms). On a complete lattice, first the
+        // one without bending (stretching alone holds it); it fails near a
+        // dipole strong enough that bending keeps compressed members
+        // straight: on 90 complete lattices (L = 16-48, kappa_tilde 1e-4 to
+        // 1, f = 0.4-2, both kinds) it saved a factorisation on 20 (where
+        // the other failed) and cost one or two on 17, all at f = 2; the
+        // results were identical. The one that keeps bending can fail where
+        // H's margin is below its own, of the order of the bending
+        // stiffness (L = 256 p = 0.8 kappa_tilde 1e-6, say; on a complete
+        // lattice from kappa_tilde ~1e-3, at L = 48 already at 1e-4). Then
+        // H itself decides.
+        let bounds: &[Bound] = if self.complete {
+            &[Bound::WithoutBending, Bound::KeepingBending]
+        } else {
+            &[Bound::KeepingBending]
+        };
+        for &kind in bounds {
+            if let Some(pd) = self.bound_holds(kind, u, t, timings) {
                 count += 1;
-                if with_pre {
-                    // The factor is of neither H nor its sparsified approximation.
-                    self.pre_current = false;
-                    self.refactor_next = true;
-                    self.fresh = false;
-                    self.negatives = 0;
-                }
                 if pd {
                     let check = super::HessianCheck {
                         positive_definite: true,
@@ -1913,34 +1954,6 @@ impl StepSolver for Newton<'_> {
                     };
                     return (Some(check), count);
                 }
-            }
-        }
-        // First a matrix H dominates, over the sparsified analysis the solve
-        // already made: its plain Cholesky succeeding proves H positive
-        // definite at a third of the fill and with no second analysis
-        // (L = 64 p = 1 kappa_tilde 1e-6: ~11 ms against ~77 ms). It can
-        // fail where H's margin is below the bound's, which is of the order
-        // of the bending stiffness (L = 256 p = 0.8 kappa_tilde 1e-6, say);
-        // then H itself decides.
-        if let (Some((q, v)), Some(chol)) = (self.pre.as_mut(), self.chol.as_mut()) {
-            let t0 = Instant::now();
-            q.assemble_below(self.p.model, u, t, v);
-            timings.assembly_ms += ms(t0);
-            let t0 = Instant::now();
-            let pd = chol.factor(q, v, None) == Some(FactorKind::Exact);
-            timings.factor_ms += ms(t0);
-            count += 1;
-            // The factor is of neither H nor its sparsified approximation.
-            self.pre_current = false;
-            self.refactor_next = true;
-            self.fresh = false;
-            self.negatives = 0;
-            if pd {
-                let check = super::HessianCheck {
-                    positive_definite: true,
-                    positive_semidefinite: true,
-                };
-                return (Some(check), count);
             }
         }
         self.use_exact(None, timings);
