@@ -264,36 +264,27 @@ impl Model {
     /// Local Hessians are row-major over the element's node dofs
     /// (`2 x nodes` square: 4x4 for bonds and dipoles, 6x6 for triplets).
     pub fn for_each_hessian(&self, u: &[f64], t: f64, mut f: impl FnMut(usize, &[f64])) {
-        let mut e = 0;
-        let mut h4 = [0.0; 16];
-        for b in &self.bonds {
-            let v = add(b.e0, disp(u, b.i, b.j));
-            let (r, dr) = stretch_of(b.e0, disp(u, b.i, b.j));
-            pair_block(&mut h4, central_block(v, r, self.mu, self.mu * dr / r));
-            f(e, &h4);
-            e += 1;
-        }
+        self.bond_hessians(u, &mut f);
         let mut h6 = [0.0; 36];
-        for tr in &self.triplets {
+        let e0 = self.bonds.len();
+        for (k, tr) in self.triplets.iter().enumerate() {
             let a = add(tr.e0, disp(u, tr.i, tr.j));
             let c = add(neg(tr.e0), disp(u, tr.i, tr.k));
             triplet_hessian(&mut h6, a, c, self.kappa);
-            f(e, &h6);
-            e += 1;
+            f(e0 + k, &h6);
         }
-        for d in &self.dipoles {
-            let l = add(d.l0, disp(u, d.m, d.n));
-            let len = norm(l);
-            // E = s f t |l|: a zero-rest-length "spring" of tension s f t.
-            pair_block(&mut h4, central_block(l, len, 0.0, t * d.sf / len));
-            f(e, &h4);
-            e += 1;
-        }
+        self.dipole_hessians(u, t, &mut f);
     }
 
     /// The Hessians of the bonds and dipoles alone, `f(element, local
     /// Hessian)` with element ids as in [`Model::for_each_hessian`].
     pub fn for_each_pair_hessian(&self, u: &[f64], t: f64, mut f: impl FnMut(usize, &[f64])) {
+        self.bond_hessians(u, &mut f);
+        self.dipole_hessians(u, t, &mut f);
+    }
+
+    #[inline]
+    fn bond_hessians(&self, u: &[f64], f: &mut impl FnMut(usize, &[f64])) {
         let mut h4 = [0.0; 16];
         for (e, b) in self.bonds.iter().enumerate() {
             let v = add(b.e0, disp(u, b.i, b.j));
@@ -301,10 +292,16 @@ impl Model {
             pair_block(&mut h4, central_block(v, r, self.mu, self.mu * dr / r));
             f(e, &h4);
         }
+    }
+
+    #[inline]
+    fn dipole_hessians(&self, u: &[f64], t: f64, f: &mut impl FnMut(usize, &[f64])) {
+        let mut h4 = [0.0; 16];
         let e0 = self.bonds.len() + self.triplets.len();
         for (e, d) in self.dipoles.iter().enumerate() {
             let l = add(d.l0, disp(u, d.m, d.n));
             let len = norm(l);
+            // E = s f t |l|: a zero-rest-length "spring" of tension s f t.
             pair_block(&mut h4, central_block(l, len, 0.0, t * d.sf / len));
             f(e0 + e, &h4);
         }

@@ -612,11 +612,7 @@ impl Pattern {
         values: &mut [f64],
     ) -> bool {
         values.iter_mut().for_each(|v| *v = 0.0);
-        model.for_each_pair_hessian(u, t, |e, h| {
-            for &(local, p) in &self.scatter[self.offset[e]..self.offset[e + 1]] {
-                values[p as usize] += h[local as usize];
-            }
-        });
+        model.for_each_pair_hessian(u, t, |e, h| self.scatter_element(e, h, values));
         let mut finite = true;
         let nb = model.bonds.len();
         // The path Laplacian of (j, i, k), node by node.
@@ -631,10 +627,7 @@ impl Pattern {
                     }
                 }
             }
-            let e = nb + k;
-            for &(local, p) in &self.scatter[self.offset[e]..self.offset[e + 1]] {
-                values[p as usize] += h6[local as usize];
-            }
+            self.scatter_element(nb + k, &h6, values);
         });
         finite
     }
@@ -662,9 +655,7 @@ impl Pattern {
     /// block's `|B|_F` onto its diagonals with the sign `compensate`.
     #[inline]
     fn add_element(&self, e: usize, h: &[f64], values: &mut [f64], compensate: f64) {
-        for &(local, p) in &self.scatter[self.offset[e]..self.offset[e + 1]] {
-            values[p as usize] += h[local as usize];
-        }
+        self.scatter_element(e, h, values);
         if self.dropped.contains(&e) {
             // ±|B|_F of the dropped (j, k) block onto both diagonals.
             let b2: f64 = (0..2)
@@ -677,6 +668,15 @@ impl Pattern {
                     values[p as usize] += fro;
                 }
             }
+        }
+    }
+
+    /// Adds element `e`'s local Hessian `h` into `values`, the entries
+    /// this pattern keeps.
+    #[inline]
+    fn scatter_element(&self, e: usize, h: &[f64], values: &mut [f64]) {
+        for &(local, p) in &self.scatter[self.offset[e]..self.offset[e + 1]] {
+            values[p as usize] += h[local as usize];
         }
     }
 
