@@ -174,15 +174,30 @@ const PATCHES: usize = 4;
 /// energies on every scene; with 3 one stayed on a saddle.
 const PROBE: usize = 6;
 /// Converged states the load-step predictor extrapolates through (degree
-/// `HISTORY - 1`). Along a smooth path the error of a degree-k
-/// extrapolation is O(dt^(k+1)): at L = 64 p = 0.8 kappa_tilde 1e-2 the
-/// residual at the start of load step 6 is 2.2e-5 from three states,
-/// 1.9e-6 from four and 3.3e-7 from five, and from step 4 on one Newton
-/// iteration lands within 1e-10 (20 -> 13 iterations; p = 1 17 -> 14,
-/// L = 96 17 -> 14, E_int 18 -> 14). Across a buckling the polynomial is
-/// poor; the tangent predictor, or the rejection of a higher energy,
-/// takes over.
-const HISTORY: usize = 5;
+/// up to `HISTORY - 1`; see [`extrapolate`]). Along a smooth path the error
+/// of a degree-k extrapolation is O(dt^(k+1)): at L = 64 p = 0.8
+/// kappa_tilde 1e-2 the residual at the start of load step 6 is 2.2e-5 from
+/// three states, 1.9e-6 from four and 3.3e-7 from five, and from step 4 on
+/// one Newton iteration lands within 1e-10 (20 -> 13 iterations; p = 1
+/// 17 -> 14, L = 96 17 -> 14, E_int 18 -> 14). Across a buckling the
+/// polynomial is poor; the tangent predictor, or the rejection of a higher
+/// energy, takes over. Beyond degree 4 while the corrections shrink, from up
+/// to ten states instead of five: there load steps 7-10 start at residual
+/// 2.8e-8 to 4.5e-9 instead of 4.2e-7 to 9.5e-7, and the solve takes 49
+/// PCG iterations instead of 59 (the 12 standard scenes 1175 -> 1133, the
+/// same iterations but one).
+const HISTORY: usize = 10;
+/// Share of the force tolerance that PCG's linear residual must reach on
+/// every dof ([`Newton::pcg`]). Against the 2-norm test alone (a tenth of
+/// the tolerance), with the predictor of [`extrapolate`] in both: PCG
+/// iterations on the 12 standard scenes 1133 -> 1082, iterations 427 ->
+/// 427; on the 90-scene grid (L = 32 and 64, p = 0.44-0.8) 7126 -> 6937
+/// iterations and 33143 -> 29989 PCG iterations against the predictor of
+/// degree 4; at 0.5 within 2 % of 0.3 on both.
+const LINEAR_FLOOR: f64 = 0.3;
+/// Degree the predictor takes whenever it has the points; beyond it only
+/// while the corrections shrink ([`extrapolate`]).
+const BASE_DEGREE: usize = 4;
 /// Iterations without halving the residual after which a step is stalled.
 const STALL: usize = 40;
 /// Largest node move of the unstable part of an `L|D|L^T` step (units r0).
@@ -713,8 +728,14 @@ impl<'a> Newton<'a> {
         let mut rz = dot(&self.r, &self.z);
         // Relative to the gradient, or absolutely below a tenth of the
         // force tolerance: the last Newton step need not be solved to
-        // 1e-10 relative when 1e-2 already lands inside the tolerance.
+        // 1e-10 relative when 1e-2 already lands inside the tolerance. The
+        // tolerance is on each node's force, so the absolute test is also
+        // passed once no component of the linear residual exceeds
+        // `LINEAR_FLOOR` of it (over sqrt 2: a node's two): the 2-norm sums
+        // the residual over every node and asked one or two PCG iterations
+        // more per load step for no lower final force.
         let target = (eta * bnorm).max(0.1 * self.tol);
+        let floor = LINEAR_FLOOR * self.tol / std::f64::consts::SQRT_2;
         let probe = (self.refresh / 2).max(STALE_PROBE);
         while res.iterations < limit {
             self.pattern.matvec(&self.values, &self.pv, &mut self.hp);
@@ -730,7 +751,7 @@ impl<'a> Newton<'a> {
                 self.r[k] -= alpha * self.hp[k];
             }
             let rnorm = dot(&self.r, &self.r).sqrt();
-            if rnorm <= target {
+            if rnorm <= target || max_abs(&self.r) <= floor {
                 res.converged = true;
                 break;
             }
@@ -1261,10 +1282,15 @@ fn stale_worth(chol: Option<&Cholesky>, exact: &Pattern) -> bool {
 }
 
 /// Lagrange extrapolation to load `t` of a path of `n`-vectors through its
-/// last `HISTORY` points: the converged states `history` (oldest first),
-/// preceded by the rest state (0 at t = 0) while there are fewer than
-/// `HISTORY` of them. Linear at the second load step, degree 4 from the
-/// fifth on; None before the first state.
+/// newest points: the converged states `history` (oldest first, at most
+/// `HISTORY`), preceded by the rest state (0 at t = 0) while there are
+/// fewer than `HISTORY` of them. Linear at the second load step, degree
+/// [`BASE_DEGREE`] from the fifth on, and higher (one point more each) only
+/// while its correction to the last is smaller than the one before: the
+/// states are converged to a tolerance, not exact, and a degree-k
+/// extrapolation one step ahead multiplies their errors by up to
+/// 2^(k+1) - 1 (the sum of its |weights|), so its corrections shrink while
+/// the path's curvature dominates and grow once that noise does.
 fn extrapolate(history: &[(f64, Vec<f64>)], n: usize, t: f64) -> Option<Vec<f64>> {
     let rest = (history.len() < HISTORY).then(|| (0.0, vec![0.0; n]));
     let pts: Vec<&(f64, Vec<f64>)> = rest.iter().chain(history).collect();
@@ -1272,6 +1298,26 @@ fn extrapolate(history: &[(f64, Vec<f64>)], n: usize, t: f64) -> Option<Vec<f64>
         return None;
     }
     let pts = &pts[pts.len().saturating_sub(HISTORY)..];
+    let newest = |k: usize| lagrange(&pts[pts.len() - k - 1..], n, t);
+    let top = pts.len() - 1;
+    let k0 = top.min(BASE_DEGREE);
+    let mut x = newest(k0);
+    if top > k0 {
+        let mut last = max_change(&x, &newest(k0 - 1));
+        for k in k0 + 1..=top {
+            let y = newest(k);
+            let c = max_change(&y, &x);
+            if !(c < last) {
+                break;
+            }
+            (x, last) = (y, c);
+        }
+    }
+    Some(x)
+}
+
+/// The polynomial through `pts` at `t`.
+fn lagrange(pts: &[&(f64, Vec<f64>)], n: usize, t: f64) -> Vec<f64> {
     let mut x = vec![0.0; n];
     for (a, (_, ua)) in pts.iter().enumerate() {
         let w: f64 = (0..pts.len())
@@ -1282,7 +1328,17 @@ fn extrapolate(history: &[(f64, Vec<f64>)], n: usize, t: f64) -> Option<Vec<f64>
             *xi += w * ui;
         }
     }
-    Some(x)
+    x
+}
+
+fn max_change(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()))
+}
+
+fn max_abs(x: &[f64]) -> f64 {
+    x.iter().fold(0.0f64, |m, v| m.max(v.abs()))
 }
 
 /// Flops of one PCG iteration: two triangular solves with a factor of
@@ -2111,35 +2167,66 @@ mod tests {
 
     #[test]
     fn the_predictor_extrapolates_through_the_rest_state_to_degree_four() {
-        // A path with u(0) = 0: components t, t^2, t^3, t^4 and t^5.
-        let path = |t: f64| (1..=5).map(|k| t.powi(k)).collect::<Vec<f64>>();
+        // A path with u(0) = 0: components t, t^2, t^3 and t^4.
+        let path = |t: f64| (1..=4).map(|k| t.powi(k)).collect::<Vec<f64>>();
         let mut history = Vec::new();
-        assert!(extrapolate(&history, 5, 0.1).is_none());
-        for step in 1..=8 {
+        assert!(extrapolate(&history, 4, 0.1).is_none());
+        for step in 1..=4 {
             let t = 0.1 * step as f64;
             history.push((t, path(t)));
-            if history.len() > HISTORY {
-                history.remove(0);
-            }
             let next = t + 0.1;
-            let x = extrapolate(&history, 5, next).unwrap();
-            let err: Vec<f64> = x
-                .iter()
-                .zip(path(next))
-                .map(|(a, b)| (a - b).abs())
-                .collect();
-            // Points: the rest state and `step` states, at most HISTORY.
-            let degree = (step + 1).min(HISTORY) - 1;
-            for (k, e) in err.iter().enumerate() {
-                if k < degree {
-                    assert!(*e < 1e-12, "step {step}: t^{} off by {e}", k + 1);
+            let x = extrapolate(&history, 4, next).unwrap();
+            // Points: the rest state and `step` states.
+            for (k, (a, b)) in x.iter().zip(path(next)).enumerate() {
+                let e = (a - b).abs();
+                if k < step {
+                    assert!(e < 1e-12, "step {step}: t^{} off by {e}", k + 1);
                 } else {
-                    assert!(
-                        *e > 1e-8,
-                        "step {step}: t^{} exact at degree {degree}",
-                        k + 1
-                    );
+                    assert!(e > 1e-8, "step {step}: t^{} exact at degree {step}", k + 1);
                 }
+            }
+        }
+    }
+
+    /// Beyond degree 4 the predictor goes on while its corrections shrink:
+    /// a smooth path is followed to higher degree, but converged states'
+    /// errors, which a high degree amplifies, stop it.
+    #[test]
+    fn the_predictor_raises_its_degree_only_while_it_gains() {
+        let path = |t: f64| vec![t.exp() - 1.0, (2.0 * t).sin()];
+        let fixed = |history: &[(f64, Vec<f64>)], k: usize, t: f64| {
+            let pts: Vec<&(f64, Vec<f64>)> = history[history.len() - k - 1..].iter().collect();
+            lagrange(&pts, 2, t)
+        };
+        let error = |x: &[f64], t: f64| max_change(x, &path(t));
+        for noise in [0.0, 1e-6] {
+            let mut history = Vec::new();
+            for step in 1..=9 {
+                let t = 0.1 * step as f64;
+                // States off the path by +-noise, alternating: the worst
+                // case for an extrapolation's weights.
+                let sign = if step % 2 == 0 { 1.0 } else { -1.0 };
+                history.push((t, path(t).iter().map(|v| v + sign * noise).collect()));
+            }
+            let next = 1.0;
+            let adaptive = error(&extrapolate(&history, 2, next).unwrap(), next);
+            let four = error(&fixed(&history, 4, next), next);
+            let top = error(&fixed(&history, 8, next), next);
+            if noise == 0.0 {
+                // Exact states: the higher degree is better, and taken.
+                assert!(
+                    adaptive < 0.05 * four,
+                    "{adaptive} against degree 4's {four}"
+                );
+            } else {
+                // Degree 8 multiplies the noise by up to 511; the predictor
+                // stops before that.
+                assert!(top > 100.0 * noise, "degree 8 off by {top}");
+                assert!(adaptive < 0.2 * top, "{adaptive} against degree 8's {top}");
+                assert!(
+                    adaptive < 1.5 * four,
+                    "{adaptive} against degree 4's {four}"
+                );
             }
         }
     }
