@@ -184,16 +184,19 @@ const PROBE: usize = 6;
 /// energy, takes over. Beyond degree 4 while the corrections shrink, from up
 /// to ten states instead of five: there load steps 7-10 start at residual
 /// 2.8e-8 to 4.5e-9 instead of 4.2e-7 to 9.5e-7, and the solve takes 49
-/// PCG iterations instead of 59 (the 12 standard scenes 1175 -> 1133, the
-/// same iterations but one).
+/// PCG iterations instead of 59. Iterations / factorisations / PCG
+/// iterations: the 12 standard scenes 428 / 333 / 1175 -> 427 / 332 / 1133,
+/// the 90-scene grid 7126 / 7418 / 33143 -> 7088 / 7381 / 33105, 90
+/// complete lattices 1589 / 198 / 5435 -> 1513 / 193 / 5013.
 const HISTORY: usize = 10;
 /// Share of the force tolerance that PCG's linear residual must reach on
 /// every dof ([`Newton::pcg`]). Against the 2-norm test alone (a tenth of
-/// the tolerance), with the predictor of [`extrapolate`] in both: PCG
-/// iterations on the 12 standard scenes 1133 -> 1082, iterations 427 ->
-/// 427; on the 90-scene grid (L = 32 and 64, p = 0.44-0.8) 7126 -> 6937
-/// iterations and 33143 -> 29989 PCG iterations against the predictor of
-/// degree 4; at 0.5 within 2 % of 0.3 on both.
+/// the tolerance), both with the predictor of [`extrapolate`]
+/// (iterations / factorisations / PCG iterations): the 12 standard scenes
+/// 427 / 332 / 1133 -> 427 / 330 / 1082; the 90-scene grid (L = 32 and 64,
+/// p = 0.44-0.8, kappa_tilde 1e-6 to 1e-2) 7088 / 7381 / 33105 -> 6937 /
+/// 7226 / 29979; 90 complete lattices 1513 / 193 / 5013 -> 1535 / 200 /
+/// 4525. 0.5 was within 2 % of 0.3 on the first two.
 const LINEAR_FLOOR: f64 = 0.3;
 /// Degree the predictor takes whenever it has the points; beyond it only
 /// while the corrections shrink ([`extrapolate`]).
