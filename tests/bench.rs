@@ -654,6 +654,25 @@ fn iterative_runs_may_last_long_enough_to_show_the_target_ratio() {
 }
 
 #[test]
+fn newton_on_a_standard_scene_is_repeated_up_to_a_longer_first_run() {
+    let full = Plan::new(false, None);
+    // Newton's median is every target ratio's numerator: a 2.2 s first run
+    // on a standard scene is repeated, one of cg, of a hard case's newton
+    // or of a report's plan from before the rule is not.
+    let repeated =
+        |p: &Plan, family: &str, standard: bool| 2_200.0 < p.repeat_below(family, standard);
+    assert!(repeated(&full, "newton", true));
+    assert!(!repeated(&full, "newton", false));
+    assert!(!repeated(&full, "cg", true));
+    let old = Plan {
+        newton_repeat_below_ms: 0.0,
+        ..full.clone()
+    };
+    assert!(!repeated(&old, "newton", true));
+    assert_eq!(old.repeat_below("newton", true), full.repeat_below_ms);
+}
+
+#[test]
 fn cheap_scaling_points_are_timed_again_up_to_the_bounds() {
     use bench::{wants_run, SCALING_MAX_RUNS as MAX, SCALING_RUNS_WITHIN_MS as WITHIN};
     // L = 32: 40 ms a run, the full nine.

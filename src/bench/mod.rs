@@ -45,7 +45,12 @@ fn cap(method: &str) -> usize {
 }
 /// A first run slower than this (ms) is not repeated...
 pub const REPEAT_BELOW_MS: f64 = 2_000.0;
-/// ...except a scaling point's, below this: the fitted exponent leans on
+/// ...except Newton's on a standard scene, below this: its median is every
+/// target ratio's numerator, and L = 64 p = 0.67 at kappa_tilde 1e-6 (~1.6 s)
+/// had one first run at 2211 ms on a slow spell of the host (at `cc61363`),
+/// which then stood alone for the row...
+pub const NEWTON_REPEAT_BELOW_MS: f64 = 10_000.0;
+/// ...and a scaling point's, below this: the fitted exponent leans on
 /// the L = 256 points, and one run of those on this shared host can fall
 /// in a slow spell (the run at `e290dce`: p = 0.8 took 18.2 s in one,
 /// with the calibration after it 1.15-1.37x slow). The two more runs of
@@ -331,6 +336,10 @@ pub struct Plan {
     /// always new, reads it).
     #[serde(default)]
     pub scaling_repeat_below_ms: f64,
+    /// The same for Newton on the standard scenes; 0 in reports from
+    /// before it, where `repeat_below_ms` applied.
+    #[serde(default)]
+    pub newton_repeat_below_ms: f64,
     /// A scaling point's runs go on, up to `scaling_max_runs` in all, while
     /// they add up to less than this (ms); 0 in reports from before it.
     #[serde(default)]
@@ -353,6 +362,16 @@ pub struct Plan {
 }
 
 impl Plan {
+    /// The time (ms) below which a first run of `family` is repeated, on a
+    /// standard scene or not.
+    pub fn repeat_below(&self, family: &str, standard: bool) -> f64 {
+        if family == "newton" && standard {
+            self.newton_repeat_below_ms.max(self.repeat_below_ms)
+        } else {
+            self.repeat_below_ms
+        }
+    }
+
     pub fn new(quick: bool, repeats: Option<usize>) -> Plan {
         Plan {
             quick,
@@ -375,6 +394,7 @@ impl Plan {
             fire_iteration_cap: FIRE_ITERATION_CAP,
             repeat_below_ms: REPEAT_BELOW_MS,
             scaling_repeat_below_ms: SCALING_REPEAT_BELOW_MS,
+            newton_repeat_below_ms: NEWTON_REPEAT_BELOW_MS,
             // The quick plan's points keep its repeats (the CI test counts
             // them).
             scaling_runs_within_ms: if quick { 0.0 } else { SCALING_RUNS_WITHIN_MS },
@@ -936,7 +956,8 @@ fn run_scene(
         } else {
             budget_s
         };
-        let runs = Runs::measure(spec, b, reference.is_some(), plan, plan.repeat_below_ms);
+        let repeat_below_ms = plan.repeat_below(&c.family, reference.is_some());
+        let runs = Runs::measure(spec, b, reference.is_some(), plan, repeat_below_ms);
         let m = &runs.first;
         let row = row_from(
             &scene.name,

@@ -334,7 +334,7 @@ pub fn markdown(rep: &Report) -> String {
     let p = &rep.plan;
     let _ = writeln!(
         o,
-        "- plan: {} repeats (a first run slower than {} ms{} or failed is not repeated); iteration cap per load step cg {}, fire {}; wall budget {} s per run ({} s for cg/fire on hard cases, newton at least {} s; on a standard scene cg/fire to a force tolerance may take up to {}x newton's time there, if that is at most {} s); newton on a standard scene is run as many times again after the scene's cg and fire runs, so that its median spans the host's time theirs did; time = solver wall time (E_int scenes: the whole three-solve scene); peak MB = VmHWM of the child process running that one measurement\n",
+        "- plan: {} repeats (a first run slower than {} ms{}{} or failed is not repeated); iteration cap per load step cg {}, fire {}; wall budget {} s per run ({} s for cg/fire on hard cases, newton at least {} s; on a standard scene cg/fire to a force tolerance may take up to {}x newton's time there, if that is at most {} s); newton on a standard scene is run as many times again after the scene's cg and fire runs, so that its median spans the host's time theirs did; time = solver wall time (E_int scenes: the whole three-solve scene); peak MB = VmHWM of the child process running that one measurement\n",
         p.repeats,
         p.repeat_below_ms,
         match (p.scaling_repeat_below_ms > 0.0, p.scaling_max_runs > p.repeats) {
@@ -344,6 +344,11 @@ pub fn markdown(rep: &Report) -> String {
             ),
             (true, false) => format!(" ({} ms for a scaling point)", p.scaling_repeat_below_ms),
             _ => String::new(),
+        },
+        if p.newton_repeat_below_ms > p.repeat_below_ms {
+            format!(" ({} ms for newton on a standard scene)", p.newton_repeat_below_ms)
+        } else {
+            String::new()
         },
         p.iteration_cap,
         if p.fire_iteration_cap > 0 {
