@@ -196,7 +196,10 @@ const HISTORY: usize = 10;
 /// 427 / 332 / 1133 -> 427 / 330 / 1082; the 90-scene grid (L = 32 and 64,
 /// p = 0.44-0.8, kappa_tilde 1e-6 to 1e-2) 7088 / 7381 / 33105 -> 6937 /
 /// 7226 / 29979; 90 complete lattices 1513 / 193 / 5013 -> 1535 / 200 /
-/// 4525. 0.5 was within 2 % of 0.3 on the first two.
+/// 4525; the standard scenes at force_tol 1e-6 and 1e-8 (24) 985 / 889 /
+/// 2353 against the old predictor and stop -> 877 / 830 / 2904. At 0.5:
+/// 424 / 331 / 1062, 6918 / 7188 / 30088 and 820 / 738 / 2101, counts only,
+/// not yet timed; 0.3 is what the bench at `bfe0da1` ran.
 const LINEAR_FLOOR: f64 = 0.3;
 /// Degree the predictor takes whenever it has the points; beyond it only
 /// while the corrections shrink ([`extrapolate`]).
