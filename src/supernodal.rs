@@ -152,6 +152,13 @@ fn supernodal_solve_body<T: Real>(
                 for i in rest {
                     w[i] -= (c0[i] * w0 + c1[i] * w1) + (c2[i] * w2 + c3[i] * w3);
                 }
+            } else if b == 2 {
+                // Two-dof supernodes: one pass, each row rounded as in two.
+                let (c0, c1) = (col(j), col(j + 1));
+                let (w0, w1) = (w[j], w[j + 1]);
+                for i in rest {
+                    w[i] = (w[i] - c0[i] * w0) - c1[i] * w1;
+                }
             } else {
                 for jj in j..j + b {
                     let (c, wj) = (col(jj), w[jj]);
@@ -225,24 +232,46 @@ fn supernodal_solve_body<T: Real>(
 /// Columns of a supernode's panel in [`supernodal_solve`].
 const COLS: usize = 4;
 
-/// Four [`lane_dot`]s of `a[k]` with one `b` in one pass over `b`.
+/// Four dot products of `a[k]` with one `b` in one pass over `b`, each in
+/// four fixed lanes. Each column has its own accumulator array: with one
+/// `[[T; 4]; 4]` the compiler vectorised across the columns, with shuffles.
+/// The same bits in less time: one f32 solve of the L = 64 p = 0.8 rest
+/// factor, min of 7 runs of 3000, 0.62 -> 0.58 ms exact, 0.32 -> 0.29 ms
+/// sparsified (with the two-column forward update fused).
 #[inline(always)]
 fn lane_dot4<T: Real>(a: [&[T]; 4], b: &[T]) -> [T; 4] {
     let n = b.len();
-    let a = a.map(|a| &a[..n]);
-    let mut acc = [[T::default(); 4]; 4];
-    let mut i = 0;
-    while i + 4 <= n {
-        for (k, ak) in a.iter().enumerate() {
-            for q in 0..4 {
-                acc[k][q] += ak[i + q] * b[i + q];
-            }
+    let [a0, a1, a2, a3] = a.map(|a| &a[..n]);
+    let (mut s0, mut s1, mut s2, mut s3) = (
+        [T::default(); 4],
+        [T::default(); 4],
+        [T::default(); 4],
+        [T::default(); 4],
+    );
+    let body = n - n % 4;
+    for ((((bc, c0), c1), c2), c3) in b[..body]
+        .chunks_exact(4)
+        .zip(a0.chunks_exact(4))
+        .zip(a1.chunks_exact(4))
+        .zip(a2.chunks_exact(4))
+        .zip(a3.chunks_exact(4))
+    {
+        for q in 0..4 {
+            s0[q] += c0[q] * bc[q];
         }
-        i += 4;
+        for q in 0..4 {
+            s1[q] += c1[q] * bc[q];
+        }
+        for q in 0..4 {
+            s2[q] += c2[q] * bc[q];
+        }
+        for q in 0..4 {
+            s3[q] += c3[q] * bc[q];
+        }
     }
-    let mut out = acc.map(|v| (v[0] + v[2]) + (v[1] + v[3]));
-    for (k, ak) in a.iter().enumerate() {
-        for q in i..n {
+    let mut out = [s0, s1, s2, s3].map(|v| (v[0] + v[2]) + (v[1] + v[3]));
+    for (k, ak) in [a0, a1, a2, a3].iter().enumerate() {
+        for q in body..n {
             out[k] += ak[q] * b[q];
         }
     }
