@@ -37,6 +37,7 @@ use crate::supernodal::supernodal_solve;
 const NONE: u32 = u32::MAX;
 
 /// Lower-triangular CSC pattern over the free dofs, with scatter maps.
+#[derive(Clone)]
 pub struct Pattern {
     /// Number of free dofs.
     pub n: usize,
@@ -64,6 +65,9 @@ pub struct Pattern {
     /// placement of dipoles on one network shares it ([`shared`]).
     net_col_ptr: Vec<u32>,
     net_row_idx: Vec<u32>,
+    /// Columns `2k, 2k + 1` have the same rows below their diagonal block
+    /// ([`Pattern::matvec`] takes them together).
+    paired: bool,
 }
 
 /// The lattice side `L` of a model of `L^2` nodes, 0 if not square.
@@ -139,10 +143,26 @@ impl Pattern {
     }
 
     fn build(model: &Model, dof: &[u32], n: usize, sparsify: bool) -> Pattern {
-        match node_pairs(model, dof, n) {
+        let mut p = match node_pairs(model, dof, n) {
             Some(node_of) => Self::build_by_nodes(model, dof, n, sparsify, node_of),
             None => Self::build_by_dofs(model, dof, n, sparsify),
-        }
+        };
+        p.paired = p.columns_paired();
+        p
+    }
+
+    /// Whether each column pair `2k, 2k + 1` is `[2k, 2k + 1, rest]` and
+    /// `[2k + 1, rest]` with the same `rest`.
+    fn columns_paired(&self) -> bool {
+        let col = |c: usize| &self.row_idx[self.col_ptr[c] as usize..self.col_ptr[c + 1] as usize];
+        self.n % 2 == 0
+            && (0..self.n / 2).all(|k| {
+                let (a, b) = (col(2 * k), col(2 * k + 1));
+                a.len() == b.len() + 1
+                    && a[..2] == [2 * k as u32, 2 * k as u32 + 1]
+                    && b[0] == 2 * k as u32 + 1
+                    && a[2..] == b[1..]
+            })
     }
 
     /// [`Pattern::build`] for free dofs in node pairs (every solve's, from
@@ -355,6 +375,7 @@ impl Pattern {
             dropped_diag,
             dropped,
             node_of,
+            paired: false,
             side,
             net_col_ptr,
             net_row_idx,
@@ -491,6 +512,7 @@ impl Pattern {
             dropped_diag,
             dropped,
             node_of,
+            paired: false,
             side,
             net_col_ptr,
             net_row_idx,
@@ -688,6 +710,37 @@ impl Pattern {
         let n = self.n;
         let (x, y) = (&x[..n], &mut y[..n]);
         y.fill(0.0);
+        if self.paired {
+            // A node's two columns in one pass over their shared rows (half
+            // the index and `y` traffic): each sum in the same order as
+            // column by column, so the same bits. L = 64 p = 0.8 kappa_tilde
+            // 1e-6: `solve_ms` 85.7 -> 80.2 (min of 7).
+            for c in (0..n).step_by(2) {
+                let (lo, mid, hi) = (
+                    self.col_ptr[c] as usize,
+                    self.col_ptr[c + 1] as usize,
+                    self.col_ptr[c + 2] as usize,
+                );
+                let (x0, x1) = (x[c], x[c + 1]);
+                let v01 = values[lo + 1];
+                let mut acc0 = values[lo] * x0;
+                y[c + 1] += v01 * x0;
+                acc0 += v01 * x1;
+                let mut acc1 = values[mid] * x1;
+                let rows = &self.row_idx[mid + 1..hi];
+                let (v0, v1) = (&values[lo + 2..mid], &values[mid + 1..hi]);
+                for ((&r, &a), &b) in rows.iter().zip(v0).zip(v1) {
+                    let r = r as usize;
+                    let xr = x[r];
+                    y[r] = (y[r] + a * x0) + b * x1;
+                    acc0 += a * xr;
+                    acc1 += b * xr;
+                }
+                y[c] += acc0;
+                y[c + 1] += acc1;
+            }
+            return;
+        }
         for c in 0..n {
             let (lo, hi) = (self.col_ptr[c] as usize, self.col_ptr[c + 1] as usize);
             debug_assert_eq!(self.row_idx[lo] as usize, c);
@@ -1783,6 +1836,19 @@ pub(crate) mod tests {
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
         assert!(err < 1e-12, "assembled matvec differs by {err}");
+        // Both columns of a node in one pass give the column-by-column bits
+        // (on the exact pattern and the sparsified one).
+        for pat in [&exact, &sparse] {
+            assert!(pat.paired);
+            let mut vals = vec![0.0; pat.nnz()];
+            pat.assemble(&m, &u, 1.0, &mut vals);
+            let (mut a, mut b) = (vec![0.0; 128], vec![0.0; 128]);
+            pat.matvec(&vals, &x, &mut a);
+            let mut by_column = pat.clone();
+            by_column.paired = false;
+            by_column.matvec(&vals, &x, &mut b);
+            assert!(a.iter().zip(&b).all(|(p, q)| p.to_bits() == q.to_bits()));
+        }
     }
 
     #[test]
