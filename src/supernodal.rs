@@ -236,8 +236,9 @@ const COLS: usize = 4;
 /// four fixed lanes. Each column has its own accumulator array: with one
 /// `[[T; 4]; 4]` the compiler vectorised across the columns, with shuffles.
 /// The same bits in less time: one f32 solve of the L = 64 p = 0.8 rest
-/// factor, min of 7 runs of 3000, 0.62 -> 0.58 ms exact, 0.32 -> 0.29 ms
-/// sparsified (with the two-column forward update fused).
+/// factor (with the two-column forward update fused), min of 7 runs of
+/// 3000, in two series: sparsified 0.32 -> 0.29 ms, exact 0.62 -> 0.58 and
+/// 0.595 -> 0.588 ms.
 #[inline(always)]
 fn lane_dot4<T: Real>(a: [&[T]; 4], b: &[T]) -> [T; 4] {
     let n = b.len();
