@@ -503,6 +503,12 @@ fn targets_are_judged_from_the_rows() {
     add(complete, "cg 2e-6 |l|", true, 30.0, 1e-9, None);
     add(pair, "newton", true, 10.0, 1e-12, Some(3.0));
     add(pair, "cg f<=1e-8", true, 50.0, 1e-9, None);
+    // Newton's runs on the diluted scene spread over 8-12.5 ms.
+    rows[0].time_ms = Some(stats::Spread {
+        median: 10.0,
+        min: 8.0,
+        max: 12.5,
+    });
     let fire8 = cases.iter().find(|c| c.label == "fire f<=1e-8").unwrap();
     rows.push(bench::skipped_row(diluted, fire8, "not run: test".into()));
     let mut rep = fake_report(rows);
@@ -535,6 +541,13 @@ fn targets_are_judged_from_the_rows() {
     let t = get(diluted, "speedup_cg");
     assert!(
         close(t, 50.0) && !t.lower_bound && t.met == Some(false),
+        "{t:?}"
+    );
+    // ...judged on Newton's median; over its slowest and fastest runs the
+    // ratio spans 40-62.5x.
+    let (lo, hi) = t.spread.unwrap();
+    assert!(
+        (lo - 40.0).abs() < 1e-9 && (hi - 62.5).abs() < 1e-9,
         "{t:?}"
     );
     let t = get(diluted, "speedup_fire");
@@ -598,9 +611,13 @@ fn targets_are_judged_from_the_rows() {
     );
     assert!(md.contains("## Targets") && md.contains(&summary), "{md}");
     assert!(
-        md.contains("| L=64 p=0.8 k=1e-6 | **missed**: 50.000 | met: > 150 |"),
+        md.contains(
+            "| L=64 p=0.8 k=1e-6 | **missed**: 50.000 [40.000, 62.500] | met: > 150 | **missed**: 0.500 [0.400, 0.625] |"
+        ),
         "{md}"
     );
+    // One run (the complete scene's Newton): nothing to spread over.
+    assert!(md.contains("| L=64 p=1 k=1e-2 | met: 30.000 |"), "{md}");
     let dir = tempfile::tempdir().unwrap();
     bench::write(&rep, dir.path()).unwrap();
     let text = std::fs::read_to_string(dir.path().join("bench.json")).unwrap();

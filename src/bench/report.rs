@@ -159,7 +159,7 @@ fn targets_section(o: &mut String, rep: &Report) {
     let unmeasured = all.iter().filter(|t| t.value.is_none()).count();
     let _ = writeln!(
         o,
-        "## Targets\n\nIssue 6's targets, judged from this run's rows (`targets` in bench.json): {} met, {} missed, {} open (the other solver failed within its budget, at a speed-up below the target: the true one may be above it){}, of {}.\n",
+        "## Targets\n\nIssue 6's targets, judged from this run's rows (`targets` in bench.json): {} met, {} missed, {} open (the other solver failed within its budget, at a speed-up below the target: the true one may be above it){}, of {}. A speed ratio is judged on Newton's median; `[a, b]` after it is the same ratio over Newton's slowest and fastest runs, the other solver's time kept.\n",
         count(Some(true)),
         count(Some(false)),
         count(None),
@@ -171,7 +171,10 @@ fn targets_section(o: &mut String, rep: &Report) {
         let Some(v) = t.value else {
             return "not measured".into();
         };
-        let v = format!("{}{}", if t.lower_bound { "> " } else { "" }, num(v));
+        let mut v = format!("{}{}", if t.lower_bound { "> " } else { "" }, num(v));
+        if let (Some((lo, hi)), false) = (t.spread.filter(|(lo, hi)| lo != hi), t.lower_bound) {
+            let _ = write!(v, " [{}, {}]", num(lo), num(hi));
+        }
         match t.met {
             Some(true) => format!("met: {v}"),
             Some(false) => format!("**missed**: {v}"),

@@ -32,6 +32,11 @@ pub struct Target {
     /// The measured value; a lower bound where `lower_bound` (the other
     /// solver did not converge within its budget or cap).
     pub value: Option<f64>,
+    /// For a speed ratio, the same ratio with Newton's slowest and its
+    /// fastest run in place of its median: how far the host's spread over
+    /// Newton's runs alone moves the value (the other solver's time stays
+    /// its median).
+    pub spread: Option<(f64, f64)>,
     pub lower_bound: bool,
     /// `value` must be at least this (`at_most`: at most).
     pub threshold: f64,
@@ -49,7 +54,25 @@ impl Target {
         measured: Option<(f64, bool)>,
         threshold: f64,
     ) -> Target {
-        let (value, lower_bound) = measured.map_or((None, false), |(v, b)| (Some(v), b));
+        Self::with_spread(
+            kind,
+            target,
+            scene,
+            measured.map(|(v, b)| (v, b, None)),
+            threshold,
+        )
+    }
+
+    /// [`Target::new`] for a speed ratio, with its spread over Newton's runs.
+    fn with_spread(
+        kind: &'static str,
+        target: String,
+        scene: &str,
+        measured: Option<Measured>,
+        threshold: f64,
+    ) -> Target {
+        let (value, lower_bound, spread) =
+            measured.map_or((None, false, None), |(v, b, s)| (Some(v), b, s));
         let met = value.and_then(|v| match (v >= threshold, lower_bound) {
             (true, _) => Some(true),
             (false, false) => Some(false),
@@ -60,6 +83,7 @@ impl Target {
             target,
             scene: scene.to_string(),
             value,
+            spread,
             lower_bound,
             threshold,
             at_most: false,
@@ -79,6 +103,7 @@ impl Target {
             target,
             scene: scene.to_string(),
             value,
+            spread: None,
             lower_bound: false,
             threshold,
             at_most: true,
@@ -86,6 +111,10 @@ impl Target {
         }
     }
 }
+
+/// A measured value, whether it is a lower bound, and its spread over
+/// Newton's runs ([`Target::spread`]).
+type Measured = (f64, bool, Option<(f64, f64)>);
 
 /// `(L, p)` of a standard single-dipole scene from its name (`L=64 p=0.8
 /// k=1e-6`); `None` for interaction scenes and anything else.
@@ -114,11 +143,17 @@ pub fn headline<'r>(family: &[&'r Row]) -> Option<(&'r Row, bool)> {
     Some(failed.map_or((tight, false), |f| (*f, true)))
 }
 
-/// `other`'s time over newton's, and whether it is a lower bound.
-fn ratio(newton: &Row, other: Option<&Row>) -> Option<(f64, bool)> {
-    let (tn, o) = (median(newton)?, other?);
+/// `other`'s time over newton's, whether it is a lower bound, and the same
+/// over newton's slowest and fastest runs.
+fn ratio(newton: &Row, other: Option<&Row>) -> Option<Measured> {
+    let (tn, o) = (newton.time_ms?, other?);
     (o.ran && newton.converged).then_some(())?;
-    Some((median(o)? / tn, !o.converged))
+    let to = median(o)?;
+    Some((
+        to / tn.median,
+        !o.converged,
+        Some((to / tn.max, to / tn.min)),
+    ))
 }
 
 /// Every target of issue 6 the report's rows measure.
@@ -142,7 +177,7 @@ pub fn judge(rep: &Report) -> Vec<Target> {
                 ("speedup_fire", "fire", "fire force_tol"),
             ] {
                 let fam = family(fam);
-                out.push(Target::new(
+                out.push(Target::with_spread(
                     kind,
                     format!("newton >= {want}x faster than {name} at the tightest force tolerance"),
                     &r.scene,
@@ -152,11 +187,11 @@ pub fn judge(rep: &Report) -> Vec<Target> {
             }
         }
         let rule = rows.iter().copied().find(|x| x.solver == "cg 2e-6 |l|");
-        out.push(Target::new(
+        out.push(Target::with_spread(
             "paper_rule_speed",
             "newton faster than cg with the paper's 2e-6 rule".into(),
             &r.scene,
-            ratio(nt, rule).filter(|&(_, bound)| !bound),
+            ratio(nt, rule).filter(|&(_, bound, _)| !bound),
             1.0,
         ));
         let gain = match (rule.and_then(|x| x.errors.rel_energy), nt.errors.rel_energy) {
