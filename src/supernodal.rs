@@ -235,10 +235,11 @@ const COLS: usize = 4;
 /// Four dot products of `a[k]` with one `b` in one pass over `b`, each in
 /// four fixed lanes. Each column has its own accumulator array: with one
 /// `[[T; 4]; 4]` the compiler vectorised across the columns, with shuffles.
-/// The same bits in less time: one f32 solve of the L = 64 p = 0.8 rest
-/// factor (with the two-column forward update fused), min of 7 runs of
-/// 3000, in two series: sparsified 0.32 -> 0.29 ms, exact 0.62 -> 0.58 and
-/// 0.595 -> 0.588 ms.
+/// The same bits in less time (with the two-column forward update fused):
+/// one f32 solve of the L = 64 p = 0.8 rest factor in `f32_table`
+/// (nested dissection, best of 5), sparsified 0.379 -> 0.338 ms, exact
+/// 0.634 -> 0.603; in a scratch timing of 3000 solves (AMD-ordered
+/// sparsified, min of 7) 0.32 -> 0.29 ms.
 #[inline(always)]
 fn lane_dot4<T: Real>(a: [&[T]; 4], b: &[T]) -> [T; 4] {
     let n = b.len();

@@ -198,8 +198,11 @@ const HISTORY: usize = 10;
 /// 7226 / 29979; 90 complete lattices 1513 / 193 / 5013 -> 1535 / 200 /
 /// 4525; the standard scenes at force_tol 1e-6 and 1e-8 (24) 985 / 889 /
 /// 2353 against the old predictor and stop -> 877 / 830 / 2904. At 0.5:
-/// 424 / 331 / 1062, 6918 / 7188 / 30088 and 820 / 738 / 2101, counts only,
-/// not yet timed; 0.3 is what the bench at `bfe0da1` ran.
+/// 424 / 331 / 1062, 6918 / 7188 / 30088 and 820 / 738 / 2101; timed (sum
+/// of each scene's fastest of 3 `fibernet solve` runs), the standard scenes
+/// 3479 -> 3495 ms and the 24 loose ones 7967 -> 7583 ms, that gain from
+/// two near-rigid paths that changed (one 1030 -> 376 ms, another
+/// 1392 -> 1733 ms): no case for moving off 0.3, which the bench ran.
 const LINEAR_FLOOR: f64 = 0.3;
 /// Degree the predictor takes whenever it has the points; beyond it only
 /// while the corrections shrink ([`extrapolate`]).
