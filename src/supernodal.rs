@@ -237,8 +237,8 @@ const COLS: usize = 4;
 /// `[[T; 4]; 4]` the compiler vectorised across the columns, with shuffles.
 /// The same bits in less time (with the two-column forward update fused):
 /// one f32 solve of the L = 64 p = 0.8 rest factor in `f32_table`
-/// (nested dissection, best of 5), sparsified 0.379 -> 0.338 ms, exact
-/// 0.634 -> 0.603; in a scratch timing of 3000 solves (AMD-ordered
+/// (nested dissection, best of 5), sparsified 0.379 -> 0.338-0.342 ms,
+/// exact 0.634 -> 0.603-0.619; in a scratch timing of 3000 solves (AMD-ordered
 /// sparsified, min of 7) 0.32 -> 0.29 ms.
 #[inline(always)]
 fn lane_dot4<T: Real>(a: [&[T]; 4], b: &[T]) -> [T; 4] {
