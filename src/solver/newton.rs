@@ -95,6 +95,41 @@ const STALE_PROGRESS: f64 = 0.5;
 /// L = 256 (p = 1 and 0.8, probe 11) it gives up none. CG converges
 /// superlinearly, hence the slack.
 const STALE_SLACK: f64 = 1.5;
+/// The longest run of load steps that factor their first iterate outright
+/// after stale starts failed ([`Newton::starts`]).
+const START_BACKOFF: u32 = 8;
+
+/// Which load steps factor their first iterate outright
+/// ([`Newton::starts`]).
+#[derive(Debug, Default)]
+struct Starts {
+    /// Load steps still to start fresh.
+    fresh: u32,
+    /// The length of the last run of fresh starts (0 after a stale start
+    /// that served).
+    run: u32,
+}
+
+impl Starts {
+    /// Whether this load step starts fresh (counting it off the run).
+    fn take_fresh(&mut self) -> bool {
+        let due = self.fresh > 0;
+        self.fresh = self.fresh.saturating_sub(1);
+        due
+    }
+
+    /// A stale start served (converged, at most `refresh` PCG iterations)
+    /// or did not: the next load steps start fresh, twice as many as the
+    /// last run if that run's retry failed too.
+    fn record(&mut self, served: bool) {
+        if served {
+            self.run = 0;
+        } else {
+            self.run = (2 * self.run).clamp(1, START_BACKOFF);
+            self.fresh = self.run;
+        }
+    }
+}
 
 /// How a PCG solve ended.
 struct Pcg {
@@ -290,21 +325,31 @@ pub struct Newton<'a> {
     /// factorisations per grid, 0.99-1.04x the time (run interleaved; runs
     /// with identical counts varied by up to 30 % on this host).
     stale_failed: bool,
-    /// The stale factor failed PCG at the first iteration of the last load
-    /// step that tried one there: the next load step's first iteration is
-    /// factored outright, once (the step after that tries a stale factor
-    /// again). Load steps along one stretch of the path start alike, and
-    /// each failed try cost up to `refresh + 2` PCG iterations. Measured
-    /// (`fibernet solve`, counts): the L = 32/64 grid's 60 scenes at
-    /// kappa_tilde 1e-2 and 1e-4 with the 12 standard ones 12918 -> 12611
-    /// PCG iterations, its 30 at 1e-6 21962 -> 21707; iterations 7557 ->
-    /// 7554, factorisations 7753 -> 7751, all 102 converged as before;
-    /// L = 64 p = 0.8 kappa_tilde 1e-6 189 -> 165 PCG iterations (the same
-    /// 35 iterations and 18 factorisations; 259 -> 244 ms, min of 5
-    /// interleaved), p = 0.6 at 1e-2 73 -> 56 with 13 factorisations
-    /// instead of 12, L = 128 p = 0.8 240 -> 172 with 19 instead of 18
-    /// (1.65 s either way); L = 256 p = 0.8 unchanged.
-    start_failed: bool,
+    /// Which load steps factor their first iterate outright. A stale
+    /// factor that failed PCG at a load step's first iteration, or needed
+    /// more PCG iterations there than a factorisation is worth (`refresh`),
+    /// starts a run of them: one step, then twice as many each time the
+    /// stale try after a run fails again (up to [`START_BACKOFF`]); a stale
+    /// start that serves ends the doubling. Load steps along one stretch of
+    /// the path start alike, and each failed try cost up to `refresh + 2`
+    /// PCG iterations (L = 64 p = 0.8 kappa_tilde 1e-6, seed 1: 4 of its 6
+    /// stale starts failed, 3 of them at 8, and the 2 that served took 7
+    /// and 8). Measured (`fibernet solve`, counts):
+    /// - one fresh start after each failure (`4d7f422`), against none: the
+    ///   L = 32/64 grid's 60 scenes at kappa_tilde 1e-2 and 1e-4 with the
+    ///   12 standard ones 12918 -> 12611 PCG iterations, its 30 at 1e-6
+    ///   21962 -> 21707; iterations 7557 -> 7554, factorisations 7753 ->
+    ///   7751, all 102 converged as before; L = 64 p = 0.8 kappa_tilde
+    ///   1e-6 189 -> 165 PCG iterations (259 -> 244 ms);
+    /// - these runs, costly starts counted too, against that (iterations /
+    ///   factorisations / PCG iterations): the 12 standard scenes 427 / 330
+    ///   / 1082 -> 426 / 330 / 1056, p = 0.8 at 1e-6 36 / 18 / 160 -> 35 /
+    ///   18 / 147 (226.5 -> 216.1 ms, min of 9 interleaved); the 90-scene
+    ///   grid 6937 / 7226 / 29979 -> 6935 / 7233 / 29822; 32 scenes at
+    ///   p = 0.6-0.9, kappa_tilde 1e-4 and 1e-6, seeds 2-5, 1586 / 1125 /
+    ///   5440 -> 1582 / 1133 / 5305; all converged as before; L = 128
+    ///   p = 0.8 and 0.67 at kappa_tilde 1e-6 and 1e-2 the same counts.
+    starts: Starts,
     /// Levenberg-Marquardt shift of the damped steps; 0 while Newton's own
     /// steps serve (see [`Self::damped_step`]).
     damping: f64,
@@ -443,7 +488,7 @@ impl<'a> Newton<'a> {
             fresh: false,
             refactor_next: true,
             stale_failed: false,
-            start_failed: false,
+            starts: Starts::default(),
             damping: 0.0,
             cut_steps: 0,
             whole_damped: 0,
@@ -1696,7 +1741,7 @@ impl StepSolver for Newton<'_> {
             if !self.factor_due() && std::mem::take(&mut self.stale_failed) {
                 self.refactor_next = true;
             }
-            if out.iterations == 0 && t_prev > 0.0 && std::mem::take(&mut self.start_failed) {
+            if out.iterations == 0 && t_prev > 0.0 && self.starts.take_fresh() {
                 self.refactor_next = true;
             }
             self.assemble(u, t, self.factor_due(), timings);
@@ -1834,8 +1879,9 @@ impl StepSolver for Newton<'_> {
                     self.shift_memory /= 30.0;
                     self.refactor_next = true;
                 }
-                if !pcg.converged && !fresh && out.iterations == 0 {
-                    self.start_failed = true;
+                if !fresh && out.iterations == 0 && t_prev > 0.0 {
+                    self.starts
+                        .record(pcg.converged && pcg.iterations <= self.refresh);
                 }
                 if !pcg.converged && !fresh {
                     // The stale factor is no longer a good preconditioner:
@@ -2058,6 +2104,32 @@ fn worst_free_node(g: &[f64], dof: &[u32]) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Stale starts that fail start runs of fresh ones, 1, 2, 4, 8, 8
+    /// steps long while each retry fails; one that serves ends the doubling.
+    #[test]
+    fn failed_stale_starts_double_the_fresh_runs() {
+        // The stale tries in turn: whether each served.
+        let mut s = Starts::default();
+        let mut fresh_runs = Vec::new();
+        let mut outcomes = [false, false, false, false, false, true, false].into_iter();
+        let mut run = 0;
+        for _ in 0..60 {
+            if s.take_fresh() {
+                run += 1;
+                continue;
+            }
+            if run > 0 {
+                fresh_runs.push(run);
+                run = 0;
+            }
+            let Some(served) = outcomes.next() else { break };
+            s.record(served);
+        }
+        // After the fifth failure the run stays at 8; the success at the
+        // sixth try resets it, so the seventh failure starts a run of 1.
+        assert_eq!(fresh_runs, [1, 2, 4, 8, 8, 1]);
+    }
 
     /// A complete `l x l` lattice under a dipole of force `f` along a
     /// row, node 0 pinned, solved by Newton with every load step's state
