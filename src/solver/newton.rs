@@ -1879,7 +1879,9 @@ impl StepSolver for Newton<'_> {
                     self.shift_memory /= 30.0;
                     self.refactor_next = true;
                 }
-                if !fresh && out.iterations == 0 && t_prev > 0.0 {
+                // (While the spectral inverse serves no factor is stale, and
+                // `refresh` prices nothing.)
+                if !fresh && !spectral && out.iterations == 0 && t_prev > 0.0 {
                     self.starts
                         .record(pcg.converged && pcg.iterations <= self.refresh);
                 }
