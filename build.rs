@@ -1,12 +1,30 @@
 //! Records the commit the binary is built from (`FIBERNET_COMMIT`), so a
 //! result or a bench run names its code even when it runs outside the
-//! checkout. No git or no repository (a Docker build): nothing is set.
+//! checkout; `<commit>-dirty` when the binary's inputs ([`INPUTS`]) differ
+//! from it (edited, or new and untracked), since the commit alone would
+//! then name other numbers. No git or no repository (a Docker build):
+//! nothing is set.
 
 use std::path::Path;
 use std::process::Command;
 
+/// What the binary is built from: a change to any of these reruns this
+/// script, so the dirty mark follows them.
+const INPUTS: [&str; 6] = [
+    "src",
+    "assets",
+    "migrations",
+    "Cargo.toml",
+    "Cargo.lock",
+    "build.rs",
+];
+
 fn main() {
-    println!("cargo:rerun-if-changed=build.rs");
+    for input in INPUTS {
+        if Path::new(input).exists() {
+            println!("cargo:rerun-if-changed={input}");
+        }
+    }
     let git = Path::new(".git");
     // A commit moves the branch's ref (loose or packed); a checkout moves
     // HEAD. Only files that exist are watched: a missing one would make
@@ -35,6 +53,14 @@ fn main() {
         .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
         .filter(|c| !c.is_empty());
     if let Some(c) = commit {
-        println!("cargo:rustc-env=FIBERNET_COMMIT={c}");
+        let dirty = Command::new("git")
+            .args(["status", "--porcelain", "--"])
+            .args(INPUTS)
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .is_some_and(|o| !o.stdout.is_empty());
+        let mark = if dirty { "-dirty" } else { "" };
+        println!("cargo:rustc-env=FIBERNET_COMMIT={c}{mark}");
     }
 }

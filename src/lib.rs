@@ -34,8 +34,8 @@ mod supernodal;
 /// The code version recorded with every result.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");
 
-/// The commit the binary was built from (12 hex digits; `build.rs`), None
-/// when built outside a git checkout. The version alone does not change
-/// with every commit that changes numbers; this does. Uncommitted changes
-/// are not marked.
+/// The commit the binary was built from (12 hex digits; `build.rs`), with
+/// `-dirty` appended when its sources differed from that commit; None when
+/// built outside a git checkout. The version alone does not change with
+/// every commit that changes numbers; this does.
 pub const COMMIT: Option<&str> = option_env!("FIBERNET_COMMIT");

@@ -40,14 +40,30 @@ async fn submit_poll_result_matches_cli() {
         .starts_with("application/json"));
     let mut served: Value = serde_json::from_str(&r.text().await.unwrap()).unwrap();
     assert_eq!(served["fibernet"]["spec_hash"], job["spec_hash"]);
-    // The result names the commit built (build.rs), as git sees the checkout.
-    let head = std::process::Command::new("git")
-        .args(["rev-parse", "--short=12", "HEAD"])
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .ok()
-        .filter(|o| o.status.success())
-        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
+    // The result names the commit built (build.rs), as git sees the
+    // checkout: marked dirty while the binary's inputs differ from it.
+    let git = |args: &[&str]| {
+        std::process::Command::new("git")
+            .args(args)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+    };
+    let inputs = [
+        "src",
+        "assets",
+        "migrations",
+        "Cargo.toml",
+        "Cargo.lock",
+        "build.rs",
+    ];
+    let dirty = git(&[&["status", "--porcelain", "--"][..], &inputs[..]].concat())
+        .is_some_and(|s| !s.is_empty());
+    let head =
+        git(&["rev-parse", "--short=12", "HEAD"])
+            .map(|h| if dirty { format!("{h}-dirty") } else { h });
     assert_eq!(
         served["fibernet"]["commit"],
         json!(head),
