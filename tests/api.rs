@@ -51,6 +51,7 @@ async fn submit_poll_result_matches_cli() {
             .filter(|o| o.status.success())
             .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
     };
+    // build.rs's INPUTS (a build script exports nothing a test can use).
     let inputs = [
         "src",
         "assets",
