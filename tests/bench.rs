@@ -52,6 +52,62 @@ fn power_fit_recovers_exponent() {
 }
 
 #[test]
+fn local_exponents_show_each_stretch_of_a_series() {
+    // y = x up to 2, then y ~ x^3: a fit over all three would hide both.
+    let b = bench::local_exponents(&[1.0, 2.0, 4.0], &[1.0, 2.0, 16.0]);
+    assert_eq!(b.len(), 2);
+    assert!(
+        (b[0] - 1.0).abs() < 1e-12 && (b[1] - 3.0).abs() < 1e-12,
+        "{b:?}"
+    );
+    // A pair with an unusable point gives nothing; the others stay.
+    let b = bench::local_exponents(&[1.0, 2.0, 2.0, 8.0], &[1.0, f64::NAN, 4.0, 32.0]);
+    assert_eq!(b.len(), 1, "{b:?}");
+    assert!((b[0] - 1.5).abs() < 1e-12, "{b:?}");
+}
+
+#[test]
+fn scaling_section_gives_the_fit_and_each_stretch() {
+    let mut rep = fake_report(fake_rows());
+    let (dofs, ms) = ([100usize, 200, 400, 800], [1.0, 2.0, 16.0, 32.0]);
+    rep.scaling = dofs
+        .iter()
+        .zip(ms)
+        .enumerate()
+        .map(|(k, (&n, t))| bench::ScalePoint {
+            size: 8 << k,
+            p: 0.8,
+            dofs: n,
+            factor_nnz: 0,
+            // The last point failed: neither the fit nor a stretch uses it.
+            converged: k < 3,
+            reason: None,
+            time_ms: spread(&[t]),
+            runs: 1,
+            one_factor_ms: None,
+            exact_factor_ms: None,
+            factorizations: 1,
+            iterations: 1,
+            peak_rss_mb: None,
+        })
+        .collect();
+    let x = [100.0, 200.0, 400.0];
+    rep.scaling_fits = vec![bench::ScaleFit {
+        p: 0.8,
+        time_vs_dofs: power_fit(&x, &[1.0, 2.0, 16.0]),
+        memory_vs_dofs: None,
+    }];
+    let md = report::markdown(&rep);
+    assert!(
+        md.contains(
+            "- p = 0.8: time ~ dofs^2.000 (3 points; between consecutive points 1.000, 3.000)"
+        ),
+        "{}",
+        &md[md.find("## Scaling").unwrap()..]
+    );
+}
+
+#[test]
 fn displacement_difference_is_per_node_euclidean() {
     let u = [0.0, 0.0, 3.0, 4.0, 1.0, 1.0];
     let r = [0.0, 0.0, 0.0, 0.0, 1.0, 2.0];

@@ -25,7 +25,7 @@ use serde_json::{json, Value};
 pub use measure::{
     child_main, measure, measure_in_child, seconds, tensile_n, vm_hwm_kb, Job, Measure,
 };
-pub use stats::{errors, power_fit, spread, Errors, PowerFit, Spread};
+pub use stats::{errors, local_exponents, power_fit, spread, Errors, PowerFit, Spread};
 
 /// Iteration cap per load step for `cg` in the bench: its own default.
 pub const ITERATION_CAP: usize = 200_000;

@@ -548,14 +548,30 @@ pub fn markdown(rep: &Report) -> String {
     }
     o.push('\n');
     for f in &rep.scaling_fits {
+        // The fit's own points (converged, by size), pair by pair.
+        let (x, y): (Vec<f64>, Vec<f64>) = rep
+            .scaling
+            .iter()
+            .filter(|s| s.p == f.p && s.converged)
+            .map(|s| (s.dofs as f64, s.time_ms.map_or(f64::NAN, |t| t.median)))
+            .unzip();
+        let local: Vec<String> = super::stats::local_exponents(&x, &y)
+            .iter()
+            .map(|b| format!("{b:.3}"))
+            .collect();
         let _ = writeln!(
             o,
-            "- p = {}: time ~ dofs^{} ({} points), peak memory ~ dofs^{}",
+            "- p = {}: time ~ dofs^{} ({} points; between consecutive points {}), peak memory ~ dofs^{}",
             f.p,
             f.time_vs_dofs
                 .map(|x| format!("{:.3}", x.exponent))
                 .unwrap_or_else(|| "?".into()),
             f.time_vs_dofs.map(|x| x.points).unwrap_or(0),
+            if local.is_empty() {
+                "–".to_string()
+            } else {
+                local.join(", ")
+            },
             f.memory_vs_dofs
                 .map(|x| format!("{:.3}", x.exponent))
                 .unwrap_or_else(|| "?".into()),

@@ -79,6 +79,22 @@ pub fn power_fit(xs: &[f64], ys: &[f64]) -> Option<PowerFit> {
     })
 }
 
+/// The exponents between consecutive points, `log(y2 / y1) / log(x2 /
+/// x1)`: where a fit over a series hides a steeper or flatter stretch
+/// (pairs with a non-positive or equal `x`, or a non-positive `y`, give
+/// none).
+pub fn local_exponents(xs: &[f64], ys: &[f64]) -> Vec<f64> {
+    let pts: Vec<(f64, f64)> = xs.iter().copied().zip(ys.iter().copied()).collect();
+    pts.windows(2)
+        .filter_map(|w| {
+            let ((x1, y1), (x2, y2)) = (w[0], w[1]);
+            let ok = x1 > 0.0 && x2 > 0.0 && y1 > 0.0 && y2 > 0.0 && x1 != x2;
+            let b = (y2 / y1).ln() / (x2 / x1).ln();
+            (ok && b.is_finite()).then_some(b)
+        })
+        .collect()
+}
+
 /// Errors of one measurement against the reference solve of its scene.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Default)]
 pub struct Errors {
