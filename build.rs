@@ -1,6 +1,6 @@
 //! Records the commit the binary is built from (`FIBERNET_COMMIT`), so a
 //! result or a bench run names its code even when it runs outside the
-//! checkout; `<commit>-dirty` when the binary's inputs ([`INPUTS`]) differ
+//! checkout; `<commit>-dirty` when the binary's inputs ([`COMMIT_INPUTS`]) differ
 //! from it (edited, or new and untracked), since the commit alone would
 //! then name other numbers. No git or no repository (a Docker build):
 //! nothing is set.
@@ -8,19 +8,10 @@
 use std::path::Path;
 use std::process::Command;
 
-/// What the binary is built from: a change to any of these reruns this
-/// script, so the dirty mark follows them.
-const INPUTS: [&str; 6] = [
-    "src",
-    "assets",
-    "migrations",
-    "Cargo.toml",
-    "Cargo.lock",
-    "build.rs",
-];
+include!("src/commit_inputs.rs");
 
 fn main() {
-    for input in INPUTS {
+    for input in COMMIT_INPUTS {
         if Path::new(input).exists() {
             println!("cargo:rerun-if-changed={input}");
         }
@@ -55,7 +46,7 @@ fn main() {
     if let Some(c) = commit {
         let dirty = Command::new("git")
             .args(["status", "--porcelain", "--"])
-            .args(INPUTS)
+            .args(COMMIT_INPUTS)
             .output()
             .ok()
             .filter(|o| o.status.success())

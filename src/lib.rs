@@ -39,3 +39,5 @@ pub const VERSION: &str = env!("CARGO_PKG_VERSION");
 /// built outside a git checkout. The version alone does not change with
 /// every commit that changes numbers; this does.
 pub const COMMIT: Option<&str> = option_env!("FIBERNET_COMMIT");
+
+include!("commit_inputs.rs");

@@ -51,17 +51,12 @@ async fn submit_poll_result_matches_cli() {
             .filter(|o| o.status.success())
             .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
     };
-    // build.rs's INPUTS (a build script exports nothing a test can use).
-    let inputs = [
-        "src",
-        "assets",
-        "migrations",
-        "Cargo.toml",
-        "Cargo.lock",
-        "build.rs",
-    ];
-    let dirty = git(&[&["status", "--porcelain", "--"][..], &inputs[..]].concat())
-        .is_some_and(|s| !s.is_empty());
+    let dirty = git(&[
+        &["status", "--porcelain", "--"][..],
+        &fibernet::COMMIT_INPUTS[..],
+    ]
+    .concat())
+    .is_some_and(|s| !s.is_empty());
     let head =
         git(&["rev-parse", "--short=12", "HEAD"])
             .map(|h| if dirty { format!("{h}-dirty") } else { h });
