@@ -784,20 +784,24 @@ const AUTO_MIN_DOFS: usize = 4096;
 
 /// [`Ordering::Auto`] keeps AMD without trying nested dissection on a node
 /// graph sparser than this mean degree (neighbours per node; a complete
-/// lattice's exact pattern has 12, p = 0.63 ~6.3), up to `SPARSE_MAX_DOFS`:
-/// sparse, tree-like networks have cheap low-degree eliminations that
-/// geometric separators cut through. Nested dissection's flops over AMD's
-/// on exact patterns below it (`degree_table`, seeds 1-2): 1.57-2.87x at
-/// L = 32-128, 1.30-1.85x at L = 256; at degree ~6.5 1.14-1.62x, at ~7.2
-/// 0.90-1.54x (there both are tried). On L = 64 p = 0.6 and 0.48 at
-/// kappa_tilde 1e-2 skipping the dissection and its flop count took ~6 ms
-/// off a solve's `symbolic_ms`.
-const SPARSE_DEGREE: f64 = 6.3;
-
-/// Above this many dofs (L = 256) the margin at [`SPARSE_DEGREE`] shrinks
-/// with L (ND / AMD at degree ~6.25: ~1.6x at L <= 128, 1.3-1.4x at 256)
-/// and is unmeasured: both orderings are tried.
-const SPARSE_MAX_DOFS: usize = 2 * 256 * 256;
+/// lattice's exact pattern has 12, p = 0.67 ~6.8, p = 0.8 ~8.7) for a
+/// system of `n` dofs: sparse, tree-like networks have cheap low-degree
+/// eliminations that geometric separators cut through, and the larger the
+/// lattice the denser the network from which dissection wins. Nested
+/// dissection's flops over AMD's on exact patterns (`degree_table`, seeds
+/// 1-2): below degree 7.3 1.04-1.75x at L = 32-128, from 7.9 0.57-1.05x;
+/// at L = 256 1.07-1.14x at degree 6.5-6.8 and 0.89-0.97x from 7.2. The
+/// dissection and the flop counts cost ~4.5 ms of a solve's `symbolic_ms`
+/// at L = 64 (p = 0.67 kappa_tilde 1e-2: 6.5 of 12.0 ms in the ordering),
+/// a third of a numeric factorisation, for nothing below these degrees.
+/// Above L = 256 (unmeasured) both are always tried.
+fn sparse_degree(n: usize) -> f64 {
+    match n {
+        n if n <= 2 * 128 * 128 => 7.5,
+        n if n <= 2 * 256 * 256 => 6.9,
+        _ => 0.0,
+    }
+}
 
 /// The ordering [`Ordering::Auto`] keeps on a complete lattice's exact
 /// pattern of `n` dofs, without analysing the other one: nested dissection
@@ -1403,7 +1407,7 @@ impl Cholesky {
             Ordering::Auto => {
                 let g = p.checked_node_graph()?;
                 let amd = ordering::amd(&g)?;
-                if g.mean_degree() < SPARSE_DEGREE && p.n <= SPARSE_MAX_DOFS {
+                if g.mean_degree() < sparse_degree(p.n) {
                     return Ok((amd, Ordering::Amd));
                 }
                 match ordering::nested_dissection(&g, &p.node_of, p.side, ordering::LEAF) {
@@ -2242,12 +2246,16 @@ pub(crate) mod tests {
     /// would cost more flops) and the cheaper of both on a dense one.
     #[test]
     fn auto_orders_sparse_networks_by_amd_alone_and_dense_ones_by_the_cheaper() {
-        for (p, sparse) in [(0.55, true), (0.9, false), (0.8, false)] {
+        for (p, sparse) in [(0.55, true), (0.7, true), (0.9, false), (0.8, false)] {
             let (m, dof, n) = reduced(64, p);
             let pat = Pattern::new(&m, &dof, n);
             let g = pat.node_graph();
             let degree = g.mean_degree();
-            assert_eq!(degree < SPARSE_DEGREE, sparse, "p = {p}: degree {degree}");
+            assert_eq!(
+                degree < sparse_degree(n),
+                sparse,
+                "p = {p}: degree {degree}"
+            );
             let amd = ordering::cholesky_flops(&g, &ordering::amd(&g).unwrap());
             let nd = ordering::cholesky_flops(
                 &g,
@@ -2264,7 +2272,7 @@ pub(crate) mod tests {
     }
 
     /// AMD against nested dissection by the node graph's mean degree: the
-    /// data behind `SPARSE_DEGREE` (`cargo test --release --lib --
+    /// data behind `sparse_degree` (`cargo test --release --lib --
     /// --ignored --nocapture degree_table`; `FIBERNET_ORDER_L`,
     /// `FIBERNET_ORDER_P`, seeds 1-2, exact patterns).
     #[test]
