@@ -243,12 +243,15 @@ impl Patches {
             }
             layer = start..reached.len();
         }
+        // Squared norms, one root: `hypot` per node was ~1 % of a near-rigid
+        // solve (this scans the whole network for every patch).
         let mut outside: f64 = 0.0;
         for (a, c) in g.chunks_exact(2).enumerate() {
             if self.free[a] && self.hops[a] == u32::MAX {
-                outside = outside.max(c[0].hypot(c[1]));
+                outside = outside.max(c[0] * c[0] + c[1] * c[1]);
             }
         }
+        let outside = outside.sqrt();
         for &a in &reached {
             self.hops[a] = u32::MAX;
         }
@@ -349,7 +352,8 @@ impl Local {
             sub.gradient(&x, t, &mut g);
             let worst = g[..n]
                 .chunks_exact(2)
-                .fold(0.0f64, |m, c| m.max(c[0].hypot(c[1])));
+                .fold(0.0f64, |m, c| m.max(c[0] * c[0] + c[1] * c[1]))
+                .sqrt();
             if worst.is_nan() || worst <= target {
                 break;
             }
