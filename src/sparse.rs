@@ -32,7 +32,7 @@ use faer::{Conj, MatMut, Par, Side};
 
 use crate::energy::Model;
 use crate::ordering::{self, NodeGraph};
-use crate::supernodal::supernodal_solve;
+use crate::supernodal::{supernodal_ldlt, supernodal_solve, LdltScratch};
 
 const NONE: u32 = u32::MAX;
 
@@ -1315,6 +1315,11 @@ pub struct Cholesky {
     solve_scratch: Vec<f64>,
     solve_scratch_single: Vec<f32>,
     single_valid: bool,
+    /// `factor_abs` by [`supernodal_ldlt`] instead of faer's (the small
+    /// patch systems, [`Cholesky::unshared_amd`]; faer's runs at 9-14
+    /// Gflop/s on the networks' own factors, ours at ~3.7).
+    own_ldlt: bool,
+    ldlt_scratch: LdltScratch,
 }
 
 /// How a numeric factorisation went.
@@ -1348,6 +1353,10 @@ impl Cholesky {
     /// The factor with AMD, its analysis neither taken from nor put in the
     /// shared store: the solver's patches (`solver::patch`) are many small
     /// one-off patterns that would only crowd out the networks' entries.
+    /// Its `factor_abs` is ours ([`supernodal_ldlt`]): on L = 64
+    /// kappa_tilde 1e-6 patches (~750 dofs, ~110 supernodes of ~7 columns,
+    /// 25K factor nonzeros) 0.18 ms a factorisation against faer's 0.24
+    /// (p = 0.67; p = 0.48, ~370 dofs: 0.043 against 0.069).
     pub fn unshared_amd(p: &Pattern) -> Result<Cholesky, String> {
         let order = if p.node_of.is_empty() {
             None
@@ -1355,7 +1364,9 @@ impl Cholesky {
             Some(p.node_order(Ordering::Amd)?)
         };
         let analysis = analysis(p, order.as_deref(), Ordering::Amd)?;
-        Ok(Self::from_analysis(p, std::sync::Arc::new(analysis)))
+        let mut c = Self::from_analysis(p, std::sync::Arc::new(analysis));
+        c.own_ldlt = true;
+        Ok(c)
     }
 
     fn from_analysis(p: &Pattern, analysis: std::sync::Arc<Analysis>) -> Cholesky {
@@ -1384,6 +1395,8 @@ impl Cholesky {
             solve_scratch: Vec::new(),
             solve_scratch_single: Vec::new(),
             single_valid: false,
+            own_ldlt: false,
+            ldlt_scratch: LdltScratch::default(),
         }
     }
 
@@ -1496,25 +1509,44 @@ impl Cholesky {
     /// factorisation failed (non-finite pivots from growth).
     pub fn factor_abs(&mut self, p: &Pattern, values: &[f64], eps: f64) -> Option<usize> {
         self.single_valid = false;
-        let mat = matrix(&self.analysis, p, values, &mut self.permuted_values);
-        let reg = LdltRegularization {
-            dynamic_regularization_signs: None,
-            dynamic_regularization_delta: eps,
-            dynamic_regularization_epsilon: eps,
+        let own = match (&self.analysis.permuted, self.analysis.symbolic.raw()) {
+            (Some(pm), SymbolicCholeskyRaw::Supernodal(sn)) if self.own_ldlt => {
+                for (&v, &d) in values.iter().zip(&pm.dest) {
+                    self.permuted_values[d as usize] = v;
+                }
+                Some(supernodal_ldlt(
+                    sn,
+                    &pm.col_ptr,
+                    &pm.row_idx,
+                    &self.permuted_values,
+                    eps,
+                    eps,
+                    &mut self.l_values,
+                    &mut self.ldlt_scratch,
+                ))
+            }
+            _ => None,
         };
-        let ok = self
-            .analysis
-            .symbolic
-            .factorize_numeric_ldlt::<f64>(
-                &mut self.l_values,
-                mat,
-                Side::Lower,
-                reg,
-                Par::Seq,
-                MemStack::new(&mut self.factor_buf),
-                Default::default(),
-            )
-            .is_ok();
+        let ok = own.unwrap_or_else(|| {
+            let mat = matrix(&self.analysis, p, values, &mut self.permuted_values);
+            let reg = LdltRegularization {
+                dynamic_regularization_signs: None,
+                dynamic_regularization_delta: eps,
+                dynamic_regularization_epsilon: eps,
+            };
+            self.analysis
+                .symbolic
+                .factorize_numeric_ldlt::<f64>(
+                    &mut self.l_values,
+                    mat,
+                    Side::Lower,
+                    reg,
+                    Par::Seq,
+                    MemStack::new(&mut self.factor_buf),
+                    Default::default(),
+                )
+                .is_ok()
+        });
         self.valid = false;
         self.ldlt = true;
         let SymbolicCholeskyRaw::Supernodal(sn) = self.analysis.symbolic.raw() else {
@@ -1901,6 +1933,64 @@ pub(crate) mod tests {
         // scan's step falls between the two.
         assert!(seen.iter().all(|&c| c > 0), "cases seen {seen:?}");
         assert!(seen_st[0] > 0 && seen_st[2] > 0, "cases seen {seen_st:?}");
+    }
+
+    /// `supernodal_ldlt` gives faer's `L D L^T` (the patches' factor) on
+    /// definite, indefinite and singular Hessians, small and patch-sized.
+    #[test]
+    fn own_ldlt_matches_faers() {
+        let mut cases = Vec::new();
+        let (m, dof, n, u) = pinned_model();
+        cases.push(("8 x 8", m, dof, n, u, 0.3));
+        // A diluted network near rigidity, off equilibrium (~1000 dofs,
+        // about a patch's).
+        let (m, dof, n) = reduced(24, 0.67);
+        let u: Vec<f64> = (0..2 * m.nodes)
+            .map(|k| 0.05 * (k as f64 * 0.37).cos())
+            .collect();
+        cases.push(("L = 24 p = 0.67", m, dof, n, u, 1.0));
+        for (name, m, dof, n, u, t) in cases {
+            let pat = Pattern::new(&m, &dof, n);
+            let mut h = vec![0.0; pat.nnz()];
+            pat.assemble(&m, &u, t, &mut h);
+            let eps = 1e-12 * pat.max_diag(&h);
+            let mut shifted = h.clone();
+            pat.shift_diag(&mut shifted, -0.05 * pat.max_diag(&h));
+            // Dof 7 decoupled and without stiffness: its pivot is exactly
+            // zero, set to the floor.
+            let mut singular = h.clone();
+            for c in 0..n {
+                for k in pat.col_ptr[c] as usize..pat.col_ptr[c + 1] as usize {
+                    if c == 7 || pat.row_idx[k] == 7 {
+                        singular[k] = 0.0;
+                    }
+                }
+            }
+            for (what, vals) in [
+                ("as is", &h),
+                ("shifted", &shifted),
+                ("singular", &singular),
+            ] {
+                let mut faer_ = Cholesky::unshared_amd(&pat).unwrap();
+                faer_.own_ldlt = false;
+                let mut own = Cholesky::unshared_amd(&pat).unwrap();
+                assert!(own.own_ldlt);
+                let a = faer_.factor_abs(&pat, vals, eps);
+                let b = own.factor_abs(&pat, vals, eps);
+                assert_eq!(a, b, "{name}, {what}: negative pivots");
+                assert!(a.is_some_and(|k| k > 0) || what == "as is" || name == "8 x 8");
+                let big = faer_.l_values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                let diff = faer_
+                    .l_values
+                    .iter()
+                    .zip(&own.l_values)
+                    .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+                assert!(
+                    diff <= 1e-10 * big,
+                    "{name}, {what}: factors differ by {diff:e} of {big:e}"
+                );
+            }
+        }
     }
 
     #[test]

@@ -1,7 +1,8 @@
 //! Triangular solves with a supernodal Cholesky factor (faer's layout:
 //! per supernode a column-major block, its diagonal block on top, then the
 //! rows of its pattern), for `L L^T` and `L D L^T`, in the factor's own
-//! precision. `sparse::Cholesky` permutes around them.
+//! precision, and a numeric `L D L^T` for small systems (the solver's
+//! patches). `sparse::Cholesky` permutes around them.
 
 use faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky;
 
@@ -438,4 +439,236 @@ mod tests {
             );
         }
     }
+}
+
+/// Scratch of [`supernodal_ldlt`], kept with the factor.
+#[derive(Default)]
+pub(crate) struct LdltScratch {
+    /// Row -> its row in the supernode being factored.
+    pos: Vec<u32>,
+    /// Column -> its supernode.
+    owner: Vec<u32>,
+    /// Per supernode: the first of the descendants whose next row lies in
+    /// it, and the next such descendant of the same list.
+    head: Vec<u32>,
+    link: Vec<u32>,
+    /// Per supernode: its first pattern row not yet used by an update.
+    next: Vec<u32>,
+    /// One column of a descendant's update.
+    col: Vec<f64>,
+    /// A descendant's rows in the target times its pivots.
+    scaled: Vec<f64>,
+}
+
+const NONE: u32 = u32::MAX;
+
+/// Numeric `L D L^T` without pivoting over `sn`, of the lower triangle
+/// `(a_ptr, a_idx, a_val)` (CSC, in elimination order), into `l` in faer's
+/// layout: unit `L` below each supernode's diagonal, `D` on it. A pivot
+/// of magnitude `<= eps` is set to `delta` with its sign (+ for zero), as
+/// faer's dynamic regularisation without signs. Returns false on a zero
+/// or non-finite pivot.
+///
+/// Left-looking, each descendant's update one column at a time (contiguous
+/// passes over its rows), the supernode's own block by plain loops: for
+/// the solver's small patch systems (~750 dofs, supernodes of 2-20
+/// columns) faer's general kernels cost more in dispatch than in flops.
+/// Plain products and sums (no FMA): the same bits on every machine.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn supernodal_ldlt(
+    sn: &SymbolicSupernodalCholesky<u32>,
+    a_ptr: &[u32],
+    a_idx: &[u32],
+    a_val: &[f64],
+    eps: f64,
+    delta: f64,
+    l: &mut [f64],
+    w: &mut LdltScratch,
+) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above).
+        return unsafe { supernodal_ldlt_avx2(sn, a_ptr, a_idx, a_val, eps, delta, l, w) };
+    }
+    supernodal_ldlt_body(sn, a_ptr, a_idx, a_val, eps, delta, l, w)
+}
+
+/// The same body compiled for AVX2 (no FMA: the same bits as the portable
+/// one).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+fn supernodal_ldlt_avx2(
+    sn: &SymbolicSupernodalCholesky<u32>,
+    a_ptr: &[u32],
+    a_idx: &[u32],
+    a_val: &[f64],
+    eps: f64,
+    delta: f64,
+    l: &mut [f64],
+    w: &mut LdltScratch,
+) -> bool {
+    supernodal_ldlt_body(sn, a_ptr, a_idx, a_val, eps, delta, l, w)
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn supernodal_ldlt_body(
+    sn: &SymbolicSupernodalCholesky<u32>,
+    a_ptr: &[u32],
+    a_idx: &[u32],
+    a_val: &[f64],
+    eps: f64,
+    delta: f64,
+    l: &mut [f64],
+    w: &mut LdltScratch,
+) -> bool {
+    let begin = sn.supernode_begin();
+    let end = sn.supernode_end();
+    let ri_ptr = sn.col_ptr_for_row_idx();
+    let val_ptr = sn.col_ptr_for_val();
+    let nnz = sn.nnz_per_super();
+    let row_idx = sn.row_idx();
+    let ns = sn.n_supernodes();
+    let n = a_ptr.len() - 1;
+    w.pos.resize(n, 0);
+    w.owner.resize(n, 0);
+    for s in 0..ns {
+        for c in begin[s]..end[s] {
+            w.owner[c as usize] = s as u32;
+        }
+    }
+    w.head.clear();
+    w.head.resize(ns, NONE);
+    w.link.resize(ns, NONE);
+    w.next.resize(ns, 0);
+    let pattern = |s: usize| &row_idx[ri_ptr[s] as usize..][..nnz[s] as usize];
+    for s in 0..ns {
+        let (b, e) = (begin[s] as usize, end[s] as usize);
+        let ws = e - b;
+        let pat = pattern(s);
+        let nrows = ws + pat.len();
+        let (done, rest) = l.split_at_mut(val_ptr[s] as usize);
+        let blk = &mut rest[..nrows * ws];
+        blk.fill(0.0);
+        for k in 0..ws {
+            w.pos[b + k] = k as u32;
+        }
+        for (k, &r) in pat.iter().enumerate() {
+            w.pos[r as usize] = (ws + k) as u32;
+        }
+        for j in b..e {
+            let c = (j - b) * nrows;
+            for p in a_ptr[j] as usize..a_ptr[j + 1] as usize {
+                blk[c + w.pos[a_idx[p] as usize] as usize] += a_val[p];
+            }
+        }
+        // Updates from the descendants with rows in [b, e).
+        let mut d = w.head[s];
+        while d != NONE {
+            let du = d as usize;
+            let follow = w.link[du];
+            let (db, de) = (begin[du] as usize, end[du] as usize);
+            let wd = de - db;
+            let dpat = pattern(du);
+            let dn = wd + dpat.len();
+            let dblk = &done[val_ptr[du] as usize..][..dn * wd];
+            let q0 = w.next[du] as usize;
+            let mut q1 = q0;
+            while q1 < dpat.len() && (dpat[q1] as usize) < e {
+                q1 += 1;
+            }
+            // scaled[jq * wd + k] = L_d[row q0 + jq, k] D_d[k].
+            w.scaled.clear();
+            w.scaled.resize((q1 - q0) * wd, 0.0);
+            for k in 0..wd {
+                let (col, dk) = (&dblk[k * dn + wd..][..dpat.len()], dblk[k * dn + k]);
+                for jq in q0..q1 {
+                    w.scaled[(jq - q0) * wd + k] = col[jq] * dk;
+                }
+            }
+            for jq in q0..q1 {
+                let len = dpat.len() - jq;
+                w.col.clear();
+                w.col.resize(len, 0.0);
+                let sc = &w.scaled[(jq - q0) * wd..][..wd];
+                // Eight rows at a time summed over the descendant's columns
+                // in registers (in column order, as one pass per column
+                // would round).
+                let top = wd + jq;
+                let mut i = 0;
+                while i + 8 <= len {
+                    let mut acc = [0.0f64; 8];
+                    for (k, &f) in sc.iter().enumerate() {
+                        let src = &dblk[k * dn + top + i..][..8];
+                        for t in 0..8 {
+                            acc[t] += src[t] * f;
+                        }
+                    }
+                    w.col[i..i + 8].copy_from_slice(&acc);
+                    i += 8;
+                }
+                while i + 4 <= len {
+                    let mut acc = [0.0f64; 4];
+                    for (k, &f) in sc.iter().enumerate() {
+                        let src = &dblk[k * dn + top + i..][..4];
+                        for t in 0..4 {
+                            acc[t] += src[t] * f;
+                        }
+                    }
+                    w.col[i..i + 4].copy_from_slice(&acc);
+                    i += 4;
+                }
+                while i < len {
+                    let mut acc = 0.0;
+                    for (k, &f) in sc.iter().enumerate() {
+                        acc += dblk[k * dn + top + i] * f;
+                    }
+                    w.col[i] = acc;
+                    i += 1;
+                }
+                let c = (dpat[jq] as usize - b) * nrows;
+                for (&r, &v) in dpat[jq..].iter().zip(&w.col) {
+                    blk[c + w.pos[r as usize] as usize] -= v;
+                }
+            }
+            w.next[du] = q1 as u32;
+            if q1 < dpat.len() {
+                let t = w.owner[dpat[q1] as usize] as usize;
+                w.link[du] = w.head[t];
+                w.head[t] = d;
+            }
+            d = follow;
+        }
+        // The supernode's own columns, right-looking.
+        for k in 0..ws {
+            let ck = k * nrows;
+            let mut dk = blk[ck + k];
+            if dk.abs() <= eps {
+                dk = if dk < 0.0 { -delta } else { delta };
+            }
+            if dk == 0.0 || !dk.is_finite() {
+                return false;
+            }
+            blk[ck + k] = dk;
+            for j in k + 1..ws {
+                let f = blk[ck + j] / dk;
+                let (left, right) = blk.split_at_mut(j * nrows);
+                let src = &left[ck + j..ck + nrows];
+                for (o, &v) in right[j..nrows].iter_mut().zip(src) {
+                    *o -= v * f;
+                }
+            }
+            for v in &mut blk[ck + k + 1..ck + nrows] {
+                *v /= dk;
+            }
+        }
+        if !pat.is_empty() {
+            w.next[s] = 0;
+            let t = w.owner[pat[0] as usize] as usize;
+            w.link[s] = w.head[t];
+            w.head[t] = s as u32;
+        }
+    }
+    true
 }
