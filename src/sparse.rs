@@ -1288,6 +1288,16 @@ fn matrix<'b>(
     }
 }
 
+/// Flops per factor nonzero below which `factor_abs` is ours
+/// ([`supernodal_ldlt`]), not faer's: sparse factors of narrow supernodes,
+/// where faer's general kernels cost more in dispatch than in flops
+/// (`own_ldlt_table`: ours 0.64-0.80x faer's time at 21-31 flops per
+/// nonzero, 1.05-1.66x from 52). The solver's patches on L = 64
+/// kappa_tilde 1e-6 (~750 dofs, ~110 supernodes of ~7 columns, ~25K factor
+/// nonzeros at p = 0.67, ~26 flops each): 0.18 ms a factorisation against
+/// faer's 0.24 (p = 0.48, ~370 dofs: 0.043 against 0.069).
+const OWN_LDLT_FLOPS: f64 = 40.0;
+
 /// A reusable sparse Cholesky factor over one pattern.
 pub struct Cholesky {
     /// Shared with every factor of the same pattern ([`shared`]).
@@ -1315,9 +1325,8 @@ pub struct Cholesky {
     solve_scratch: Vec<f64>,
     solve_scratch_single: Vec<f32>,
     single_valid: bool,
-    /// `factor_abs` by [`supernodal_ldlt`] instead of faer's (the small
-    /// patch systems, [`Cholesky::unshared_amd`]; faer's runs at 9-14
-    /// Gflop/s on the networks' own factors, ours at ~3.7).
+    /// `factor_abs` by [`supernodal_ldlt`] instead of faer's
+    /// ([`OWN_LDLT_FLOPS`]).
     own_ldlt: bool,
     ldlt_scratch: LdltScratch,
 }
@@ -1353,10 +1362,6 @@ impl Cholesky {
     /// The factor with AMD, its analysis neither taken from nor put in the
     /// shared store: the solver's patches (`solver::patch`) are many small
     /// one-off patterns that would only crowd out the networks' entries.
-    /// Its `factor_abs` is ours ([`supernodal_ldlt`]): on L = 64
-    /// kappa_tilde 1e-6 patches (~750 dofs, ~110 supernodes of ~7 columns,
-    /// 25K factor nonzeros) 0.18 ms a factorisation against faer's 0.24
-    /// (p = 0.67; p = 0.48, ~370 dofs: 0.043 against 0.069).
     pub fn unshared_amd(p: &Pattern) -> Result<Cholesky, String> {
         let order = if p.node_of.is_empty() {
             None
@@ -1364,9 +1369,7 @@ impl Cholesky {
             Some(p.node_order(Ordering::Amd)?)
         };
         let analysis = analysis(p, order.as_deref(), Ordering::Amd)?;
-        let mut c = Self::from_analysis(p, std::sync::Arc::new(analysis));
-        c.own_ldlt = true;
-        Ok(c)
+        Ok(Self::from_analysis(p, std::sync::Arc::new(analysis)))
     }
 
     fn from_analysis(p: &Pattern, analysis: std::sync::Arc<Analysis>) -> Cholesky {
@@ -1380,6 +1383,7 @@ impl Cholesky {
         let l_values = vec![0.0; symbolic.len_val()];
         advise_huge_pages(&l_values);
         let permuted = analysis.permuted.is_some();
+        let own_ldlt = permuted && flops(symbolic) < OWN_LDLT_FLOPS * symbolic.len_val() as f64;
         Cholesky {
             l_values,
             permuted_values: vec![0.0; if permuted { p.nnz() } else { 0 }],
@@ -1395,7 +1399,7 @@ impl Cholesky {
             solve_scratch: Vec::new(),
             solve_scratch_single: Vec::new(),
             single_valid: false,
-            own_ldlt: false,
+            own_ldlt,
             ldlt_scratch: LdltScratch::default(),
         }
     }
@@ -1974,7 +1978,7 @@ pub(crate) mod tests {
                 let mut faer_ = Cholesky::unshared_amd(&pat).unwrap();
                 faer_.own_ldlt = false;
                 let mut own = Cholesky::unshared_amd(&pat).unwrap();
-                assert!(own.own_ldlt);
+                own.own_ldlt = true;
                 let a = faer_.factor_abs(&pat, vals, eps);
                 let b = own.factor_abs(&pat, vals, eps);
                 assert_eq!(a, b, "{name}, {what}: negative pivots");
@@ -1990,6 +1994,53 @@ pub(crate) mod tests {
                     "{name}, {what}: factors differ by {diff:e} of {big:e}"
                 );
             }
+        }
+    }
+
+    /// faer's `L D L^T` against ours by system size: the data behind
+    /// [`OWN_LDLT_FLOPS`] (`cargo test --release --lib -- --ignored
+    /// --nocapture own_ldlt_table`; reduced systems at rest, exact
+    /// pattern, AMD, best of 20).
+    #[test]
+    #[ignore]
+    fn own_ldlt_table() {
+        println!("| L | p | dofs | factor nnz | Mflop | faer ms | ours ms |");
+        println!("|---|---|---|---|---|---|---|");
+        for (l, p) in [
+            (16, 0.8),
+            (24, 0.67),
+            (32, 0.48),
+            (32, 0.67),
+            (32, 0.8),
+            (64, 0.44),
+            (64, 0.48),
+            (64, 0.55),
+            (64, 0.6),
+            (64, 0.67),
+        ] {
+            let (m, dof, n) = reduced(l, p);
+            let pat = Pattern::new(&m, &dof, n);
+            let u = vec![0.0; 2 * m.nodes];
+            let mut h = vec![0.0; pat.nnz()];
+            pat.assemble(&m, &u, 1.0, &mut h);
+            let eps = 1e-12 * pat.max_diag(&h);
+            let mut best = [f64::INFINITY; 2];
+            let mut c = Cholesky::unshared_amd(&pat).unwrap();
+            for (k, own) in [false, true].into_iter().enumerate() {
+                c.own_ldlt = own;
+                for _ in 0..20 {
+                    let t0 = std::time::Instant::now();
+                    c.factor_abs(&pat, &h, eps);
+                    best[k] = best[k].min(t0.elapsed().as_secs_f64() * 1e3);
+                }
+            }
+            println!(
+                "| {l} | {p} | {n} | {} | {:.1} | {:.3} | {:.3} |",
+                c.factor_nnz(),
+                c.factor_flops() * 1e-6,
+                best[0],
+                best[1]
+            );
         }
     }
 

@@ -1,8 +1,9 @@
 //! Triangular solves with a supernodal Cholesky factor (faer's layout:
 //! per supernode a column-major block, its diagonal block on top, then the
 //! rows of its pattern), for `L L^T` and `L D L^T`, in the factor's own
-//! precision, and a numeric `L D L^T` for small systems (the solver's
-//! patches). `sparse::Cholesky` permutes around them.
+//! precision, and a numeric `L D L^T` for sparse factors of narrow
+//! supernodes (`sparse::OWN_LDLT_FLOPS`). `sparse::Cholesky` permutes
+//! around them.
 
 use faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky;
 
@@ -469,11 +470,12 @@ const NONE: u32 = u32::MAX;
 /// faer's dynamic regularisation without signs. Returns false on a zero
 /// or non-finite pivot.
 ///
-/// Left-looking, each descendant's update one column at a time (contiguous
-/// passes over its rows), the supernode's own block by plain loops: for
-/// the solver's small patch systems (~750 dofs, supernodes of 2-20
-/// columns) faer's general kernels cost more in dispatch than in flops.
-/// Plain products and sums (no FMA): the same bits on every machine.
+/// Left-looking, each descendant's update one target column at a time
+/// (eight rows summed over its columns in registers), the supernode's own
+/// block by plain loops: for sparse factors of narrow supernodes (the
+/// solver's patches: ~750 dofs, ~110 supernodes of ~7 columns) faer's
+/// general kernels cost more in dispatch than in flops. Plain products
+/// and sums (no FMA): the same bits on every machine.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn supernodal_ldlt(
     sn: &SymbolicSupernodalCholesky<u32>,
