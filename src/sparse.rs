@@ -1291,7 +1291,7 @@ fn matrix<'b>(
 /// Flops per factor nonzero below which `factor_abs` is ours
 /// ([`supernodal_ldlt`]), not faer's: sparse factors of narrow supernodes,
 /// where faer's general kernels cost more in dispatch than in flops
-/// (`own_ldlt_table`: ours 0.64-0.80x faer's time at 21-31 flops per
+/// (`own_ldlt_table`: ours 0.67-0.80x faer's time at 21-31 flops per
 /// nonzero, 1.05-1.66x from 52). The solver's patches on L = 64
 /// kappa_tilde 1e-6 (~750 dofs, ~110 supernodes of ~7 columns, ~25K factor
 /// nonzeros at p = 0.67, ~26 flops each): 0.18 ms a factorisation against
