@@ -463,6 +463,21 @@ pub(crate) struct LdltScratch {
 
 const NONE: u32 = u32::MAX;
 
+/// `out[t] = sum_k L[row + t, k] f[k]` for `R` rows of a descendant's block
+/// (`dn` rows per column, column-major), summed in registers in column
+/// order (as one pass per column would round).
+#[inline(always)]
+fn rows_times<const R: usize>(l: &[f64], dn: usize, row: usize, f: &[f64], out: &mut [f64]) {
+    let mut acc = [0.0f64; R];
+    for (k, &fk) in f.iter().enumerate() {
+        let src = &l[k * dn + row..][..R];
+        for t in 0..R {
+            acc[t] += src[t] * fk;
+        }
+    }
+    out[..R].copy_from_slice(&acc);
+}
+
 /// Numeric `L D L^T` without pivoting over `sn`, of the lower triangle
 /// `(a_ptr, a_idx, a_val)` (CSC, in elimination order), into `l` in faer's
 /// layout: unit `L` below each supernode's diagonal, `D` on it. A pivot
@@ -594,39 +609,19 @@ fn supernodal_ldlt_body(
                 w.col.clear();
                 w.col.resize(len, 0.0);
                 let sc = &w.scaled[(jq - q0) * wd..][..wd];
-                // Eight rows at a time summed over the descendant's columns
-                // in registers (in column order, as one pass per column
-                // would round).
+                // Eight rows at a time, then four, then one.
                 let top = wd + jq;
                 let mut i = 0;
                 while i + 8 <= len {
-                    let mut acc = [0.0f64; 8];
-                    for (k, &f) in sc.iter().enumerate() {
-                        let src = &dblk[k * dn + top + i..][..8];
-                        for t in 0..8 {
-                            acc[t] += src[t] * f;
-                        }
-                    }
-                    w.col[i..i + 8].copy_from_slice(&acc);
+                    rows_times::<8>(dblk, dn, top + i, sc, &mut w.col[i..]);
                     i += 8;
                 }
                 while i + 4 <= len {
-                    let mut acc = [0.0f64; 4];
-                    for (k, &f) in sc.iter().enumerate() {
-                        let src = &dblk[k * dn + top + i..][..4];
-                        for t in 0..4 {
-                            acc[t] += src[t] * f;
-                        }
-                    }
-                    w.col[i..i + 4].copy_from_slice(&acc);
+                    rows_times::<4>(dblk, dn, top + i, sc, &mut w.col[i..]);
                     i += 4;
                 }
                 while i < len {
-                    let mut acc = 0.0;
-                    for (k, &f) in sc.iter().enumerate() {
-                        acc += dblk[k * dn + top + i] * f;
-                    }
-                    w.col[i] = acc;
+                    rows_times::<1>(dblk, dn, top + i, sc, &mut w.col[i..]);
                     i += 1;
                 }
                 let c = (dpat[jq] as usize - b) * nrows;
