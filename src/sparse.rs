@@ -791,9 +791,10 @@ const AUTO_MIN_DOFS: usize = 4096;
 /// dissection's flops over AMD's on exact patterns (`degree_table`, seeds
 /// 1-2): below degree 7.3 1.04-1.75x at L = 32-128, from 7.9 0.57-1.10x;
 /// at L = 256 1.07-1.14x at degree 6.5-6.8 and 0.70-0.97x from 7.1. The
-/// dissection and the flop counts cost ~4.5 ms of a solve's `symbolic_ms`
-/// at L = 64 (p = 0.67 kappa_tilde 1e-2: 6.5 of 12.0 ms in the ordering),
-/// a third of a numeric factorisation, for nothing below these degrees.
+/// dissection and the flop counts cost 4.1-4.7 ms of a solve's
+/// `symbolic_ms` at L = 64 (p = 0.67 kappa_tilde 1e-2: 4.1 of the 6.5 ms
+/// ordering in a 12.7 ms `symbolic_ms`), a third of a numeric
+/// factorisation, for nothing below these degrees.
 /// Above L = 256 (unmeasured) both are always tried.
 fn sparse_degree(n: usize) -> f64 {
     match n {
