@@ -945,6 +945,13 @@ struct Permuted {
 }
 
 impl Permuted {
+    /// The values of `p` (as [`Permuted::new`] took it) in this order.
+    fn permute(&self, values: &[f64], out: &mut [f64]) {
+        for (&v, &d) in values.iter().zip(&self.dest) {
+            out[d as usize] = v;
+        }
+    }
+
     /// `p`'s lower triangle with dof `fwd[k]` renumbered `k` (entry (r, c)
     /// goes to (inv[r], inv[c]), swapped into the lower triangle), rows
     /// sorted within each column.
@@ -1275,9 +1282,7 @@ fn matrix<'b>(
 ) -> SparseColMatRef<'b, u32, f64> {
     match &an.permuted {
         Some(pm) => {
-            for (&v, &d) in values.iter().zip(&pm.dest) {
-                scratch[d as usize] = v;
-            }
+            pm.permute(values, scratch);
             let sym =
                 SymbolicSparseColMatRef::new_checked(p.n, p.n, &pm.col_ptr, None, &pm.row_idx);
             SparseColMatRef::new(sym, scratch)
@@ -1516,15 +1521,12 @@ impl Cholesky {
         self.single_valid = false;
         let own = match (&self.analysis.permuted, self.analysis.symbolic.raw()) {
             (Some(pm), SymbolicCholeskyRaw::Supernodal(sn)) if self.own_ldlt => {
-                for (&v, &d) in values.iter().zip(&pm.dest) {
-                    self.permuted_values[d as usize] = v;
-                }
+                pm.permute(values, &mut self.permuted_values);
                 Some(supernodal_ldlt(
                     sn,
                     &pm.col_ptr,
                     &pm.row_idx,
                     &self.permuted_values,
-                    eps,
                     eps,
                     &mut self.l_values,
                     &mut self.ldlt_scratch,

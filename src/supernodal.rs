@@ -442,7 +442,7 @@ mod tests {
     }
 }
 
-/// Scratch of [`supernodal_ldlt`], kept with the factor.
+/// Scratch of [`supernodal_ldlt`], kept with the factor (one analysis).
 #[derive(Default)]
 pub(crate) struct LdltScratch {
     /// Row -> its row in the supernode being factored.
@@ -481,9 +481,9 @@ fn rows_times<const R: usize>(l: &[f64], dn: usize, row: usize, f: &[f64], out: 
 /// Numeric `L D L^T` without pivoting over `sn`, of the lower triangle
 /// `(a_ptr, a_idx, a_val)` (CSC, in elimination order), into `l` in faer's
 /// layout: unit `L` below each supernode's diagonal, `D` on it. A pivot
-/// of magnitude `<= eps` is set to `delta` with its sign (+ for zero), as
-/// faer's dynamic regularisation without signs. Returns false on a zero
-/// or non-finite pivot.
+/// of magnitude `<= floor` is set to `floor` with its sign (+ for zero), as
+/// faer's dynamic regularisation without signs (delta = epsilon = floor).
+/// Returns false on a zero or non-finite pivot.
 ///
 /// Left-looking, each descendant's update one target column at a time
 /// (eight rows summed over its columns in registers), the supernode's own
@@ -491,52 +491,46 @@ fn rows_times<const R: usize>(l: &[f64], dn: usize, row: usize, f: &[f64], out: 
 /// solver's patches: ~750 dofs, ~110 supernodes of ~7 columns) faer's
 /// general kernels cost more in dispatch than in flops. Plain products
 /// and sums (no FMA): the same bits on every machine.
-#[allow(clippy::too_many_arguments)]
 pub(crate) fn supernodal_ldlt(
     sn: &SymbolicSupernodalCholesky<u32>,
     a_ptr: &[u32],
     a_idx: &[u32],
     a_val: &[f64],
-    eps: f64,
-    delta: f64,
+    floor: f64,
     l: &mut [f64],
     w: &mut LdltScratch,
 ) -> bool {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2 (checked just above).
-        return unsafe { supernodal_ldlt_avx2(sn, a_ptr, a_idx, a_val, eps, delta, l, w) };
+        return unsafe { supernodal_ldlt_avx2(sn, a_ptr, a_idx, a_val, floor, l, w) };
     }
-    supernodal_ldlt_body(sn, a_ptr, a_idx, a_val, eps, delta, l, w)
+    supernodal_ldlt_body(sn, a_ptr, a_idx, a_val, floor, l, w)
 }
 
 /// The same body compiled for AVX2 (no FMA: the same bits as the portable
 /// one).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
 fn supernodal_ldlt_avx2(
     sn: &SymbolicSupernodalCholesky<u32>,
     a_ptr: &[u32],
     a_idx: &[u32],
     a_val: &[f64],
-    eps: f64,
-    delta: f64,
+    floor: f64,
     l: &mut [f64],
     w: &mut LdltScratch,
 ) -> bool {
-    supernodal_ldlt_body(sn, a_ptr, a_idx, a_val, eps, delta, l, w)
+    supernodal_ldlt_body(sn, a_ptr, a_idx, a_val, floor, l, w)
 }
 
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn supernodal_ldlt_body(
     sn: &SymbolicSupernodalCholesky<u32>,
     a_ptr: &[u32],
     a_idx: &[u32],
     a_val: &[f64],
-    eps: f64,
-    delta: f64,
+    floor: f64,
     l: &mut [f64],
     w: &mut LdltScratch,
 ) -> bool {
@@ -549,10 +543,13 @@ fn supernodal_ldlt_body(
     let ns = sn.n_supernodes();
     let n = a_ptr.len() - 1;
     w.pos.resize(n, 0);
-    w.owner.resize(n, 0);
-    for s in 0..ns {
-        for c in begin[s]..end[s] {
-            w.owner[c as usize] = s as u32;
+    // A scratch serves one analysis (its factor's): the map once.
+    if w.owner.len() != n {
+        w.owner.resize(n, 0);
+        for s in 0..ns {
+            for c in begin[s]..end[s] {
+                w.owner[c as usize] = s as u32;
+            }
         }
     }
     w.head.clear();
@@ -641,8 +638,8 @@ fn supernodal_ldlt_body(
         for k in 0..ws {
             let ck = k * nrows;
             let mut dk = blk[ck + k];
-            if dk.abs() <= eps {
-                dk = if dk < 0.0 { -delta } else { delta };
+            if dk.abs() <= floor {
+                dk = if dk < 0.0 { -floor } else { floor };
             }
             if dk == 0.0 || !dk.is_finite() {
                 return false;
