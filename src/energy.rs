@@ -283,13 +283,55 @@ impl Model {
         self.dipole_hessians(u, t, &mut f);
     }
 
+    /// [`Model::for_each_hessian`] over the elements `elements` alone
+    /// (ascending ids), each Hessian computed as there.
+    pub fn for_each_hessian_of(
+        &self,
+        elements: &[u32],
+        u: &[f64],
+        t: f64,
+        mut f: impl FnMut(usize, &[f64]),
+    ) {
+        let (nb, nt) = (self.bonds.len(), self.triplets.len());
+        let (mut h4, mut h6) = ([0.0; 16], [0.0; 36]);
+        for &e in elements {
+            let e = e as usize;
+            if e < nb {
+                self.bond_hessian(&self.bonds[e], u, &mut h4);
+                f(e, &h4);
+            } else if e < nb + nt {
+                let tr = &self.triplets[e - nb];
+                let a = add(tr.e0, disp(u, tr.i, tr.j));
+                let c = add(neg(tr.e0), disp(u, tr.i, tr.k));
+                triplet_hessian(&mut h6, a, c, self.kappa);
+                f(e, &h6);
+            } else {
+                self.dipole_hessian(&self.dipoles[e - nb - nt], u, t, &mut h4);
+                f(e, &h4);
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn bond_hessian(&self, b: &BondEl, u: &[f64], h4: &mut [f64; 16]) {
+        let v = add(b.e0, disp(u, b.i, b.j));
+        let (r, dr) = stretch_of(b.e0, disp(u, b.i, b.j));
+        pair_block(h4, central_block(v, r, self.mu, self.mu * dr / r));
+    }
+
+    #[inline(always)]
+    fn dipole_hessian(&self, d: &Dipole, u: &[f64], t: f64, h4: &mut [f64; 16]) {
+        let l = add(d.l0, disp(u, d.m, d.n));
+        let len = norm(l);
+        // E = s f t |l|: a zero-rest-length "spring" of tension s f t.
+        pair_block(h4, central_block(l, len, 0.0, t * d.sf / len));
+    }
+
     #[inline]
     fn bond_hessians(&self, u: &[f64], f: &mut impl FnMut(usize, &[f64])) {
         let mut h4 = [0.0; 16];
         for (e, b) in self.bonds.iter().enumerate() {
-            let v = add(b.e0, disp(u, b.i, b.j));
-            let (r, dr) = stretch_of(b.e0, disp(u, b.i, b.j));
-            pair_block(&mut h4, central_block(v, r, self.mu, self.mu * dr / r));
+            self.bond_hessian(b, u, &mut h4);
             f(e, &h4);
         }
     }
@@ -299,10 +341,7 @@ impl Model {
         let mut h4 = [0.0; 16];
         let e0 = self.bonds.len() + self.triplets.len();
         for (e, d) in self.dipoles.iter().enumerate() {
-            let l = add(d.l0, disp(u, d.m, d.n));
-            let len = norm(l);
-            // E = s f t |l|: a zero-rest-length "spring" of tension s f t.
-            pair_block(&mut h4, central_block(l, len, 0.0, t * d.sf / len));
+            self.dipole_hessian(d, u, t, &mut h4);
             f(e0 + e, &h4);
         }
     }

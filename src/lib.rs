@@ -21,6 +21,7 @@ pub mod hinge;
 pub mod lattice;
 pub mod observer;
 pub mod ordering;
+mod pair;
 pub mod placement;
 pub mod render;
 pub mod scene;

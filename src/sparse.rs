@@ -32,7 +32,7 @@ use faer::{Conj, MatMut, Par, Side};
 
 use crate::energy::Model;
 use crate::ordering::{self, NodeGraph};
-use crate::supernodal::{supernodal_ldlt, supernodal_solve, LdltScratch};
+use crate::supernodal::{split_solve, supernodal_ldlt, supernodal_solve, LdltScratch, Split};
 
 const NONE: u32 = u32::MAX;
 
@@ -68,6 +68,84 @@ pub struct Pattern {
     /// Columns `2k, 2k + 1` have the same rows below their diagonal block
     /// ([`Pattern::matvec`] takes them together).
     paired: bool,
+    /// The elements for an assembly by two threads, if large enough.
+    halves: Option<Halves>,
+}
+
+/// Assembly by two threads: the values of columns below `col` (positions
+/// below `col_ptr[col]`) by one, the rest by the other, each over the
+/// elements with entries in its part, in element order, writing its own
+/// part alone. Each value sums the same terms in the same order as one
+/// thread's assembly: the same bits.
+#[derive(Debug, Clone)]
+struct Halves {
+    col: usize,
+    /// Elements with a free dof below `col`, and with one from `col` on.
+    lists: [Vec<u32>; 2],
+}
+
+/// `|B|_F` of a triplet's (j, k) block in its local Hessian `h`.
+#[inline]
+fn dropped_norm(h: &[f64]) -> f64 {
+    let b2: f64 = (0..2)
+        .flat_map(|a| (4..6).map(move |b| (a, b)))
+        .map(|(a, b)| h[6 * a + b] * h[6 * a + b])
+        .sum();
+    b2.sqrt()
+}
+
+/// Patterns of fewer dofs are assembled by one thread (patches: tens of
+/// microseconds).
+const HALVES_MIN_DOFS: usize = 4096;
+
+impl Halves {
+    /// The split column that balances the two lists' lengths (an even one:
+    /// a node's two dofs stay together), from each element's smallest and
+    /// largest column.
+    fn new(p: &Pattern) -> Option<Halves> {
+        if p.n < HALVES_MIN_DOFS {
+            return None;
+        }
+        let mut col_of = vec![0u32; p.row_idx.len()];
+        for c in 0..p.n {
+            col_of[p.col_ptr[c] as usize..p.col_ptr[c + 1] as usize].fill(c as u32);
+        }
+        let ne = p.offset.len() - 1;
+        let span: Vec<Option<(u32, u32)>> = (0..ne)
+            .map(|e| {
+                let cols = p.scatter[p.offset[e]..p.offset[e + 1]]
+                    .iter()
+                    .map(|&(_, q)| col_of[q as usize]);
+                cols.clone().min().zip(cols.max())
+            })
+            .collect();
+        // below[c]: elements whose smallest column is below c; from[c]: whose
+        // largest is at least c.
+        let (mut lo, mut hi) = (vec![0usize; p.n + 1], vec![0usize; p.n + 1]);
+        for &(a, b) in span.iter().flatten() {
+            lo[a as usize + 1] += 1;
+            hi[b as usize] += 1;
+        }
+        for c in 0..p.n {
+            lo[c + 1] += lo[c];
+        }
+        for c in (0..p.n).rev() {
+            hi[c] += hi[c + 1];
+        }
+        let col = (0..=p.n).step_by(2).min_by_key(|&c| lo[c].max(hi[c]))?;
+        let mut lists = [Vec::new(), Vec::new()];
+        for (e, s) in span.iter().enumerate() {
+            if let Some((a, b)) = *s {
+                if (a as usize) < col {
+                    lists[0].push(e as u32);
+                }
+                if b as usize >= col {
+                    lists[1].push(e as u32);
+                }
+            }
+        }
+        Some(Halves { col, lists })
+    }
 }
 
 /// The lattice side `L` of a model of `L^2` nodes, 0 if not square.
@@ -148,6 +226,7 @@ impl Pattern {
             None => Self::build_by_dofs(model, dof, n, sparsify),
         };
         p.paired = p.columns_paired();
+        p.halves = Halves::new(&p);
         p
     }
 
@@ -376,6 +455,7 @@ impl Pattern {
             dropped,
             node_of,
             paired: false,
+            halves: None,
             side,
             net_col_ptr,
             net_row_idx,
@@ -513,6 +593,7 @@ impl Pattern {
             dropped,
             node_of,
             paired: false,
+            halves: None,
             side,
             net_col_ptr,
             net_row_idx,
@@ -601,8 +682,26 @@ impl Pattern {
 
     /// Assembles the Hessian of `model` at `(u, t)` into `values`.
     pub fn assemble(&self, model: &Model, u: &[f64], t: f64, values: &mut [f64]) {
+        self.assemble_signed(model, u, t, values, 1.0);
+    }
+
+    /// [`Pattern::assemble`] with dropped blocks compensated by `sign`,
+    /// by two threads where the pattern has [`Halves`].
+    fn assemble_signed(&self, model: &Model, u: &[f64], t: f64, values: &mut [f64], sign: f64) {
+        if let Some(h) = &self.halves {
+            let cut = self.col_ptr[h.col] as usize;
+            let (lo, hi) = values.split_at_mut(cut);
+            let part = |list: &[u32], part: &mut [f64], base: usize| {
+                part.fill(0.0);
+                model.for_each_hessian_of(list, u, t, |e, h| {
+                    self.add_element_part(e, h, part, base, sign)
+                });
+            };
+            crate::pair::join(|| part(&h.lists[0], lo, 0), || part(&h.lists[1], hi, cut));
+            return;
+        }
         values.iter_mut().for_each(|v| *v = 0.0);
-        model.for_each_hessian(u, t, |e, h| self.add_element(e, h, values, 1.0));
+        model.for_each_hessian(u, t, |e, h| self.add_element(e, h, values, sign));
     }
 
     /// Assembles a matrix the Hessian dominates: on a sparsified pattern
@@ -611,8 +710,7 @@ impl Pattern {
     /// on the exact pattern, `H` itself. A plain Cholesky of it succeeding
     /// proves `H` positive definite.
     pub fn assemble_below(&self, model: &Model, u: &[f64], t: f64, values: &mut [f64]) {
-        values.iter_mut().for_each(|v| *v = 0.0);
-        model.for_each_hessian(u, t, |e, h| self.add_element(e, h, values, -1.0));
+        self.assemble_signed(model, u, t, values, -1.0);
     }
 
     /// Assembles a matrix the Hessian dominates *without bending* (on a
@@ -665,6 +763,27 @@ impl Pattern {
         u: &[f64],
         t: f64,
     ) {
+        // Both split at the same column: an element's entries fall on the
+        // same side in both (its diagonal entries are in both patterns).
+        if let (Some(h), Some(_)) = (&self.halves, &other.halves) {
+            let (cut, other_cut) = (self.col_ptr[h.col] as usize, other.col_ptr[h.col] as usize);
+            let (lo, hi) = values.split_at_mut(cut);
+            let (olo, ohi) = other_values.split_at_mut(other_cut);
+            let part =
+                |list: &[u32], part: &mut [f64], base: usize, opart: &mut [f64], obase: usize| {
+                    part.fill(0.0);
+                    opart.fill(0.0);
+                    model.for_each_hessian_of(list, u, t, |e, h| {
+                        self.add_element_part(e, h, part, base, 1.0);
+                        other.add_element_part(e, h, opart, obase, 1.0);
+                    });
+                };
+            crate::pair::join(
+                || part(&h.lists[0], lo, 0, olo, 0),
+                || part(&h.lists[1], hi, cut, ohi, other_cut),
+            );
+            return;
+        }
         values.iter_mut().for_each(|v| *v = 0.0);
         other_values.iter_mut().for_each(|v| *v = 0.0);
         model.for_each_hessian(u, t, |e, h| {
@@ -680,14 +799,38 @@ impl Pattern {
         self.scatter_element(e, h, values);
         if self.dropped.contains(&e) {
             // ±|B|_F of the dropped (j, k) block onto both diagonals.
-            let b2: f64 = (0..2)
-                .flat_map(|a| (4..6).map(move |b| (a, b)))
-                .map(|(a, b)| h[6 * a + b] * h[6 * a + b])
-                .sum();
-            let fro = compensate * b2.sqrt();
+            let fro = compensate * dropped_norm(h);
             for p in self.dropped_diag[e - self.dropped.start] {
                 if p != NONE {
                     values[p as usize] += fro;
+                }
+            }
+        }
+    }
+
+    /// [`Pattern::add_element`] into `part`, the values from position
+    /// `base` on, skipping the entries outside it.
+    #[inline]
+    fn add_element_part(
+        &self,
+        e: usize,
+        h: &[f64],
+        part: &mut [f64],
+        base: usize,
+        compensate: f64,
+    ) {
+        for &(local, p) in &self.scatter[self.offset[e]..self.offset[e + 1]] {
+            if let Some(v) = part.get_mut((p as usize).wrapping_sub(base)) {
+                *v += h[local as usize];
+            }
+        }
+        if self.dropped.contains(&e) {
+            let fro = compensate * dropped_norm(h);
+            for p in self.dropped_diag[e - self.dropped.start] {
+                if p != NONE {
+                    if let Some(v) = part.get_mut((p as usize).wrapping_sub(base)) {
+                        *v += fro;
+                    }
                 }
             }
         }
@@ -932,6 +1075,8 @@ pub struct Analysis {
     /// factorisation only moves values: faer would otherwise permute the
     /// matrix, indices and all, every time (~4 % of a near-rigid solve).
     permuted: Option<Permuted>,
+    /// The supernodes split for two threads' solves, where that pays.
+    split: Option<Split>,
 }
 
 /// A lower CSC pattern in elimination order.
@@ -1027,6 +1172,7 @@ fn analysis(p: &Pattern, perm: Option<&[u32]>, ordering: Ordering) -> Result<Ana
     let Some(perm) = perm else {
         let symbolic = symbolic_of(p.n, &p.col_ptr, &p.row_idx, Order::Amd)?;
         return Ok(Analysis {
+            split: split_of(&symbolic),
             symbolic,
             ordering: Ordering::Amd,
             permuted: None,
@@ -1039,10 +1185,27 @@ fn analysis(p: &Pattern, perm: Option<&[u32]>, ordering: Ordering) -> Result<Ana
     let (col_ptr, row_idx) = transpose(p.n, &permuted.col_ptr, &permuted.row_idx);
     let symbolic = symbolic_of(p.n, &col_ptr, &row_idx, Order::Identity)?;
     Ok(Analysis {
+        split: split_of(&symbolic),
         symbolic,
         ordering,
         permuted: Some(permuted),
     })
+}
+
+/// Factors of fewer values are solved by one thread: their solve is a few
+/// tens of microseconds, the second thread's hand-off ~20.
+const SPLIT_MIN_VALUES: usize = 100_000;
+/// A split serves if its estimated time is below this share of one
+/// thread's ([`Split::new`]).
+const SPLIT_GAIN: f64 = 0.8;
+
+fn split_of(symbolic: &SymbolicCholesky<u32>) -> Option<Split> {
+    match symbolic.raw() {
+        SymbolicCholeskyRaw::Supernodal(sn) if symbolic.len_val() >= SPLIT_MIN_VALUES => {
+            Split::new(sn, SPLIT_GAIN)
+        }
+        _ => None,
+    }
 }
 
 /// The transpose of an `n x n` CSC pattern (rows come out sorted).
@@ -1330,6 +1493,11 @@ pub struct Cholesky {
     /// precision.
     solve_scratch: Vec<f64>,
     solve_scratch_single: Vec<f32>,
+    /// The second thread's copy of the right-hand side and its scratch
+    /// ([`split_solve`]).
+    split_x: Vec<f64>,
+    split_scratch: Vec<f64>,
+    split_scratch_single: Vec<f32>,
     single_valid: bool,
     /// `factor_abs` by [`supernodal_ldlt`] instead of faer's
     /// ([`OWN_LDLT_FLOPS`]).
@@ -1404,6 +1572,9 @@ impl Cholesky {
             l_single: Vec::new(),
             solve_scratch: Vec::new(),
             solve_scratch_single: Vec::new(),
+            split_x: Vec::new(),
+            split_scratch: Vec::new(),
+            split_scratch_single: Vec::new(),
             single_valid: false,
             own_ldlt,
             ldlt_scratch: LdltScratch::default(),
@@ -1660,13 +1831,45 @@ impl Cholesky {
             }
             None => &mut rhs[..],
         };
-        match sn {
-            Some(sn) if single => {
+        let split = self.analysis.split.as_ref();
+        match (sn, split) {
+            (Some(sn), Some(split)) if single => {
+                let (w, wb) = (
+                    &mut self.solve_scratch_single,
+                    &mut self.split_scratch_single,
+                );
+                split_solve(
+                    sn,
+                    split,
+                    self.ldlt,
+                    &self.l_single,
+                    x,
+                    w,
+                    &mut self.split_x,
+                    wb,
+                );
+            }
+            (Some(sn), Some(split)) => {
+                let (w, wb) = (&mut self.solve_scratch, &mut self.split_scratch);
+                split_solve(
+                    sn,
+                    split,
+                    self.ldlt,
+                    &self.l_values,
+                    x,
+                    w,
+                    &mut self.split_x,
+                    wb,
+                );
+            }
+            (Some(sn), None) if single => {
                 let w = &mut self.solve_scratch_single;
                 supernodal_solve(sn, self.ldlt, &self.l_single, x, w);
             }
-            Some(sn) => supernodal_solve(sn, self.ldlt, &self.l_values, x, &mut self.solve_scratch),
-            None => {
+            (Some(sn), None) => {
+                supernodal_solve(sn, self.ldlt, &self.l_values, x, &mut self.solve_scratch)
+            }
+            (None, _) => {
                 let x = MatMut::from_column_major_slice_mut(x, n, 1);
                 let stack = MemStack::new(&mut self.solve_buf);
                 solve_factor(symbolic, self.ldlt, &self.l_values, x, stack);
@@ -2267,6 +2470,56 @@ pub(crate) mod tests {
         (m, dof, n as usize)
     }
 
+    /// Assembly by two threads ([`Halves`]) gives the bits of one
+    /// thread's, for the exact and sparsified patterns alone, together
+    /// (`assemble_two`) and as bounds (`assemble_below`), at a displaced
+    /// state; each element with entries is in a list, and each list is
+    /// well short of all.
+    #[test]
+    fn assembly_in_halves_gives_one_threads_bits() {
+        let (m, dof, n) = reduced_seeded(48, 0.8, 3);
+        let u: Vec<f64> = (0..2 * m.nodes)
+            .map(|k| 0.02 * ((k * 37 % 13) as f64 - 6.0) / 6.0)
+            .collect();
+        let (exact, sparse) = (Pattern::new(&m, &dof, n), Pattern::sparsified(&m, &dof, n));
+        let one = |p: &Pattern| Pattern {
+            halves: None,
+            ..p.clone()
+        };
+        let (exact1, sparse1) = (one(&exact), one(&sparse));
+        crate::pair::FORCE.with(|f| f.set(true));
+        for p in [&exact, &sparse] {
+            let h = p.halves.as_ref().expect("halves");
+            let with_entries = (0..p.offset.len() - 1).filter(|&e| p.offset[e + 1] > p.offset[e]);
+            assert!(with_entries
+                .clone()
+                .all(|e| h.lists.iter().any(|l| l.binary_search(&(e as u32)).is_ok())));
+            let all = with_entries.count();
+            assert!(
+                h.lists.iter().all(|l| l.len() < all * 6 / 10),
+                "{} {} of {all}",
+                h.lists[0].len(),
+                h.lists[1].len()
+            );
+        }
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for (two, one) in [(&exact, &exact1), (&sparse, &sparse1)] {
+            let (mut a, mut b) = (vec![f64::NAN; two.nnz()], vec![0.0; two.nnz()]);
+            two.assemble(&m, &u, 0.7, &mut a);
+            one.assemble(&m, &u, 0.7, &mut b);
+            assert_eq!(bits(&a), bits(&b));
+            two.assemble_below(&m, &u, 0.7, &mut a);
+            one.assemble_below(&m, &u, 0.7, &mut b);
+            assert_eq!(bits(&a), bits(&b));
+        }
+        let (mut a, mut a2) = (vec![f64::NAN; exact.nnz()], vec![f64::NAN; sparse.nnz()]);
+        let (mut b, mut b2) = (vec![0.0; exact.nnz()], vec![0.0; sparse.nnz()]);
+        exact.assemble_two(&mut a, &sparse, &mut a2, &m, &u, 0.7);
+        exact1.assemble_two(&mut b, &sparse1, &mut b2, &m, &u, 0.7);
+        crate::pair::FORCE.with(|f| f.set(false));
+        assert_eq!((bits(&a), bits(&a2)), (bits(&b), bits(&b2)));
+    }
+
     #[test]
     fn orderings_are_permutations_of_full_and_reduced_systems() {
         for (l, p) in [(16, 1.0), (32, 1.0), (32, 0.7), (32, 0.45), (24, 0.8)] {
@@ -2583,6 +2836,71 @@ pub(crate) mod tests {
                         chol.factor_nnz(),
                         first_ms - s32,
                         diff / big
+                    );
+                }
+            }
+        }
+    }
+
+    /// The split solves' time (f32, AMD, best of 5 runs of 100 solves) with
+    /// the helper thread, on one thread, and unsplit, with the split's
+    /// shares of the factor's values (`... --ignored --nocapture
+    /// split_table`).
+    #[test]
+    #[ignore]
+    fn split_table() {
+        use crate::supernodal::split_solve;
+        println!("| L | p | pattern | factor nnz | a / b / top | two threads ms | one thread | unsplit |");
+        println!("|---|---|---|---|---|---|---|---|");
+        for l in [64usize, 128] {
+            for p in [1.0, 0.8, 0.67] {
+                for sparsified in [false, true] {
+                    let (pat, h, shift) = rest_system(l, p, sparsified);
+                    let mut chol = Cholesky::with_ordering(&pat, Ordering::Amd).unwrap();
+                    chol.factor(&pat, &h, Some(shift)).unwrap();
+                    let mut x: Vec<f64> = (0..pat.n).map(|i| ((i * 7919) % 101) as f64).collect();
+                    chol.solve_single(&mut x);
+                    let a = chol.analysis.clone();
+                    let SymbolicCholeskyRaw::Supernodal(sn) = a.symbolic.raw() else {
+                        panic!("not supernodal")
+                    };
+                    let Some(split) = a.split.as_ref() else {
+                        println!(
+                            "| {l} | {p} | {sparsified} | {} | no split |",
+                            chol.factor_nnz()
+                        );
+                        continue;
+                    };
+                    let (mut w, mut xb, mut wb) = (Vec::new(), Vec::new(), Vec::new());
+                    let mut t = [f64::INFINITY; 3];
+                    for _ in 0..5 {
+                        for (k, t) in t.iter_mut().enumerate() {
+                            let _busy: Vec<_> = (0..if k == 1 { 64 } else { 0 })
+                                .map(|_| crate::pair::Running::enter())
+                                .collect();
+                            let t0 = std::time::Instant::now();
+                            for _ in 0..100 {
+                                if k == 2 {
+                                    supernodal_solve(sn, chol.ldlt, &chol.l_single, &mut x, &mut w);
+                                } else {
+                                    let l = &chol.l_single;
+                                    split_solve(
+                                        sn, split, chol.ldlt, l, &mut x, &mut w, &mut xb, &mut wb,
+                                    );
+                                }
+                            }
+                            *t = t.min(t0.elapsed().as_secs_f64() * 10.0);
+                        }
+                    }
+                    let tot = split.work.iter().sum::<u64>() as f64;
+                    let [wa, wb_, wt] = split.work.map(|v| v as f64 / tot);
+                    let name = if sparsified { "sparsified" } else { "exact" };
+                    println!(
+                        "| {l} | {p} | {name} | {} | {wa:.2} / {wb_:.2} / {wt:.2} | {:.3} | {:.3} | {:.3} |",
+                        chol.factor_nnz(),
+                        t[0],
+                        t[1],
+                        t[2]
                     );
                 }
             }

@@ -104,6 +104,109 @@ fn supernodal_solve_avx2<T: Real>(
     supernodal_solve_body(sn, ldlt, l, x, w)
 }
 
+/// [`supernodal_solve`] with the supernodes of a [`Split`]: its groups'
+/// halves run at once, `b`'s on the helper thread if it is free
+/// ([`crate::pair`]), and give the same bits either way. `xb` and `wb` are
+/// `b`'s own copy of `x`'s rows and its scratch. True if the helper ran a
+/// half.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn split_solve<T: Real + Send + Sync>(
+    sn: &SymbolicSupernodalCholesky<u32>,
+    split: &Split,
+    ldlt: bool,
+    l: &[T],
+    x: &mut [f64],
+    w: &mut Vec<T>,
+    xb: &mut Vec<f64>,
+    wb: &mut Vec<T>,
+) -> bool {
+    // `b` sees its own rows and sums its updates of `top`'s from zero.
+    xb.resize(x.len(), 0.0);
+    for &(c0, c1) in &split.b_cols {
+        xb[c0 as usize..c1 as usize].copy_from_slice(&x[c0 as usize..c1 as usize]);
+    }
+    for &(c0, c1) in &split.top_cols {
+        xb[c0 as usize..c1 as usize].fill(0.0);
+    }
+    let forward = crate::pair::join(
+        || pass(sn, ldlt, l, x, w, &split.a, false),
+        || pass(sn, ldlt, l, xb, wb, &split.b, false),
+    );
+    for &(c0, c1) in &split.b_cols {
+        x[c0 as usize..c1 as usize].copy_from_slice(&xb[c0 as usize..c1 as usize]);
+    }
+    for &(c0, c1) in &split.top_cols {
+        for c in c0 as usize..c1 as usize {
+            x[c] += xb[c];
+        }
+    }
+    pass(sn, ldlt, l, x, w, &split.top, false);
+    pass(sn, ldlt, l, x, w, &split.top, true);
+    for &(c0, c1) in &split.top_cols {
+        xb[c0 as usize..c1 as usize].copy_from_slice(&x[c0 as usize..c1 as usize]);
+    }
+    let backward = crate::pair::join(
+        || pass(sn, ldlt, l, x, w, &split.a, true),
+        || pass(sn, ldlt, l, xb, wb, &split.b, true),
+    );
+    for &(c0, c1) in &split.b_cols {
+        x[c0 as usize..c1 as usize].copy_from_slice(&xb[c0 as usize..c1 as usize]);
+    }
+    forward || backward
+}
+
+/// One half of a solve over the supernodes `order` (ascending): forward
+/// in that order, or backward in reverse.
+fn pass<T: Real>(
+    sn: &SymbolicSupernodalCholesky<u32>,
+    ldlt: bool,
+    l: &[T],
+    x: &mut [f64],
+    w: &mut Vec<T>,
+    order: &[u32],
+    backward: bool,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above).
+        return unsafe { pass_avx2(sn, ldlt, l, x, w, order, backward) };
+    }
+    pass_body(sn, ldlt, l, x, w, order, backward)
+}
+
+/// [`pass`] compiled for AVX2, as [`supernodal_solve_avx2`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn pass_avx2<T: Real>(
+    sn: &SymbolicSupernodalCholesky<u32>,
+    ldlt: bool,
+    l: &[T],
+    x: &mut [f64],
+    w: &mut Vec<T>,
+    order: &[u32],
+    backward: bool,
+) {
+    pass_body(sn, ldlt, l, x, w, order, backward)
+}
+
+#[inline(always)]
+fn pass_body<T: Real>(
+    sn: &SymbolicSupernodalCholesky<u32>,
+    ldlt: bool,
+    l: &[T],
+    x: &mut [f64],
+    w: &mut Vec<T>,
+    order: &[u32],
+    backward: bool,
+) {
+    let order = order.iter().map(|&s| s as usize);
+    if backward {
+        backward_body(sn, ldlt, l, x, w, order.rev())
+    } else {
+        forward_body(sn, ldlt, l, x, w, order)
+    }
+}
+
 #[inline(always)]
 fn supernodal_solve_body<T: Real>(
     sn: &SymbolicSupernodalCholesky<u32>,
@@ -112,21 +215,39 @@ fn supernodal_solve_body<T: Real>(
     x: &mut [f64],
     w: &mut Vec<T>,
 ) {
-    let begin = sn.supernode_begin();
-    let end = sn.supernode_end();
-    let ri_ptr = sn.col_ptr_for_row_idx();
-    let val_ptr = sn.col_ptr_for_val();
-    let nnz = sn.nnz_per_super();
-    let row_idx = sn.row_idx();
-    let block = |s: usize| {
-        let start = begin[s] as usize;
-        let ncols = end[s] as usize - start;
-        let pattern = &row_idx[ri_ptr[s] as usize..][..nnz[s] as usize];
-        let vals = &l[val_ptr[s] as usize..val_ptr[s + 1] as usize];
-        (start, ncols, pattern, vals)
-    };
-    for s in 0..sn.n_supernodes() {
-        let (start, ncols, pattern, vals) = block(s);
+    forward_body(sn, ldlt, l, x, w, 0..sn.n_supernodes());
+    backward_body(sn, ldlt, l, x, w, (0..sn.n_supernodes()).rev());
+}
+
+/// A supernode's columns, pattern and values.
+#[inline(always)]
+fn block<'a, T>(
+    sn: &'a SymbolicSupernodalCholesky<u32>,
+    l: &'a [T],
+    s: usize,
+) -> (usize, usize, &'a [u32], &'a [T]) {
+    let start = sn.supernode_begin()[s] as usize;
+    let ncols = sn.supernode_end()[s] as usize - start;
+    let pattern =
+        &sn.row_idx()[sn.col_ptr_for_row_idx()[s] as usize..][..sn.nnz_per_super()[s] as usize];
+    let vals = &l[sn.col_ptr_for_val()[s] as usize..sn.col_ptr_for_val()[s + 1] as usize];
+    (start, ncols, pattern, vals)
+}
+
+/// The forward half (`L y = x`, and `D`) over the supernodes `order`, in
+/// which each comes after its descendants: each scatters its update into
+/// its pattern's rows of `x`.
+#[inline(always)]
+fn forward_body<T: Real>(
+    sn: &SymbolicSupernodalCholesky<u32>,
+    ldlt: bool,
+    l: &[T],
+    x: &mut [f64],
+    w: &mut Vec<T>,
+    order: impl Iterator<Item = usize>,
+) {
+    for s in order {
+        let (start, ncols, pattern, vals) = block(sn, l, s);
         let nrows = ncols + pattern.len();
         w.clear();
         w.extend(x[start..start + ncols].iter().map(|&v| T::from_f64(v)));
@@ -183,8 +304,22 @@ fn supernodal_solve_body<T: Real>(
             x[start + j] = v.to_f64();
         }
     }
-    for s in (0..sn.n_supernodes()).rev() {
-        let (start, ncols, pattern, vals) = block(s);
+}
+
+/// The backward half (`L^T x = y`) over the supernodes `order`, in which
+/// each comes after its ancestors: each reads its pattern's rows of `x`
+/// and writes its own columns alone.
+#[inline(always)]
+fn backward_body<T: Real>(
+    sn: &SymbolicSupernodalCholesky<u32>,
+    ldlt: bool,
+    l: &[T],
+    x: &mut [f64],
+    w: &mut Vec<T>,
+    order: impl Iterator<Item = usize>,
+) {
+    for s in order {
+        let (start, ncols, pattern, vals) = block(sn, l, s);
         let nrows = ncols + pattern.len();
         w.clear();
         w.extend(x[start..start + ncols].iter().map(|&v| T::from_f64(v)));
@@ -228,6 +363,142 @@ fn supernodal_solve_body<T: Real>(
         for (v, &y) in x[start..start + ncols].iter_mut().zip(&w[..ncols]) {
             *v = y.to_f64();
         }
+    }
+}
+
+/// A factor's supernodes split for two threads (Geist and Ng's
+/// subtree-to-subcube mapping, for two): two groups of disjoint subtrees of
+/// the supernodal elimination tree, `a` and `b`, and the supernodes above
+/// them, `top`. In the forward half `a` and `b` touch no common row but
+/// `top`'s: `b` sums its updates of them apart and they are added after, so
+/// the bits depend on the split, never on whether a second thread ran it.
+/// In the backward half both read `top` and write their own columns.
+#[derive(Debug, Clone)]
+pub(crate) struct Split {
+    /// Each group's supernodes in ascending order (descendants first).
+    pub a: Vec<u32>,
+    pub b: Vec<u32>,
+    pub top: Vec<u32>,
+    /// Column ranges of `b`'s and `top`'s supernodes.
+    b_cols: Vec<(u32, u32)>,
+    top_cols: Vec<(u32, u32)>,
+    /// Values of the factor in each part (a solve's work is about
+    /// proportional).
+    pub work: [u64; 3],
+}
+
+impl Split {
+    /// The split of `sn` whose estimated time, `max(a, b) + top` in factor
+    /// values, is least; None if that is not below `gain` times the whole
+    /// (then one thread does all).
+    pub fn new(sn: &SymbolicSupernodalCholesky<u32>, gain: f64) -> Option<Split> {
+        let ns = sn.n_supernodes();
+        let (begin, end) = (sn.supernode_begin(), sn.supernode_end());
+        let n = end.last().map_or(0, |&e| e as usize);
+        let mut owner = vec![0u32; n];
+        for s in 0..ns {
+            owner[begin[s] as usize..end[s] as usize].fill(s as u32);
+        }
+        // A supernode's parent holds its pattern's first row (its nearest
+        // ancestor); parents come after their children.
+        let mut parent = vec![NONE; ns];
+        let mut work = vec![0u64; ns];
+        let mut children: Vec<Vec<u32>> = vec![Vec::new(); ns];
+        for s in 0..ns {
+            let ncols = (end[s] - begin[s]) as u64;
+            let rows = sn.nnz_per_super()[s] as usize;
+            work[s] = ncols * (ncols + rows as u64);
+            if rows > 0 {
+                let r = sn.row_idx()[sn.col_ptr_for_row_idx()[s] as usize];
+                parent[s] = owner[r as usize];
+                children[parent[s] as usize].push(s as u32);
+            }
+        }
+        let mut subtree = work.clone();
+        for s in 0..ns {
+            if parent[s] != NONE {
+                subtree[parent[s] as usize] += subtree[s];
+            }
+        }
+        let total: u64 = work.iter().sum();
+        // Expand the heaviest subtree of the frontier into its children
+        // until the top alone costs more than the best split so far.
+        let mut frontier: Vec<u32> = (0..ns as u32)
+            .filter(|&s| parent[s as usize] == NONE)
+            .collect();
+        let mut top_work = 0u64;
+        // (cost, the frontier's supernodes in group b, those in a)
+        let mut best: Option<(u64, Vec<u32>, Vec<u32>)> = None;
+        loop {
+            // Greedy: heaviest first into the lighter group.
+            frontier.sort_by_key(|&s| std::cmp::Reverse((subtree[s as usize], s)));
+            let mut bins = [0u64; 2];
+            let (mut ga, mut gb) = (Vec::new(), Vec::new());
+            for &s in &frontier {
+                if bins[1] < bins[0] {
+                    bins[1] += subtree[s as usize];
+                    gb.push(s);
+                } else {
+                    bins[0] += subtree[s as usize];
+                    ga.push(s);
+                }
+            }
+            let cost = bins[0].max(bins[1]) + top_work;
+            if best.as_ref().is_none_or(|b| cost < b.0) {
+                best = Some((cost, ga, gb));
+            }
+            let best_cost = best.as_ref().map_or(u64::MAX, |b| b.0);
+            let Some(&h) = frontier.first() else { break };
+            if children[h as usize].is_empty() || top_work >= best_cost {
+                break;
+            }
+            frontier.remove(0);
+            top_work += work[h as usize];
+            frontier.extend_from_slice(&children[h as usize]);
+        }
+        let (cost, roots_a, roots_b) = best?;
+        if roots_b.is_empty() || cost as f64 >= gain * total as f64 {
+            return None;
+        }
+        // Groups: 0 a, 1 b, 2 top; a supernode takes its parent's group
+        // unless it is a root of one (visited parents first).
+        let mut group = vec![2u8; ns];
+        for &s in &roots_a {
+            group[s as usize] = 0;
+        }
+        for &s in &roots_b {
+            group[s as usize] = 1;
+        }
+        for s in (0..ns).rev() {
+            if group[s] == 2 && parent[s] != NONE && group[parent[s] as usize] != 2 {
+                group[s] = group[parent[s] as usize];
+            }
+        }
+        let mut split = Split {
+            a: Vec::new(),
+            b: Vec::new(),
+            top: Vec::new(),
+            b_cols: Vec::new(),
+            top_cols: Vec::new(),
+            work: [0; 3],
+        };
+        for s in 0..ns {
+            let g = group[s];
+            split.work[g as usize] += work[s];
+            let cols = (begin[s], end[s]);
+            match g {
+                0 => split.a.push(s as u32),
+                1 => {
+                    split.b.push(s as u32);
+                    split.b_cols.push(cols);
+                }
+                _ => {
+                    split.top.push(s as u32);
+                    split.top_cols.push(cols);
+                }
+            }
+        }
+        Some(split)
     }
 }
 
@@ -294,6 +565,95 @@ mod tests {
     use faer::sparse::linalg::SupernodalThreshold;
     use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
     use faer::{Conj, MatMut, Par, Side};
+
+    /// `a`, `b` and `top` cover every supernode once, each as the
+    /// subtrees of its roots: no supernode of `a` or `b` has an ancestor in
+    /// the other, `top` none outside `top`, and the estimate gains.
+    fn split_is_a_partition_into_subtrees(sn: &SymbolicSupernodalCholesky<u32>, s: &Split) {
+        let ns = sn.n_supernodes();
+        let mut group = vec![u8::MAX; ns];
+        for (g, list) in [&s.a, &s.b, &s.top].into_iter().enumerate() {
+            assert!(list.windows(2).all(|p| p[0] < p[1]));
+            for &k in list {
+                assert_eq!(group[k as usize], u8::MAX, "supernode {k} twice");
+                group[k as usize] = g as u8;
+            }
+        }
+        assert!(group.iter().all(|&g| g != u8::MAX));
+        let owner = |c: u32| {
+            (0..ns)
+                .find(|&t| sn.supernode_begin()[t] <= c && c < sn.supernode_end()[t])
+                .unwrap()
+        };
+        for k in 0..ns {
+            let pattern = &sn.row_idx()[sn.col_ptr_for_row_idx()[k] as usize..]
+                [..sn.nnz_per_super()[k] as usize];
+            for &r in pattern {
+                let g = group[owner(r)];
+                assert!(
+                    g == group[k] || g == 2,
+                    "supernode {k} of group {} reaches group {g}",
+                    group[k]
+                );
+            }
+        }
+        assert!(!s.a.is_empty() && !s.b.is_empty());
+        let total: u64 = s.work.iter().sum();
+        assert!(s.work[0].max(s.work[1]) + s.work[2] < total);
+    }
+
+    /// [`split_solve`] on one thread and on two (the helper taking `b`'s
+    /// halves): the same bits, and those of the unsplit solve up to
+    /// rounding.
+    fn split_solves_as_one_thread<T: Real + Send + Sync>(
+        sn: &SymbolicSupernodalCholesky<u32>,
+        split: &Split,
+        ldlt: bool,
+        l: &[T],
+        rhs: &[f64],
+        unsplit: &[f64],
+    ) {
+        let solve = |threads: usize| {
+            let (mut x, mut w, mut xb, mut wb) = (rhs.to_vec(), vec![], vec![], vec![]);
+            let _busy: Vec<_> = (0..if threads == 1 { 64 } else { 0 })
+                .map(|_| crate::pair::Running::enter())
+                .collect();
+            crate::pair::FORCE.with(|f| f.set(threads == 2));
+            let mut helped = false;
+            for _ in 0..200 {
+                x.copy_from_slice(rhs);
+                helped = split_solve(sn, split, ldlt, l, &mut x, &mut w, &mut xb, &mut wb);
+                if helped || threads == 1 {
+                    break;
+                }
+            }
+            crate::pair::FORCE.with(|f| f.set(false));
+            (x, helped)
+        };
+        let ((one, helped1), (two, helped2)) = (solve(1), solve(2));
+        assert!(!helped1);
+        assert!(
+            helped2 || crate::pair::cores() < 2,
+            "the helper never ran a half"
+        );
+        assert!(one
+            .iter()
+            .zip(&two)
+            .all(|(a, b)| a.to_bits() == b.to_bits()));
+        let big = unsplit.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let apart = one
+            .iter()
+            .zip(unsplit)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max)
+            / big;
+        let eps = if std::mem::size_of::<T>() == 4 {
+            1e-5
+        } else {
+            1e-13
+        };
+        assert!(apart < eps, "ldlt {ldlt}: split {apart} from unsplit");
+    }
 
     /// `supernodal_solve` against faer's own supernodal solve, on a scalar
     /// grid Laplacian (AMD gives supernodes of every width mod 4, one
@@ -428,6 +788,12 @@ mod tests {
             };
             let ours = off(&mut got.iter().copied());
             assert!(ours < 1e-11, "ldlt {ldlt}: {ours}");
+            // Split in two: the same bits on one thread and on two (the
+            // helper taking `b`'s halves), close to the unsplit solution.
+            let split = Split::new(sn, 1.0).expect("a grid's tree splits");
+            split_is_a_partition_into_subtrees(sn, &split);
+            split_solves_as_one_thread(sn, &split, ldlt, &l, &rhs, &got);
+            split_solves_as_one_thread(sn, &split, ldlt, &l32, &rhs, &got32);
             let (ours32, faers32) = (
                 off(&mut got32.iter().copied()),
                 off(&mut want32.iter().map(|&v| v as f64)),

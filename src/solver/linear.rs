@@ -129,7 +129,7 @@ impl StepSolver for Linear<'_> {
 /// else a factor of `K`. For linear response and the interaction map.
 pub enum RestInverse {
     Spectral(Spectral),
-    Factor(Cholesky),
+    Factor(Box<Cholesky>),
 }
 
 impl RestInverse {
@@ -174,7 +174,7 @@ impl RestInverse {
             chol.factor(pattern, &values, Some(1e-12 * scale));
         }
         timings.factor_ms += ms(t0);
-        Ok((RestInverse::Factor(chol), singular))
+        Ok((RestInverse::Factor(Box::new(chol)), singular))
     }
 
     /// `x <- K^+ x`.

@@ -379,6 +379,7 @@ pub fn solve(
     solves: usize,
 ) -> Solution {
     let start = Instant::now();
+    let _running = crate::pair::Running::enter();
     let mut tracker = Tracker {
         obs,
         progress: Progress {

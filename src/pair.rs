@@ -1,0 +1,272 @@
+//! `join(a, b)`: `a` on the calling thread, `b` on one helper thread if it
+//! takes it in time, else on the caller after `a` (a helper that is busy
+//! or asleep never delays the caller past doing both itself). One helper
+//! per process, always the same thread, so `b`'s half of a factor stays in
+//! its core's cache from one solve to the next: with `rayon::join`, whose
+//! halves land on either pool thread, a split solve of an L = 64 factor
+//! was no faster than one thread's (`sparse::tests::split_table`).
+//!
+//! The helper is offered work only while fewer solves run than there are
+//! cores ([`Running`]): with a worker per core busy, it would only take a
+//! core from another job.
+
+use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
+use std::sync::atomic::{AtomicBool, AtomicPtr, AtomicU8, AtomicUsize, Ordering};
+use std::sync::OnceLock;
+use std::thread::Thread;
+use std::time::{Duration, Instant};
+
+/// A `b` handed over: its closure, and its state.
+struct Task {
+    run: *mut (dyn FnMut() + Send),
+    /// `WAITING` until the helper takes it (`TAKEN`), then `DONE` or
+    /// `PANICKED`.
+    state: AtomicU8,
+    panic: std::cell::Cell<Option<Box<dyn std::any::Any + Send>>>,
+}
+
+const WAITING: u8 = 0;
+const TAKEN: u8 = 1;
+const DONE: u8 = 2;
+const PANICKED: u8 = 3;
+
+struct Helper {
+    slot: AtomicPtr<Task>,
+    asleep: AtomicBool,
+    thread: Thread,
+}
+
+/// How long the helper spins for a next task before it sleeps. A
+/// sleeping helper still serves (the caller's own half gives it time to
+/// wake, ~50-100 us in a virtual machine), but late. On 24 L = 64 scenes
+/// (p = 0.6-0.9, kappa_tilde 1e-6 to 1e-2, seeds 1-2; the sum of each
+/// one's fastest of three `fibernet solve` walls, split solves and
+/// assembly): 6910 ms at 50 us, 6831 at 1 ms, 7353 with no helper.
+const SPIN: Duration = Duration::from_millis(1);
+
+/// Solves in progress in this process.
+static RUNNING: AtomicUsize = AtomicUsize::new(0);
+
+/// Counts a solve as running while it lives.
+pub struct Running(());
+
+impl Running {
+    pub fn enter() -> Running {
+        RUNNING.fetch_add(1, Ordering::Relaxed);
+        Running(())
+    }
+}
+
+impl Drop for Running {
+    fn drop(&mut self) {
+        RUNNING.fetch_sub(1, Ordering::Relaxed);
+    }
+}
+
+#[cfg(test)]
+thread_local! {
+    /// Offer to the helper even while the cores are busy (tests run
+    /// beside solves).
+    pub static FORCE: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+fn forced() -> bool {
+    #[cfg(test)]
+    return FORCE.with(|f| f.get());
+    #[cfg(not(test))]
+    false
+}
+
+pub fn cores() -> usize {
+    static CORES: OnceLock<usize> = OnceLock::new();
+    *CORES.get_or_init(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+}
+
+fn helper() -> Option<&'static Helper> {
+    static HELPER: OnceLock<Option<&'static Helper>> = OnceLock::new();
+    *HELPER.get_or_init(|| {
+        if cores() < 2 {
+            return None;
+        }
+        let (tx, rx) = std::sync::mpsc::channel::<&'static Helper>();
+        std::thread::Builder::new()
+            .name("fibernet-pair".into())
+            .spawn(move || {
+                let h: &'static Helper = Box::leak(Box::new(Helper {
+                    slot: AtomicPtr::new(std::ptr::null_mut()),
+                    asleep: AtomicBool::new(false),
+                    thread: std::thread::current(),
+                }));
+                let _ = tx.send(h);
+                serve(h);
+            })
+            .ok()?;
+        rx.recv().ok()
+    })
+}
+
+fn serve(h: &'static Helper) -> ! {
+    let mut idle = Instant::now();
+    loop {
+        let p = h.slot.swap(std::ptr::null_mut(), Ordering::Acquire);
+        if p.is_null() {
+            if idle.elapsed() < SPIN {
+                std::hint::spin_loop();
+            } else {
+                h.asleep.store(true, Ordering::SeqCst);
+                if h.slot.load(Ordering::SeqCst).is_null() {
+                    std::thread::park();
+                }
+                h.asleep.store(false, Ordering::SeqCst);
+                idle = Instant::now();
+            }
+            continue;
+        }
+        // SAFETY: the caller keeps the task alive until its state is DONE
+        // or PANICKED, and only the helper took it (swap).
+        let task = unsafe { &*p };
+        task.state.store(TAKEN, Ordering::Release);
+        let r = catch_unwind(AssertUnwindSafe(|| unsafe { (*task.run)() }));
+        match r {
+            Ok(()) => task.state.store(DONE, Ordering::Release),
+            Err(e) => {
+                task.panic.set(Some(e));
+                task.state.store(PANICKED, Ordering::Release);
+            }
+        }
+        idle = Instant::now();
+    }
+}
+
+/// Runs `a` and `b`, `b` perhaps on the helper thread; returns when both
+/// are done, and whether the helper ran `b`. Callers must not depend on
+/// which thread ran it.
+pub fn join(a: impl FnOnce(), b: impl FnOnce() + Send) -> bool {
+    let spare = RUNNING.load(Ordering::Relaxed) < cores() || forced();
+    let Some(h) = helper().filter(|_| spare) else {
+        a();
+        b();
+        return false;
+    };
+    let mut b = Some(b);
+    let mut run_b = || {
+        if let Some(b) = b.take() {
+            b()
+        }
+    };
+    let run: &mut (dyn FnMut() + Send) = &mut run_b;
+    // SAFETY (lifetime erased): this frame outlives the task's use, below.
+    let run: *mut (dyn FnMut() + Send + 'static) = unsafe { std::mem::transmute(run) };
+    let task = Task {
+        run,
+        state: AtomicU8::new(WAITING),
+        panic: std::cell::Cell::new(None),
+    };
+    let tp = &task as *const Task as *mut Task;
+    // SeqCst with the helper's `asleep` then `slot`: it sees the task or
+    // this sees it asleep.
+    let offered = h
+        .slot
+        .compare_exchange(
+            std::ptr::null_mut(),
+            tp,
+            Ordering::SeqCst,
+            Ordering::Relaxed,
+        )
+        .is_ok();
+    if offered && h.asleep.load(Ordering::SeqCst) {
+        h.thread.unpark();
+    }
+    let ra = catch_unwind(AssertUnwindSafe(a));
+    // Not taken yet: take it back and run it here.
+    let mine = !offered
+        || h.slot
+            .compare_exchange(
+                tp,
+                std::ptr::null_mut(),
+                Ordering::Acquire,
+                Ordering::Relaxed,
+            )
+            .is_ok();
+    if mine {
+        // SAFETY: no other thread has the task.
+        unsafe { (*run)() };
+    } else {
+        loop {
+            match task.state.load(Ordering::Acquire) {
+                DONE => break,
+                PANICKED => {
+                    if let Some(e) = task.panic.take() {
+                        resume_unwind(e);
+                    }
+                    break;
+                }
+                _ => std::hint::spin_loop(),
+            }
+        }
+    }
+    if let Err(e) = ra {
+        resume_unwind(e);
+    }
+    !mine
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Both halves run, each once, with their effects visible after; a
+    /// panic in either reaches the caller, after the other half is done,
+    /// and the helper serves on.
+    #[test]
+    fn join_runs_both_halves_and_passes_on_panics() {
+        FORCE.with(|f| f.set(true));
+        let mut helped = 0;
+        for k in 0..50u64 {
+            // `a` waits a little for `b`, as a solve's own half gives the
+            // helper time to take its half.
+            let (mut x, mut y) = (0u64, 0u64);
+            let b_done = AtomicBool::new(false);
+            let a = || {
+                let t = Instant::now();
+                while !b_done.load(Ordering::Acquire) && t.elapsed() < Duration::from_millis(5) {
+                    std::hint::spin_loop();
+                }
+                x = k * 2;
+            };
+            let b = || {
+                y = k * 3;
+                b_done.store(true, Ordering::Release);
+            };
+            helped += usize::from(join(a, b));
+            assert_eq!((x, y), (2 * k, 3 * k));
+        }
+        if cores() >= 2 {
+            assert!(helped > 0, "the helper never ran a half");
+        }
+        for b_panics in [false, true] {
+            let mut other = false;
+            let r = catch_unwind(AssertUnwindSafe(|| {
+                join(
+                    || {
+                        if !b_panics {
+                            panic!("a");
+                        }
+                        other = true;
+                    },
+                    || {
+                        if b_panics {
+                            panic!("b");
+                        }
+                    },
+                )
+            }));
+            assert!(r.is_err());
+            assert_eq!(other, b_panics);
+        }
+        let (mut x, mut y) = (0, 0);
+        join(|| x = 1, || y = 2);
+        assert_eq!((x, y), (1, 2));
+        FORCE.with(|f| f.set(false));
+    }
+}
