@@ -47,6 +47,15 @@ const SPIN: Duration = Duration::from_millis(1);
 /// Solves in progress in this process.
 static RUNNING: AtomicUsize = AtomicUsize::new(0);
 
+/// False: every `join` runs both halves here (`fibernet bench`'s
+/// one-thread Newton row, which prices the helper).
+static ENABLED: AtomicBool = AtomicBool::new(true);
+
+/// Lets `join` use the helper thread (the default) or not.
+pub fn set_enabled(on: bool) {
+    ENABLED.store(on, Ordering::Relaxed);
+}
+
 /// Counts a solve as running while it lives.
 pub struct Running(());
 
@@ -142,7 +151,8 @@ fn serve(h: &'static Helper) -> ! {
 /// are done, and whether the helper ran `b`. Callers must not depend on
 /// which thread ran it.
 pub fn join(a: impl FnOnce(), b: impl FnOnce() + Send) -> bool {
-    let spare = RUNNING.load(Ordering::Relaxed) < cores() || forced();
+    let spare =
+        ENABLED.load(Ordering::Relaxed) && (RUNNING.load(Ordering::Relaxed) < cores() || forced());
     let Some(h) = helper().filter(|_| spare) else {
         a();
         b();

@@ -20,6 +20,7 @@ fn run(spec: Value) -> Measure {
         budget_s: 60.0,
         want_u: true,
         time_floor: true,
+        one_thread: false,
     })
     .expect("valid spec")
 }
@@ -231,6 +232,7 @@ fn errors_against_a_reference_on_a_tiny_scene() {
         budget_s: 60.0,
         want_u: false,
         time_floor: false,
+        one_thread: false,
     })
     .expect("valid spec");
     assert_eq!(repeat.exact_factor_ms, None);

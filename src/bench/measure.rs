@@ -40,6 +40,9 @@ pub struct Job {
     /// do not.
     #[serde(default)]
     pub time_floor: bool,
+    /// Solve on this thread alone (`pair::set_enabled(false)`).
+    #[serde(default)]
+    pub one_thread: bool,
 }
 
 /// What one job measured.
@@ -199,6 +202,7 @@ fn run_one(spec: &SceneSpec, deadline: Instant, budget_s: f64) -> One {
 /// Runs a job in this process.
 pub fn measure(job: &Job) -> Result<Measure, String> {
     let spec = crate::spec::from_value(job.spec.clone()).map_err(|e| e.to_string())?;
+    crate::pair::set_enabled(!job.one_thread);
     let start = Instant::now();
     let deadline = start + Duration::from_secs_f64(job.budget_s.max(0.0));
     let main = run_one(&spec, deadline, job.budget_s);

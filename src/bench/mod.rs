@@ -91,15 +91,24 @@ fn case(label: &str, family: &str, force_tol: Option<f64>, solver: Value) -> Sol
     }
 }
 
-/// The solver set: newton (default 1e-10), cg with the paper's rule under
+/// Label and family of Newton solved without the helper thread.
+pub const NEWTON_ONE_THREAD: &str = "newton 1 thread";
+
+/// The solver set: newton (default 1e-10) with and without the helper
+/// thread ([`crate::pair`]), cg with the paper's rule under
 /// both energy zeros, cg and fire to each force tolerance, linear.
 pub fn solver_cases(tols: &[f64], paper_rest: bool) -> Vec<SolverCase> {
-    let mut v = vec![case(
-        "newton",
-        "newton",
-        Some(1e-10),
-        json!({"method": "newton"}),
-    )];
+    let mut v = vec![
+        case("newton", "newton", Some(1e-10), json!({"method": "newton"})),
+        // The same on one thread: what the helper thread buys (cg and fire
+        // run on one).
+        case(
+            NEWTON_ONE_THREAD,
+            NEWTON_ONE_THREAD,
+            Some(1e-10),
+            json!({"method": "newton"}),
+        ),
+    ];
     v.push(case(
         "cg 2e-6 |l|",
         "cg paper (|l|)",
@@ -365,7 +374,7 @@ impl Plan {
     /// The time (ms) below which a first run of `family` is repeated, on a
     /// standard scene or not.
     pub fn repeat_below(&self, family: &str, standard: bool) -> f64 {
-        if family == "newton" && standard {
+        if (family == "newton" || family == NEWTON_ONE_THREAD) && standard {
             self.newton_repeat_below_ms.max(self.repeat_below_ms)
         } else {
             self.repeat_below_ms
@@ -577,6 +586,7 @@ fn calibrate(after: &str, start: std::time::Instant, plan: &Plan) -> Calibration
                     budget_s: 30.0,
                     want_u: false,
                     time_floor: false,
+                    one_thread: false,
                 });
                 if ok(&m) {
                     m.solve_ms
@@ -673,12 +683,14 @@ impl Runs {
         want_u: bool,
         plan: &Plan,
         repeat_below_ms: f64,
+        one_thread: bool,
     ) -> Runs {
         let job = Job {
             spec,
             budget_s,
             want_u,
             time_floor: true,
+            one_thread,
         };
         let first = measure_in_child(&job);
         let mut runs = Runs {
@@ -870,6 +882,7 @@ fn reference(scene: &Scene, budget_s: f64) -> (Reference, Measure) {
             },
             want_u: true,
             time_floor: false,
+            one_thread: false,
         });
         if m.converged {
             best = Some((method, tol, m));
@@ -945,9 +958,10 @@ fn run_scene(
             }
         }
         let spec = with_solver(&scene.spec, &c.solver);
+        let one_thread = c.family == NEWTON_ONE_THREAD;
         // Newton gets at least the reference budget: its failures should be
         // its own, not the hard-case budget's.
-        let b = if c.family == "newton" {
+        let b = if c.family == "newton" || one_thread {
             budget_s.max(plan.reference_budget_s)
         } else if c.force_tol.is_some() && reference.is_some() {
             // Only the standard scenes have a reference (and the ratios
@@ -957,7 +971,14 @@ fn run_scene(
             budget_s
         };
         let repeat_below_ms = plan.repeat_below(&c.family, reference.is_some());
-        let runs = Runs::measure(spec, b, reference.is_some(), plan, repeat_below_ms);
+        let runs = Runs::measure(
+            spec,
+            b,
+            reference.is_some(),
+            plan,
+            repeat_below_ms,
+            one_thread,
+        );
         let m = &runs.first;
         let row = row_from(
             &scene.name,
@@ -1025,7 +1046,7 @@ fn scaling(
         for &l in &plan.scaling_sizes {
             let spec = with_solver(&std_scene(l, p, 1e-6).spec, &json!({"method": "newton"}));
             let below = plan.scaling_repeat_below_ms;
-            let mut runs = Runs::measure(spec, plan.scaling_budget_s, false, plan, below);
+            let mut runs = Runs::measure(spec, plan.scaling_budget_s, false, plan, below, false);
             runs.more_within(plan.scaling_runs_within_ms, plan.scaling_max_runs);
             let (m, floor) = (&runs.first, runs.floor());
             let t = spread(&runs.times);
