@@ -1600,21 +1600,36 @@ impl Cholesky {
             Ordering::Auto if p.n < AUTO_MIN_DOFS => (p.node_order(Ordering::Amd)?, Ordering::Amd),
             Ordering::Auto => {
                 let g = p.checked_node_graph()?;
-                let amd = ordering::amd(&g)?;
                 if g.mean_degree() < sparse_degree(p.n) {
-                    return Ok((amd, Ordering::Amd));
+                    return Ok((ordering::amd(&g)?, Ordering::Amd));
                 }
-                match ordering::nested_dissection(&g, &p.node_of, p.side, ordering::LEAF) {
+                // Both orders and their counts at once, on two threads
+                // where a core is free (each a function of the graph alone).
+                let (mut amd, mut nd) = (None, None);
+                crate::pair::join(
+                    || {
+                        amd = Some(ordering::amd(&g).map(|o| {
+                            let f = ordering::cholesky_flops(&g, &o);
+                            (o, f)
+                        }))
+                    },
+                    || {
+                        nd = Some(
+                            ordering::nested_dissection(&g, &p.node_of, p.side, ordering::LEAF)
+                                .map(|o| {
+                                    let f = ordering::cholesky_flops(&g, &o);
+                                    (o, f)
+                                }),
+                        )
+                    },
+                );
+                let (amd, amd_flops) = amd.expect("ran")?;
+                match nd.expect("ran") {
                     // Fewer operations (the estimate tracks the numeric
                     // time; fill differs less), counted on the node graph
                     // (the two symbolic analyses it replaces took 13 ms at
                     // L = 64, p = 1; a solve's symbolic time fell 49 -> 40 ms).
-                    Ok(nd)
-                        if ordering::cholesky_flops(&g, &nd)
-                            < ordering::cholesky_flops(&g, &amd) =>
-                    {
-                        (nd, Ordering::NestedDissection)
-                    }
+                    Ok((nd, nd_flops)) if nd_flops < amd_flops => (nd, Ordering::NestedDissection),
                     _ => (amd, Ordering::Amd),
                 }
             }
