@@ -38,11 +38,13 @@ struct Helper {
 
 /// How long the helper spins for a next task before it sleeps. A
 /// sleeping helper still serves (the caller's own half gives it time to
-/// wake, ~50-100 us in a virtual machine), but late. On 24 L = 64 scenes
-/// (p = 0.6-0.9, kappa_tilde 1e-6 to 1e-2, seeds 1-2; the sum of each
-/// one's fastest of three `fibernet solve` walls, split solves and
-/// assembly): 6910 ms at 50 us, 6831 at 1 ms, 7353 with no helper.
-const SPIN: Duration = Duration::from_millis(1);
+/// wake), but late; a spinning one takes time from the caller's core on a
+/// contended host. The 10 L = 64 standard scenes (Newton, 7 interleaved
+/// runs of `fibernet bench --one` with and without the helper, the sums
+/// of each scene's median): at 1 ms 4063 against 3966 ms on one thread
+/// (slower, the host busy), at 50 us 3825 against 3980 (9 of 10 faster:
+/// p = 0.8 at 1e-6 244 against 275 ms, at 1e-2 127 against 142).
+const SPIN: Duration = Duration::from_micros(50);
 
 /// Solves in progress in this process.
 static RUNNING: AtomicUsize = AtomicUsize::new(0);
