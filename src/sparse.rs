@@ -119,7 +119,7 @@ impl Halves {
                 cols.clone().min().zip(cols.max())
             })
             .collect();
-        // below[c]: elements whose smallest column is below c; from[c]: whose
+        // lo[c]: elements whose smallest column is below c; hi[c]: whose
         // largest is at least c.
         let (mut lo, mut hi) = (vec![0usize; p.n + 1], vec![0usize; p.n + 1]);
         for &(a, b) in span.iter().flatten() {
@@ -796,16 +796,7 @@ impl Pattern {
     /// block's `|B|_F` onto its diagonals with the sign `compensate`.
     #[inline]
     fn add_element(&self, e: usize, h: &[f64], values: &mut [f64], compensate: f64) {
-        self.scatter_element(e, h, values);
-        if self.dropped.contains(&e) {
-            // ±|B|_F of the dropped (j, k) block onto both diagonals.
-            let fro = compensate * dropped_norm(h);
-            for p in self.dropped_diag[e - self.dropped.start] {
-                if p != NONE {
-                    values[p as usize] += fro;
-                }
-            }
-        }
+        self.add_element_part(e, h, values, 0, compensate);
     }
 
     /// [`Pattern::add_element`] into `part`, the values from position
@@ -825,6 +816,7 @@ impl Pattern {
             }
         }
         if self.dropped.contains(&e) {
+            // ±|B|_F of the dropped (j, k) block onto both diagonals.
             let fro = compensate * dropped_norm(h);
             for p in self.dropped_diag[e - self.dropped.start] {
                 if p != NONE {
