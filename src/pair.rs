@@ -38,11 +38,11 @@ struct Helper {
 
 /// How long the helper spins for a next task before it sleeps. A
 /// sleeping helper still serves (the caller's own half gives it time to
-/// wake), but late; a spinning one takes time from the caller's core on a
-/// contended host. The 10 L = 64 standard scenes (Newton, 7 interleaved
+/// wake), but late; a spinning one seemed to take time from the caller on
+/// a contended host. The 10 L = 64 standard scenes (Newton, 7 interleaved
 /// runs of `fibernet bench --one` with and without the helper, the sums
 /// of each scene's median): at 1 ms 4063 against 3966 ms on one thread
-/// (slower, the host busy), at 50 us 3825 against 3980 (9 of 10 faster:
+/// (slower), at 50 us 3825 against 3980 (9 of 10 faster:
 /// p = 0.8 at 1e-6 244 against 275 ms, at 1e-2 127 against 142).
 const SPIN: Duration = Duration::from_micros(50);
 

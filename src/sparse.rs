@@ -94,8 +94,8 @@ fn dropped_norm(h: &[f64]) -> f64 {
     b2.sqrt()
 }
 
-/// Patterns of fewer dofs are assembled by one thread (patches: tens of
-/// microseconds).
+/// Patterns of fewer dofs are assembled by one thread (the patches', and
+/// below L ~ 46): no split below this was measured.
 const HALVES_MIN_DOFS: usize = 4096;
 
 impl Halves {
@@ -1184,8 +1184,9 @@ fn analysis(p: &Pattern, perm: Option<&[u32]>, ordering: Ordering) -> Result<Ana
     })
 }
 
-/// Factors of fewer values are solved by one thread: their solve is a few
-/// tens of microseconds, the second thread's hand-off ~20.
+/// Factors of fewer values are solved by one thread (the patches' and
+/// small networks'): a hand-off to another thread took 12-20 us here (a
+/// channel round trip), and no split below this was measured to pay.
 const SPLIT_MIN_VALUES: usize = 100_000;
 /// A split serves if its estimated time is below this share of one
 /// thread's ([`Split::new`]).
