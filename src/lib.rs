@@ -17,6 +17,7 @@ pub mod analysis;
 pub mod bench;
 pub mod cli;
 pub mod energy;
+mod factor;
 pub mod hinge;
 pub mod lattice;
 pub mod observer;

@@ -1069,6 +1069,10 @@ pub struct Analysis {
     permuted: Option<Permuted>,
     /// The supernodes split for two threads' solves, where that pays.
     split: Option<Split>,
+    /// The supernodes split for two threads' factorisations, where that
+    /// pays (only with `permuted`: the split factorisation reads the
+    /// matrix in elimination order).
+    plan: Option<crate::factor::Plan>,
 }
 
 /// A lower CSC pattern in elimination order.
@@ -1168,6 +1172,7 @@ fn analysis(p: &Pattern, perm: Option<&[u32]>, ordering: Ordering) -> Result<Ana
             symbolic,
             ordering: Ordering::Amd,
             permuted: None,
+            plan: None,
         });
     };
     let (fwd, inv) = expand(perm, p.n);
@@ -1178,6 +1183,7 @@ fn analysis(p: &Pattern, perm: Option<&[u32]>, ordering: Ordering) -> Result<Ana
     let symbolic = symbolic_of(p.n, &col_ptr, &row_idx, Order::Identity)?;
     Ok(Analysis {
         split: split_of(&symbolic),
+        plan: plan_of(&symbolic),
         symbolic,
         ordering,
         permuted: Some(permuted),
@@ -1191,6 +1197,22 @@ const SPLIT_MIN_VALUES: usize = 100_000;
 /// A split serves if its estimated time is below this share of one
 /// thread's ([`Split::new`]).
 const SPLIT_GAIN: f64 = 0.8;
+
+/// Factorisations of fewer values are made by one thread.
+const FACTOR_SPLIT_MIN_VALUES: usize = 100_000;
+/// A factorisation's split serves if its estimated time is below this
+/// share of one thread's ([`crate::factor::Plan::new`]).
+const FACTOR_SPLIT_GAIN: f64 = 0.95;
+
+fn plan_of(symbolic: &SymbolicCholesky<u32>) -> Option<crate::factor::Plan> {
+    match symbolic.raw() {
+        SymbolicCholeskyRaw::Supernodal(sn) => Some(crate::factor::Plan::new(
+            sn,
+            (symbolic.len_val() >= FACTOR_SPLIT_MIN_VALUES).then_some(FACTOR_SPLIT_GAIN),
+        )),
+        _ => None,
+    }
+}
 
 fn split_of(symbolic: &SymbolicCholesky<u32>) -> Option<Split> {
     match symbolic.raw() {
@@ -1430,6 +1452,34 @@ fn flops(s: &SymbolicCholesky<u32>) -> f64 {
 
 /// The matrix `values` over `p` as the analysis takes it: permuted into
 /// `scratch` when the analysis is of the permuted pattern.
+/// The numeric factorisation by [`crate::factor`] where the analysis has
+/// a split for it: whether it succeeded; None where it does not serve.
+fn split_factor(
+    an: &Analysis,
+    mat: SparseColMatRef<'_, u32, f64>,
+    kind: crate::factor::Kind,
+    l: &mut [f64],
+    w: &mut [crate::factor::Scratch; 2],
+) -> Option<bool> {
+    let plan = an.plan.as_ref()?;
+    let SymbolicCholeskyRaw::Supernodal(sn) = an.symbolic.raw() else {
+        return None;
+    };
+    an.permuted.as_ref()?;
+    let sym = mat.symbolic();
+    crate::factor::factor(
+        sn,
+        plan,
+        sym.col_ptr(),
+        sym.row_idx(),
+        mat.val(),
+        kind,
+        l,
+        w,
+    )
+    .map(|(r, _)| r.is_ok())
+}
+
 fn matrix<'b>(
     an: &'b Analysis,
     p: &'b Pattern,
@@ -1496,6 +1546,8 @@ pub struct Cholesky {
     /// ([`OWN_LDLT_FLOPS`]).
     own_ldlt: bool,
     ldlt_scratch: LdltScratch,
+    /// The two threads' scratch of a split factorisation.
+    factor_scratch: [crate::factor::Scratch; 2],
 }
 
 /// How a numeric factorisation went.
@@ -1571,6 +1623,7 @@ impl Cholesky {
             single_valid: false,
             own_ldlt,
             ldlt_scratch: LdltScratch::default(),
+            factor_scratch: Default::default(),
         }
     }
 
@@ -1667,16 +1720,33 @@ impl Cholesky {
         };
         self.negative_pivots.clear();
         self.single_valid = false;
-        let res = self.analysis.symbolic.factorize_numeric_llt::<f64>(
-            &mut self.l_values,
+        let kind = crate::factor::Kind::Llt {
+            delta: reg.dynamic_regularization_delta,
+            epsilon: reg.dynamic_regularization_epsilon,
+        };
+        let ok = split_factor(
+            &self.analysis,
             mat,
-            Side::Lower,
-            reg,
-            Par::Seq,
-            MemStack::new(&mut self.factor_buf),
-            Default::default(),
-        );
-        self.valid = res.is_ok();
+            kind,
+            &mut self.l_values,
+            &mut self.factor_scratch,
+        )
+        .unwrap_or_else(|| {
+            self.analysis
+                .symbolic
+                .factorize_numeric_llt::<f64>(
+                    &mut self.l_values,
+                    mat,
+                    Side::Lower,
+                    reg,
+                    Par::Seq,
+                    MemStack::new(&mut self.factor_buf),
+                    Default::default(),
+                )
+                .is_ok()
+        });
+        self.valid = ok;
+        let res: Result<(), ()> = if ok { Ok(()) } else { Err(()) };
         self.ldlt = false;
         match (res.is_ok(), regularise) {
             (true, None) => Some(FactorKind::Exact),
@@ -1715,6 +1785,19 @@ impl Cholesky {
         };
         let ok = own.unwrap_or_else(|| {
             let mat = matrix(&self.analysis, p, values, &mut self.permuted_values);
+            let kind = crate::factor::Kind::Ldlt {
+                delta: eps,
+                epsilon: eps,
+            };
+            if let Some(ok) = split_factor(
+                &self.analysis,
+                mat,
+                kind,
+                &mut self.l_values,
+                &mut self.factor_scratch,
+            ) {
+                return ok;
+            }
             let reg = LdltRegularization {
                 dynamic_regularization_signs: None,
                 dynamic_regularization_delta: eps,
@@ -2476,6 +2559,290 @@ pub(crate) mod tests {
             }
         }
         (m, dof, n as usize)
+    }
+
+    /// The split factorisation ([`crate::factor`]) gives the bits of
+    /// faer's own supernodal factorisation, on one thread and on two (the
+    /// helper made to take group `b`), for `L L^T` of a definite matrix,
+    /// floored `L L^T` and `L D L^T` of an indefinite one, and fails where
+    /// faer's plain `L L^T` fails: exact and sparsified patterns, AMD and
+    /// nested dissection, at a displaced state.
+    #[test]
+    fn split_factor_gives_faers_bits() {
+        use crate::factor::{factor, Kind, Plan};
+        use faer::sparse::linalg::cholesky::supernodal as fs;
+        if !(std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")) {
+            return; // `factor` declines; faer's own serves.
+        }
+        for (l, p, sparsified, ordering) in [
+            (24, 1.0, false, Ordering::NestedDissection),
+            (32, 0.8, false, Ordering::Amd),
+            (32, 0.67, true, Ordering::Amd),
+            (32, 0.6, false, Ordering::NestedDissection),
+        ] {
+            let (m, dof, n) = reduced(l, p);
+            let pat = Pattern::build(&m, &dof, n, sparsified);
+            let u: Vec<f64> = (0..dof.len())
+                .map(|k| 0.03 * (k as f64 * 0.71).sin())
+                .collect();
+            let mut h = vec![0.0; pat.nnz()];
+            pat.assemble(&m, &u, 1.0, &mut h);
+            let scale = pat.max_diag(&h);
+            let chol = Cholesky::with_ordering(&pat, ordering).unwrap();
+            let an = &chol.analysis;
+            let SymbolicCholeskyRaw::Supernodal(sn) = an.symbolic.raw() else {
+                panic!("not supernodal");
+            };
+            let pm = an.permuted.as_ref().unwrap();
+            let plan = Plan::new(sn, Some(1.0));
+            assert!(plan.split.is_some());
+            let mut buf = MemBuffer::new(
+                fs::factorize_supernodal_numeric_llt_scratch::<u32, f64>(
+                    sn,
+                    Par::Seq,
+                    Default::default(),
+                )
+                .or(fs::factorize_supernodal_numeric_ldlt_scratch::<u32, f64>(
+                    sn,
+                    Par::Seq,
+                    Default::default(),
+                )),
+            );
+            let (definite, indefinite) = (0.5 * scale, -0.05 * scale);
+            let floor = 1e-3 * scale;
+            let cases = [
+                (
+                    "llt definite",
+                    definite,
+                    Kind::Llt {
+                        delta: 0.0,
+                        epsilon: 0.0,
+                    },
+                ),
+                (
+                    "llt indefinite",
+                    indefinite,
+                    Kind::Llt {
+                        delta: 0.0,
+                        epsilon: 0.0,
+                    },
+                ),
+                (
+                    "llt floored",
+                    definite,
+                    Kind::Llt {
+                        delta: floor,
+                        epsilon: floor,
+                    },
+                ),
+                (
+                    "ldlt indefinite",
+                    indefinite,
+                    Kind::Ldlt {
+                        delta: floor,
+                        epsilon: floor,
+                    },
+                ),
+            ];
+            for (name, shift, kind) in cases {
+                let mut v = h.clone();
+                pat.shift_diag(&mut v, shift);
+                let mut pv = vec![0.0; v.len()];
+                pm.permute(&v, &mut pv);
+                let sym =
+                    SymbolicSparseColMatRef::new_checked(n, n, &pm.col_ptr, None, &pm.row_idx);
+                let mat = SparseColMatRef::new(sym, &pv);
+                let mut theirs = vec![0.0; sn.len_val()];
+                let stack = MemStack::new(&mut buf);
+                let expect = match kind {
+                    Kind::Llt { delta, epsilon } => fs::factorize_supernodal_numeric_llt(
+                        &mut theirs,
+                        mat,
+                        LltRegularization {
+                            dynamic_regularization_delta: delta,
+                            dynamic_regularization_epsilon: epsilon,
+                        },
+                        sn,
+                        Par::Seq,
+                        stack,
+                        Default::default(),
+                    )
+                    .map(|i| i.dynamic_regularization_count)
+                    .map_err(|_| ()),
+                    Kind::Ldlt { delta, epsilon } => fs::factorize_supernodal_numeric_ldlt(
+                        &mut theirs,
+                        mat,
+                        LdltRegularization {
+                            dynamic_regularization_signs: None,
+                            dynamic_regularization_delta: delta,
+                            dynamic_regularization_epsilon: epsilon,
+                        },
+                        sn,
+                        Par::Seq,
+                        stack,
+                        Default::default(),
+                    )
+                    .map(|i| i.dynamic_regularization_count)
+                    .map_err(|_| ()),
+                };
+                match name {
+                    "llt indefinite" => assert!(expect.is_err(), "{name}: faer succeeded"),
+                    "llt definite" => assert_eq!(expect, Ok(0)),
+                    "llt floored" => assert!(expect.is_ok()),
+                    _ => {
+                        // D on each supernode's diagonal: some negative.
+                        let negative = (0..sn.n_supernodes()).any(|s| {
+                            let w = (sn.supernode_end()[s] - sn.supernode_begin()[s]) as usize;
+                            let rows = w + sn.nnz_per_super()[s] as usize;
+                            let at = sn.col_ptr_for_val()[s] as usize;
+                            (0..w).any(|j| theirs[at + j * rows + j] < 0.0)
+                        });
+                        assert!(expect.is_ok() && negative, "{name}: {expect:?}");
+                    }
+                }
+                for threads in [1, 2] {
+                    let _busy: Vec<_> = (0..if threads == 1 { 64 } else { 0 })
+                        .map(|_| crate::pair::Running::enter())
+                        .collect();
+                    crate::pair::FORCE.with(|f| f.set(threads == 2));
+                    let mut ours = vec![f64::NAN; sn.len_val()];
+                    let mut w = Default::default();
+                    let mut got = None;
+                    for _ in 0..200 {
+                        let (r, helped) = factor(
+                            sn,
+                            &plan,
+                            &pm.col_ptr,
+                            &pm.row_idx,
+                            &pv,
+                            kind,
+                            &mut ours,
+                            &mut w,
+                        )
+                        .expect("the kernel serves");
+                        assert!(threads == 2 || !helped);
+                        // (A failing factorisation may end `a` before the
+                        // helper takes `b`.)
+                        let failed = r.is_err();
+                        got = Some(r);
+                        if helped || failed || threads == 1 || crate::pair::cores() < 2 {
+                            break;
+                        }
+                        got = None;
+                    }
+                    crate::pair::FORCE.with(|f| f.set(false));
+                    let got = got.expect("the helper never ran group b");
+                    let at = format!("L = {l} p = {p} sparsified {sparsified} {ordering:?} {name}, {threads} threads");
+                    assert_eq!(got, expect, "{at}");
+                    if got.is_ok() {
+                        let same = ours
+                            .iter()
+                            .zip(&theirs)
+                            .filter(|(a, b)| a.to_bits() == b.to_bits())
+                            .count();
+                        assert_eq!(same, theirs.len(), "{at}: values differ");
+                    }
+                }
+            }
+        }
+    }
+
+    /// The split factorisations' time (`L D L^T` of the rest Hessian,
+    /// shifted; the default ordering; best of 15) with the helper thread,
+    /// unsplit, and faer's own, with the split's estimated shares
+    /// (`... --ignored --nocapture split_factor_table`).
+    #[test]
+    #[ignore]
+    fn split_factor_table() {
+        use crate::factor::{factor, Kind, Plan};
+        println!("| L | p | pattern | factor nnz | Mflop | a / b / top | two threads ms | unsplit | faer's |");
+        println!("|---|---|---|---|---|---|---|---|---|");
+        for (l, p) in [
+            (12, 0.8),
+            (16, 0.8),
+            (24, 0.8),
+            (32, 0.8),
+            (48, 0.8),
+            (64, 1.0),
+            (64, 0.8),
+            (64, 0.67),
+            (64, 0.6),
+            (96, 0.8),
+            (128, 0.8),
+        ] {
+            for sparsified in [false, true] {
+                let (pat, h, shift) = rest_system(l, p, sparsified);
+                let mut chol = Cholesky::with_ordering(&pat, Ordering::Auto).unwrap();
+                let an = chol.analysis.clone();
+                let SymbolicCholeskyRaw::Supernodal(sn) = an.symbolic.raw() else {
+                    continue;
+                };
+                let plans = [Plan::new(sn, Some(1.0)), Plan::new(sn, None)];
+                let pm = an.permuted.as_ref().unwrap();
+                let mut pv = vec![0.0; h.len()];
+                pm.permute(&h, &mut pv);
+                let kind = Kind::Ldlt {
+                    delta: shift,
+                    epsilon: shift,
+                };
+                let mut l_values = vec![0.0; sn.len_val()];
+                let mut w = Default::default();
+                let mut best = [f64::INFINITY; 3];
+                for _ in 0..15 {
+                    for (k, plan) in plans.iter().enumerate() {
+                        crate::pair::FORCE.with(|f| f.set(k == 0));
+                        let t0 = std::time::Instant::now();
+                        factor(
+                            sn,
+                            plan,
+                            &pm.col_ptr,
+                            &pm.row_idx,
+                            &pv,
+                            kind,
+                            &mut l_values,
+                            &mut w,
+                        )
+                        .unwrap()
+                        .0
+                        .unwrap();
+                        best[k] = best[k].min(t0.elapsed().as_secs_f64() * 1e3);
+                        crate::pair::FORCE.with(|f| f.set(false));
+                    }
+                    // faer's own, on the same analysis.
+                    let t0 = std::time::Instant::now();
+                    let mat = matrix(&an, &pat, &h, &mut chol.permuted_values);
+                    an.symbolic
+                        .factorize_numeric_ldlt::<f64>(
+                            &mut chol.l_values,
+                            mat,
+                            Side::Lower,
+                            LdltRegularization {
+                                dynamic_regularization_signs: None,
+                                dynamic_regularization_delta: shift,
+                                dynamic_regularization_epsilon: shift,
+                            },
+                            Par::Seq,
+                            MemStack::new(&mut chol.factor_buf),
+                            Default::default(),
+                        )
+                        .unwrap();
+                    best[2] = best[2].min(t0.elapsed().as_secs_f64() * 1e3);
+                }
+                let [wa, wb, wt] = plans[0].split.as_ref().map_or([0.0; 3], |split| {
+                    let tot = split.work.iter().sum::<u64>() as f64;
+                    split.work.map(|v| v as f64 / tot)
+                });
+                println!(
+                    "| {l} | {p} | {} | {} | {:.1} | {wa:.2} / {wb:.2} / {wt:.2} | {:.3} | {:.3} | {:.3} |",
+                    if sparsified { "sparsified" } else { "exact" },
+                    sn.len_val(),
+                    chol.factor_flops() * 1e-6,
+                    best[0],
+                    best[1],
+                    best[2]
+                );
+            }
+        }
     }
 
     /// Assembly by two threads ([`Halves`]) gives the bits of one

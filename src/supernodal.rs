@@ -382,16 +382,33 @@ pub(crate) struct Split {
     /// Column ranges of `b`'s and `top`'s supernodes.
     b_cols: Vec<(u32, u32)>,
     top_cols: Vec<(u32, u32)>,
-    /// Values of the factor in each part (a solve's work is about
-    /// proportional).
+    /// The work in each part, as estimated (factor values for a solve's
+    /// split, flops for a factorisation's).
     pub work: [u64; 3],
 }
 
 impl Split {
-    /// The split of `sn` whose estimated time, `max(a, b) + top` in factor
-    /// values, is least; None if that is not below `gain` times the whole
-    /// (then one thread does all).
+    /// The split of `sn` for its solves: [`Split::with_work`] in factor
+    /// values (a solve's work is about proportional).
     pub fn new(sn: &SymbolicSupernodalCholesky<u32>, gain: f64) -> Option<Split> {
+        let (begin, end) = (sn.supernode_begin(), sn.supernode_end());
+        let work = (0..sn.n_supernodes())
+            .map(|s| {
+                let ncols = (end[s] - begin[s]) as u64;
+                ncols * (ncols + sn.nnz_per_super()[s] as u64)
+            })
+            .collect();
+        Split::with_work(sn, work, gain)
+    }
+
+    /// The split whose estimated time, `max(a, b) + top` in `work` (per
+    /// supernode), is least; None if that is not below `gain` times the
+    /// whole.
+    pub fn with_work(
+        sn: &SymbolicSupernodalCholesky<u32>,
+        work: Vec<u64>,
+        gain: f64,
+    ) -> Option<Split> {
         let ns = sn.n_supernodes();
         let (begin, end) = (sn.supernode_begin(), sn.supernode_end());
         let n = end.last().map_or(0, |&e| e as usize);
@@ -402,12 +419,9 @@ impl Split {
         // A supernode's parent holds its pattern's first row (its nearest
         // ancestor); parents come after their children.
         let mut parent = vec![NONE; ns];
-        let mut work = vec![0u64; ns];
         let mut children: Vec<Vec<u32>> = vec![Vec::new(); ns];
         for s in 0..ns {
-            let ncols = (end[s] - begin[s]) as u64;
             let rows = sn.nnz_per_super()[s] as usize;
-            work[s] = ncols * (ncols + rows as u64);
             if rows > 0 {
                 let r = sn.row_idx()[sn.col_ptr_for_row_idx()[s] as usize];
                 parent[s] = owner[r as usize];

@@ -1,0 +1,415 @@
+//! faer's supernodal numeric factorisations (`L L^T` and `L D L^T`) run by
+//! groups of supernodes, so that two threads can factor disjoint subtrees
+//! of the supernodal tree at once ([`Split`], [`crate::pair`]).
+//!
+//! faer's `factorize_supernodal_numeric_{llt,ldlt}` is left-looking: each
+//! supernode gathers its own values, then the updates of its descendants
+//! in ascending order, then factors its diagonal block and solves the
+//! rows below it. A supernode reads only finished descendants and writes
+//! only its own block, so groups that are unions of whole subtrees can be
+//! factored at once, and the supernodes above them after. Each supernode
+//! here does what faer's loop does, in the same order, through the same
+//! kernels (faer's x86 gemm, `private_gemm_x86`, and faer's dense
+//! factorisations and triangular solves): the same bits as faer's own
+//! factorisation, on one thread or two (test
+//! `split_factor_gives_faers_bits`). Where that kernel does not serve (no
+//! AVX2 and FMA, not x86-64), [`factor`] declines and faer's function
+//! serves.
+
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::ldlt::factor::LdltRegularization;
+use faer::linalg::cholesky::llt::factor::LltRegularization;
+use faer::reborrow::{Reborrow, ReborrowMut};
+use faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky;
+use faer::{MatMut, Par};
+
+use crate::supernodal::Split;
+
+const NONE: u32 = u32::MAX;
+
+/// Which factorisation, with faer's dynamic regularisation (`delta`,
+/// `epsilon`; zero for none, signs never given).
+#[derive(Clone, Copy, Debug)]
+pub(crate) enum Kind {
+    Llt { delta: f64, epsilon: f64 },
+    Ldlt { delta: f64, epsilon: f64 },
+}
+
+/// What a split factorisation needs besides faer's symbolic structure.
+#[derive(Debug, Clone)]
+pub(crate) struct Plan {
+    /// The supernodes that update supernode `s`, ascending:
+    /// `upd[upd_ptr[s]..upd_ptr[s + 1]]` (faer's private `row_major`).
+    upd_ptr: Vec<u32>,
+    upd: Vec<u32>,
+    /// The groups two threads factor at once, if any.
+    pub split: Option<Split>,
+    /// The widest supernode (the dense factorisations' scratch).
+    max_cols: usize,
+}
+
+/// One thread's scratch.
+#[derive(Default)]
+pub(crate) struct Scratch {
+    /// Row of the factor -> row within the current supernode's block.
+    g2l: Vec<u32>,
+    rows: Vec<u32>,
+    cols: Vec<u32>,
+    buf: Option<MemBuffer>,
+}
+
+impl Plan {
+    /// The plan for `sn`, split if a split of its factorisation's work
+    /// (each supernode's received updates and its own block, in flops) is
+    /// estimated below `gain` times one thread's (`gain` None: unsplit).
+    pub fn new(sn: &SymbolicSupernodalCholesky<u32>, gain: Option<f64>) -> Plan {
+        let ns = sn.n_supernodes();
+        let (begin, end) = (sn.supernode_begin(), sn.supernode_end());
+        let n = end.last().map_or(0, |&e| e as usize);
+        let mut owner = vec![0u32; n];
+        for s in 0..ns {
+            owner[begin[s] as usize..end[s] as usize].fill(s as u32);
+        }
+        let pattern = |s: usize| {
+            &sn.row_idx()[sn.col_ptr_for_row_idx()[s] as usize..][..sn.nnz_per_super()[s] as usize]
+        };
+        // Patterns are sorted, so the rows a descendant has in one
+        // supernode are consecutive; going through descendants in
+        // ascending order lists each supernode's in ascending order.
+        let mut upd_ptr = vec![0u32; ns + 1];
+        for d in 0..ns {
+            let mut last = NONE;
+            for &r in pattern(d) {
+                let s = owner[r as usize];
+                if s != last {
+                    upd_ptr[s as usize + 1] += 1;
+                    last = s;
+                }
+            }
+        }
+        for s in 0..ns {
+            upd_ptr[s + 1] += upd_ptr[s];
+        }
+        let mut next = upd_ptr.clone();
+        let mut upd = vec![0u32; upd_ptr[ns] as usize];
+        let mut work = vec![0u64; ns];
+        for d in 0..ns {
+            let dpat = pattern(d);
+            let dcols = (end[d] - begin[d]) as u64;
+            let mut k = 0;
+            while k < dpat.len() {
+                let s = owner[dpat[k] as usize] as usize;
+                let mut mid = k;
+                while mid < dpat.len() && owner[dpat[mid] as usize] as usize == s {
+                    mid += 1;
+                }
+                upd[next[s] as usize] = d as u32;
+                next[s] += 1;
+                // Its update of s: the rows from s down times those in s.
+                work[s] += (dpat.len() - k) as u64 * (mid - k) as u64 * dcols;
+                k = mid;
+            }
+        }
+        let mut max_cols = 0;
+        for s in 0..ns {
+            let c = (end[s] - begin[s]) as u64;
+            max_cols = max_cols.max(c as usize);
+            work[s] += c * c * c / 3 + c * c * pattern(s).len() as u64;
+        }
+        let split = gain.and_then(|g| Split::with_work(sn, work, g));
+        Plan {
+            upd_ptr,
+            upd,
+            split,
+            max_cols,
+        }
+    }
+}
+
+/// The instruction set of faer's gemm kernel on this CPU, as faer picks
+/// it; None where it has none (then faer's own factorisation serves).
+#[cfg(target_arch = "x86_64")]
+fn kernel() -> Option<private_gemm_x86::InstrSet> {
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        Some(private_gemm_x86::InstrSet::Avx512)
+    } else if std::arch::is_x86_feature_detected!("avx2")
+        && std::arch::is_x86_feature_detected!("fma")
+    {
+        Some(private_gemm_x86::InstrSet::Avx256)
+    } else {
+        None
+    }
+}
+
+/// The factor's values, shared by the two groups' threads: each writes
+/// only its own supernodes' blocks and reads only finished ones.
+#[derive(Clone, Copy)]
+struct Values(*mut f64);
+// SAFETY: the groups write disjoint blocks (see `Values`); `pair::join`
+// returns only when both are done.
+unsafe impl Send for Values {}
+unsafe impl Sync for Values {}
+
+/// Factors the lower triangle `(a_ptr, a_idx, a_val)` (CSC, in
+/// elimination order) over `sn` into `l` (faer's layout), `plan`'s groups
+/// `a` and `b` at once, then the supernodes above them. Returns Ok with
+/// faer's dynamic-regularisation count, or Err where faer's factorisation
+/// fails (a non-positive, or zero, pivot), and whether the helper thread
+/// ran `b`; None where faer's kernel does not serve here (then nothing
+/// was written).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn factor(
+    sn: &SymbolicSupernodalCholesky<u32>,
+    plan: &Plan,
+    a_ptr: &[u32],
+    a_idx: &[u32],
+    a_val: &[f64],
+    kind: Kind,
+    l: &mut [f64],
+    w: &mut [Scratch; 2],
+) -> Option<(Result<usize, ()>, bool)> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let feat = kernel()?;
+        assert_eq!(l.len(), sn.len_val());
+        let n = sn.nrows();
+        let dense = faer::linalg::cholesky::ldlt::factor::cholesky_in_place_scratch::<f64>(
+            plan.max_cols,
+            Par::Seq,
+            Default::default(),
+        )
+        .or(
+            faer::linalg::cholesky::llt::factor::cholesky_in_place_scratch::<f64>(
+                plan.max_cols,
+                Par::Seq,
+                Default::default(),
+            ),
+        );
+        for s in w.iter_mut().take(if plan.split.is_some() { 2 } else { 1 }) {
+            s.g2l.resize(n, NONE);
+            if s.buf.is_none() {
+                s.buf = Some(MemBuffer::new(dense));
+            }
+        }
+        let values = Values(l.as_mut_ptr());
+        let a = (a_ptr, a_idx, a_val);
+        let [wa, wb] = w;
+        let Some(split) = &plan.split else {
+            let all: Vec<u32> = (0..sn.n_supernodes() as u32).collect();
+            // SAFETY: one thread, every supernode after its descendants.
+            let r = unsafe { group(sn, plan, &all, a, kind, values, wa, feat) };
+            return Some((r, false));
+        };
+        let (mut ra, mut rb) = (Ok(0), Ok(0));
+        // SAFETY (both groups): `a` and `b` are unions of whole subtrees,
+        // disjoint, so each supernode's descendants are in its own group
+        // and finished before it; `l` holds `sn.len_val()` values.
+        let helped = crate::pair::join(
+            || ra = unsafe { group(sn, plan, &split.a, a, kind, values, wa, feat) },
+            || rb = unsafe { group(sn, plan, &split.b, a, kind, values, wb, feat) },
+        );
+        // SAFETY: every descendant of the top's supernodes is finished.
+        let rt = unsafe { group(sn, plan, &split.top, a, kind, values, wa, feat) };
+        return Some(((|| Ok(ra? + rb? + rt?))(), helped));
+    }
+    #[allow(unreachable_code)]
+    None
+}
+
+/// The supernodes `order` (ascending) one after another; stops at the
+/// first failed one.
+///
+/// # Safety
+/// `l` points to `sn.len_val()` values; every supernode that updates one
+/// in `order` is in `order` before it or finished, and no other thread
+/// writes or reads the blocks of `order`'s supernodes meanwhile.
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn group(
+    sn: &SymbolicSupernodalCholesky<u32>,
+    plan: &Plan,
+    order: &[u32],
+    a: (&[u32], &[u32], &[f64]),
+    kind: Kind,
+    l: Values,
+    w: &mut Scratch,
+    feat: private_gemm_x86::InstrSet,
+) -> Result<usize, ()> {
+    let mut count = 0;
+    for &s in order {
+        count += supernode(sn, plan, s as usize, a, kind, l, w, feat)?;
+    }
+    Ok(count)
+}
+
+/// Supernode `s` as faer's loop does it (see the module doc).
+///
+/// # Safety
+/// As [`group`]'s, for `s`.
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn supernode(
+    sn: &SymbolicSupernodalCholesky<u32>,
+    plan: &Plan,
+    s: usize,
+    (a_ptr, a_idx, a_val): (&[u32], &[u32], &[f64]),
+    kind: Kind,
+    l: Values,
+    w: &mut Scratch,
+    feat: private_gemm_x86::InstrSet,
+) -> Result<usize, ()> {
+    use private_gemm_x86::{Accum, DType, DstKind, IType};
+    let begin = sn.supernode_begin();
+    let end = sn.supernode_end();
+    let val_ptr = sn.col_ptr_for_val();
+    let pattern = |s: usize| {
+        &sn.row_idx()[sn.col_ptr_for_row_idx()[s] as usize..][..sn.nnz_per_super()[s] as usize]
+    };
+    let (s0, s1) = (begin[s] as usize, end[s] as usize);
+    let pat = pattern(s);
+    let ncols = s1 - s0;
+    let nrows = ncols + pat.len();
+    for (i, &r) in pat.iter().enumerate() {
+        w.g2l[r as usize] = (ncols + i) as u32;
+    }
+    let len = val_ptr[s + 1] as usize - val_ptr[s] as usize;
+    // SAFETY: s's own block, which no other thread touches (caller).
+    let ls = unsafe { std::slice::from_raw_parts_mut(l.0.add(val_ptr[s] as usize), len) };
+    // faer zeroes the whole factor first; each block before its use is
+    // the same.
+    ls.fill(0.0);
+    for j in s0..s1 {
+        let c = (j - s0) * nrows;
+        for p in a_ptr[j] as usize..a_ptr[j + 1] as usize {
+            let i = a_idx[p] as usize;
+            if i < j {
+                continue;
+            }
+            let ix = if i >= s1 { w.g2l[i] as usize } else { i - s0 };
+            ls[c + ix] += a_val[p];
+        }
+    }
+    let alpha = -1.0f64;
+    for &d in &plan.upd[plan.upd_ptr[s] as usize..plan.upd_ptr[s + 1] as usize] {
+        let d = d as usize;
+        let dcols = (end[d] - begin[d]) as usize;
+        let dpat = pattern(d);
+        let drows = dcols + dpat.len();
+        // SAFETY: a finished descendant's block (caller); read only.
+        let ld = unsafe { l.0.add(val_ptr[d] as usize) } as *const f64;
+        let start = dpat.partition_point(|&i| (i as usize) < s0);
+        let mid = dpat[start..].partition_point(|&i| (i as usize) < s1);
+        let m = dpat.len() - start;
+        w.rows.clear();
+        w.rows
+            .extend(dpat[start..start + mid].iter().map(|&i| i - s0 as u32));
+        w.rows
+            .extend(dpat[start + mid..].iter().map(|&i| w.g2l[i as usize]));
+        w.cols.clear();
+        w.cols
+            .extend(dpat[start..start + mid].iter().map(|&i| i - s0 as u32));
+        if m == 0 || mid == 0 {
+            continue;
+        }
+        // Rows `start..` of d's columns below its diagonal block.
+        // SAFETY: within d's block.
+        let lhs = unsafe { ld.add(dcols + start) };
+        let (diag, diag_stride) = match kind {
+            Kind::Llt { .. } => (std::ptr::null(), 0),
+            Kind::Ldlt { .. } => (ld, drows as isize + 1),
+        };
+        // SAFETY: as faer's `spicy_matmul` calls it for this update: `ls`
+        // is `nrows x ncols` column-major, the index lists address it, the
+        // lhs `m x dcols` and rhs `dcols x mid` lie in d's block.
+        unsafe {
+            private_gemm_x86::gemm(
+                DType::F64,
+                IType::U32,
+                feat,
+                m,
+                mid,
+                dcols,
+                ls.as_mut_ptr() as *mut (),
+                1,
+                nrows as isize,
+                w.rows.as_ptr() as *const (),
+                w.cols.as_ptr() as *const (),
+                DstKind::Lower,
+                Accum::Add,
+                lhs as *const (),
+                1,
+                drows as isize,
+                false,
+                diag as *const (),
+                diag_stride,
+                lhs as *const (),
+                drows as isize,
+                1,
+                true,
+                &alpha as *const f64 as *const (),
+                1,
+            );
+        }
+    }
+    let blk = MatMut::from_column_major_slice_mut(ls, nrows, ncols);
+    let (mut top, mut bot) = blk.split_at_row_mut(ncols);
+    let stack = MemStack::new(w.buf.as_mut().expect("scratch"));
+    let count = match kind {
+        Kind::Llt { delta, epsilon } => {
+            let reg = LltRegularization {
+                dynamic_regularization_delta: delta,
+                dynamic_regularization_epsilon: epsilon,
+            };
+            let info = faer::linalg::cholesky::llt::factor::cholesky_in_place(
+                top.rb_mut(),
+                reg,
+                Par::Seq,
+                stack,
+                Default::default(),
+            )
+            .map_err(|_| ())?;
+            faer::linalg::triangular_solve::solve_lower_triangular_in_place(
+                top.rb().conjugate(),
+                bot.rb_mut().transpose_mut(),
+                Par::Seq,
+            );
+            info.dynamic_regularization_count
+        }
+        Kind::Ldlt { delta, epsilon } => {
+            let reg = LdltRegularization {
+                dynamic_regularization_signs: None,
+                dynamic_regularization_delta: delta,
+                dynamic_regularization_epsilon: epsilon,
+            };
+            let info = faer::linalg::cholesky::ldlt::factor::cholesky_in_place(
+                top.rb_mut(),
+                reg,
+                Par::Seq,
+                stack,
+                Default::default(),
+            )
+            .map_err(|_| ())?;
+            for j in 0..ncols {
+                for i in 0..j {
+                    top[(i, j)] = 0.0;
+                }
+            }
+            faer::linalg::triangular_solve::solve_unit_lower_triangular_in_place(
+                top.rb().conjugate(),
+                bot.rb_mut().transpose_mut(),
+                Par::Seq,
+            );
+            for j in 0..ncols {
+                let d = top[(j, j)].recip();
+                for i in 0..pat.len() {
+                    bot[(i, j)] *= d;
+                }
+            }
+            info.dynamic_regularization_count
+        }
+    };
+    for &r in pat {
+        w.g2l[r as usize] = NONE;
+    }
+    Ok(count)
+}
