@@ -27,6 +27,11 @@ use crate::supernodal::Split;
 
 const NONE: u32 = u32::MAX;
 
+/// A supernode above the groups is gathered by two threads from this many
+/// flops of work (its updates and own block): ~50 us, against a hand-off
+/// of 12-20 us.
+const CUT_MIN_WORK: u64 = 200_000;
+
 /// Which factorisation, with faer's dynamic regularisation (`delta`,
 /// `epsilon`; zero for none, signs never given).
 #[derive(Clone, Copy, Debug)]
@@ -44,6 +49,9 @@ pub(crate) struct Plan {
     upd: Vec<u32>,
     /// The groups two threads factor at once, if any.
     pub split: Option<Split>,
+    /// For each supernode above the groups heavy enough to pay a hand-off,
+    /// the column its block is cut at for two threads' gathers; else 0.
+    cut: Vec<u32>,
     /// The widest supernode (the dense factorisations' scratch).
     max_cols: usize,
 }
@@ -116,13 +124,43 @@ impl Plan {
             max_cols = max_cols.max(c as usize);
             work[s] += c * c * c / 3 + c * c * pattern(s).len() as u64;
         }
-        let split = gain.and_then(|g| Split::with_work(sn, work, g));
+        let mut cut = vec![0u32; ns];
+        let split = gain.and_then(|g| Split::with_work(sn, work.clone(), g));
+        if let Some(split) = &split {
+            for &s in &split.top {
+                let s = s as usize;
+                let ncols = (end[s] - begin[s]) as usize;
+                if work[s] < CUT_MIN_WORK || ncols < 2 {
+                    continue;
+                }
+                // Column j of the block has `nrows - j` entries: halve
+                // their sum.
+                let nrows = ncols + pattern(s).len();
+                let total: usize = (0..ncols).map(|j| nrows - j).sum();
+                let mut sum = 0;
+                let mut c = 0;
+                while c < ncols - 1 && 2 * (sum + nrows - c) <= total {
+                    sum += nrows - c;
+                    c += 1;
+                }
+                cut[s] = c.max(1) as u32;
+            }
+        }
         Plan {
             upd_ptr,
             upd,
             split,
+            cut,
             max_cols,
         }
+    }
+}
+
+#[cfg(test)]
+impl Plan {
+    /// How many supernodes two threads gather.
+    pub fn cuts(&self) -> usize {
+        self.cut.iter().filter(|&&c| c > 0).count()
     }
 }
 
@@ -197,7 +235,7 @@ pub(crate) fn factor(
         let Some(split) = &plan.split else {
             let all: Vec<u32> = (0..sn.n_supernodes() as u32).collect();
             // SAFETY: one thread, every supernode after its descendants.
-            let r = unsafe { group(sn, plan, &all, a, kind, values, wa, feat) };
+            let r = unsafe { group(sn, plan, &all, a, kind, values, wa, None, feat) };
             return Some((r, false));
         };
         let (mut ra, mut rb) = (Ok(0), Ok(0));
@@ -205,19 +243,20 @@ pub(crate) fn factor(
         // disjoint, so each supernode's descendants are in its own group
         // and finished before it; `l` holds `sn.len_val()` values.
         let helped = crate::pair::join(
-            || ra = unsafe { group(sn, plan, &split.a, a, kind, values, wa, feat) },
-            || rb = unsafe { group(sn, plan, &split.b, a, kind, values, wb, feat) },
+            || ra = unsafe { group(sn, plan, &split.a, a, kind, values, wa, None, feat) },
+            || rb = unsafe { group(sn, plan, &split.b, a, kind, values, wb, None, feat) },
         );
         // SAFETY: every descendant of the top's supernodes is finished.
-        let rt = unsafe { group(sn, plan, &split.top, a, kind, values, wa, feat) };
+        let rt = unsafe { group(sn, plan, &split.top, a, kind, values, wa, Some(wb), feat) };
         return Some(((|| Ok(ra? + rb? + rt?))(), helped));
     }
     #[allow(unreachable_code)]
     None
 }
 
-/// The supernodes `order` (ascending) one after another; stops at the
-/// first failed one.
+/// The supernodes `order` (ascending) one after another, each with its
+/// columns cut between two threads where `plan` cuts them and `wb` (the
+/// second thread's scratch) is given; stops at the first failed one.
 ///
 /// # Safety
 /// `l` points to `sn.len_val()` values; every supernode that updates one
@@ -233,16 +272,20 @@ unsafe fn group(
     kind: Kind,
     l: Values,
     w: &mut Scratch,
+    mut wb: Option<&mut Scratch>,
     feat: private_gemm_x86::InstrSet,
 ) -> Result<usize, ()> {
     let mut count = 0;
     for &s in order {
-        count += supernode(sn, plan, s as usize, a, kind, l, w, feat)?;
+        count +=
+            unsafe { supernode(sn, plan, s as usize, a, kind, l, w, wb.as_deref_mut(), feat)? };
     }
     Ok(count)
 }
 
-/// Supernode `s` as faer's loop does it (see the module doc).
+/// Supernode `s` as faer's loop does it (see the module doc): its
+/// columns gathered, by two threads where `plan` cuts them, then its
+/// block factored.
 ///
 /// # Safety
 /// As [`group`]'s, for `s`.
@@ -252,12 +295,47 @@ unsafe fn supernode(
     sn: &SymbolicSupernodalCholesky<u32>,
     plan: &Plan,
     s: usize,
+    a: (&[u32], &[u32], &[f64]),
+    kind: Kind,
+    l: Values,
+    w: &mut Scratch,
+    wb: Option<&mut Scratch>,
+    feat: private_gemm_x86::InstrSet,
+) -> Result<usize, ()> {
+    let ncols = (sn.supernode_end()[s] - sn.supernode_begin()[s]) as usize;
+    match wb.filter(|_| plan.cut[s] > 0) {
+        Some(wb) => {
+            let c = plan.cut[s] as usize;
+            // SAFETY: the two gather disjoint columns of s's block.
+            crate::pair::join(
+                || unsafe { gather(sn, plan, s, 0..c, a, kind, l, w, feat) },
+                || unsafe { gather(sn, plan, s, c..ncols, a, kind, l, wb, feat) },
+            );
+        }
+        None => unsafe { gather(sn, plan, s, 0..ncols, a, kind, l, w, feat) },
+    }
+    unsafe { finish(sn, s, kind, l, w) }
+}
+
+/// The columns `cols` (within the supernode) of `s`'s block: its values
+/// of the matrix, then the updates of its descendants, in faer's order.
+/// Each entry takes the same operations whatever `cols` is.
+///
+/// # Safety
+/// As [`group`]'s, for these columns of `s`.
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn gather(
+    sn: &SymbolicSupernodalCholesky<u32>,
+    plan: &Plan,
+    s: usize,
+    cols: std::ops::Range<usize>,
     (a_ptr, a_idx, a_val): (&[u32], &[u32], &[f64]),
     kind: Kind,
     l: Values,
     w: &mut Scratch,
     feat: private_gemm_x86::InstrSet,
-) -> Result<usize, ()> {
+) {
     use private_gemm_x86::{Accum, DType, DstKind, IType};
     let begin = sn.supernode_begin();
     let end = sn.supernode_end();
@@ -272,14 +350,21 @@ unsafe fn supernode(
     for (i, &r) in pat.iter().enumerate() {
         w.g2l[r as usize] = (ncols + i) as u32;
     }
-    let len = val_ptr[s + 1] as usize - val_ptr[s] as usize;
-    // SAFETY: s's own block, which no other thread touches (caller).
-    let ls = unsafe { std::slice::from_raw_parts_mut(l.0.add(val_ptr[s] as usize), len) };
+    // SAFETY: these columns of s's block, which no other thread touches
+    // (caller).
+    let ls = unsafe {
+        std::slice::from_raw_parts_mut(
+            l.0.add(val_ptr[s] as usize + cols.start * nrows),
+            cols.len() * nrows,
+        )
+    };
+    // The block's first column in `ls` (the gemm addresses the block).
+    let block = unsafe { l.0.add(val_ptr[s] as usize) };
     // faer zeroes the whole factor first; each block before its use is
     // the same.
     ls.fill(0.0);
-    for j in s0..s1 {
-        let c = (j - s0) * nrows;
+    for j in s0 + cols.start..s0 + cols.end {
+        let c = (j - s0 - cols.start) * nrows;
         for p in a_ptr[j] as usize..a_ptr[j + 1] as usize {
             let i = a_idx[p] as usize;
             if i < j {
@@ -299,37 +384,42 @@ unsafe fn supernode(
         let ld = unsafe { l.0.add(val_ptr[d] as usize) } as *const f64;
         let start = dpat.partition_point(|&i| (i as usize) < s0);
         let mid = dpat[start..].partition_point(|&i| (i as usize) < s1);
-        let m = dpat.len() - start;
+        // d's columns in `cols`: positions [q0, q1) of its rows in s. Its
+        // rows before q0 fall above the diagonal there: the product starts
+        // at q0, as faer's does at 0.
+        let in_s = &dpat[start..start + mid];
+        let q0 = in_s.partition_point(|&i| (i as usize) < s0 + cols.start);
+        let q1 = in_s.partition_point(|&i| (i as usize) < s0 + cols.end);
+        let m = dpat.len() - start - q0;
+        if m == 0 || q1 == q0 {
+            continue;
+        }
         w.rows.clear();
-        w.rows
-            .extend(dpat[start..start + mid].iter().map(|&i| i - s0 as u32));
+        w.rows.extend(in_s[q0..].iter().map(|&i| i - s0 as u32));
         w.rows
             .extend(dpat[start + mid..].iter().map(|&i| w.g2l[i as usize]));
         w.cols.clear();
-        w.cols
-            .extend(dpat[start..start + mid].iter().map(|&i| i - s0 as u32));
-        if m == 0 || mid == 0 {
-            continue;
-        }
-        // Rows `start..` of d's columns below its diagonal block.
+        w.cols.extend(in_s[q0..q1].iter().map(|&i| i - s0 as u32));
+        // Rows `start + q0..` of d's columns below its diagonal block.
         // SAFETY: within d's block.
-        let lhs = unsafe { ld.add(dcols + start) };
+        let lhs = unsafe { ld.add(dcols + start + q0) };
         let (diag, diag_stride) = match kind {
             Kind::Llt { .. } => (std::ptr::null(), 0),
             Kind::Ldlt { .. } => (ld, drows as isize + 1),
         };
-        // SAFETY: as faer's `spicy_matmul` calls it for this update: `ls`
-        // is `nrows x ncols` column-major, the index lists address it, the
-        // lhs `m x dcols` and rhs `dcols x mid` lie in d's block.
+        // SAFETY: as faer's `spicy_matmul` calls it for this update: the
+        // block is `nrows x ncols` column-major, the index lists address
+        // it (columns in `cols` alone), the lhs `m x dcols` and rhs
+        // `dcols x (q1 - q0)` lie in d's block.
         unsafe {
             private_gemm_x86::gemm(
                 DType::F64,
                 IType::U32,
                 feat,
                 m,
-                mid,
+                q1 - q0,
                 dcols,
-                ls.as_mut_ptr() as *mut (),
+                block as *mut (),
                 1,
                 nrows as isize,
                 w.rows.as_ptr() as *const (),
@@ -351,6 +441,30 @@ unsafe fn supernode(
             );
         }
     }
+    for &r in pat {
+        w.g2l[r as usize] = NONE;
+    }
+}
+
+/// `s`'s gathered block factored: its diagonal block, then the rows below.
+///
+/// # Safety
+/// As [`group`]'s, for `s`, with its block gathered.
+#[cfg(target_arch = "x86_64")]
+unsafe fn finish(
+    sn: &SymbolicSupernodalCholesky<u32>,
+    s: usize,
+    kind: Kind,
+    l: Values,
+    w: &mut Scratch,
+) -> Result<usize, ()> {
+    let val_ptr = sn.col_ptr_for_val();
+    let ncols = (sn.supernode_end()[s] - sn.supernode_begin()[s]) as usize;
+    let below = sn.nnz_per_super()[s] as usize;
+    let nrows = ncols + below;
+    let len = val_ptr[s + 1] as usize - val_ptr[s] as usize;
+    // SAFETY: s's own block (caller).
+    let ls = unsafe { std::slice::from_raw_parts_mut(l.0.add(val_ptr[s] as usize), len) };
     let blk = MatMut::from_column_major_slice_mut(ls, nrows, ncols);
     let (mut top, mut bot) = blk.split_at_row_mut(ncols);
     let stack = MemStack::new(w.buf.as_mut().expect("scratch"));
@@ -401,15 +515,12 @@ unsafe fn supernode(
             );
             for j in 0..ncols {
                 let d = top[(j, j)].recip();
-                for i in 0..pat.len() {
+                for i in 0..below {
                     bot[(i, j)] *= d;
                 }
             }
             info.dynamic_regularization_count
         }
     };
-    for &r in pat {
-        w.g2l[r as usize] = NONE;
-    }
     Ok(count)
 }

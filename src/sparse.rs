@@ -2563,7 +2563,8 @@ pub(crate) mod tests {
 
     /// The split factorisation ([`crate::factor`]) gives the bits of
     /// faer's own supernodal factorisation, on one thread and on two (the
-    /// helper made to take group `b`), for `L L^T` of a definite matrix,
+    /// helper made to take group `b` and halves of the top's blocks'
+    /// gathers), for `L L^T` of a definite matrix,
     /// floored `L L^T` and `L D L^T` of an indefinite one, and fails where
     /// faer's plain `L L^T` fails: exact and sparsified patterns, AMD and
     /// nested dissection, at a displaced state.
@@ -2595,7 +2596,7 @@ pub(crate) mod tests {
             };
             let pm = an.permuted.as_ref().unwrap();
             let plan = Plan::new(sn, Some(1.0));
-            assert!(plan.split.is_some());
+            assert!(plan.split.is_some() && plan.cuts() > 0);
             let mut buf = MemBuffer::new(
                 fs::factorize_supernodal_numeric_llt_scratch::<u32, f64>(
                     sn,
