@@ -17,7 +17,8 @@
 //! supernodal) and `Par::rayon(2)` (feature `rayon`, out of tree: 25-45%
 //! *slower* than `Par::Seq` at every L from 32 to 256 on this shared 2-core
 //! machine at load ~3, e.g. L = 256 p = 1 exact 3.50 s against 4.39 s;
-//! parallelism stays across jobs).
+//! parallelism stays across jobs). Two threads factor by subtrees instead
+//! ([`crate::factor`]: faer's loop, faer's bits).
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::ldlt::factor::LdltRegularization;
