@@ -233,9 +233,9 @@ pub(crate) fn factor(
         let a = (a_ptr, a_idx, a_val);
         let [wa, wb] = w;
         let Some(split) = &plan.split else {
-            let all: Vec<u32> = (0..sn.n_supernodes() as u32).collect();
+            let all = 0..sn.n_supernodes() as u32;
             // SAFETY: one thread, every supernode after its descendants.
-            let r = unsafe { group(sn, plan, &all, a, kind, values, wa, None, feat) };
+            let r = unsafe { group(sn, plan, all, a, kind, values, wa, None, feat) };
             return Some((r, false));
         };
         let (mut ra, mut rb) = (Ok(0), Ok(0));
@@ -243,12 +243,45 @@ pub(crate) fn factor(
         // disjoint, so each supernode's descendants are in its own group
         // and finished before it; `l` holds `sn.len_val()` values.
         let helped = crate::pair::join(
-            || ra = unsafe { group(sn, plan, &split.a, a, kind, values, wa, None, feat) },
-            || rb = unsafe { group(sn, plan, &split.b, a, kind, values, wb, None, feat) },
+            || {
+                ra = unsafe {
+                    group(
+                        sn,
+                        plan,
+                        split.a.iter().copied(),
+                        a,
+                        kind,
+                        values,
+                        wa,
+                        None,
+                        feat,
+                    )
+                }
+            },
+            || {
+                rb = unsafe {
+                    group(
+                        sn,
+                        plan,
+                        split.b.iter().copied(),
+                        a,
+                        kind,
+                        values,
+                        wb,
+                        None,
+                        feat,
+                    )
+                }
+            },
         );
+        // A failed group leaves the top's inputs unfinished: stop there.
+        let (Ok(ca), Ok(cb)) = (ra, rb) else {
+            return Some((Err(()), helped));
+        };
         // SAFETY: every descendant of the top's supernodes is finished.
-        let rt = unsafe { group(sn, plan, &split.top, a, kind, values, wa, Some(wb), feat) };
-        return Some(((|| Ok(ra? + rb? + rt?))(), helped));
+        let top = split.top.iter().copied();
+        let rt = unsafe { group(sn, plan, top, a, kind, values, wa, Some(wb), feat) };
+        return Some((rt.map(|ct| ca + cb + ct), helped));
     }
     #[allow(unreachable_code)]
     None
@@ -267,7 +300,7 @@ pub(crate) fn factor(
 unsafe fn group(
     sn: &SymbolicSupernodalCholesky<u32>,
     plan: &Plan,
-    order: &[u32],
+    order: impl IntoIterator<Item = u32>,
     a: (&[u32], &[u32], &[f64]),
     kind: Kind,
     l: Values,
@@ -276,7 +309,7 @@ unsafe fn group(
     feat: private_gemm_x86::InstrSet,
 ) -> Result<usize, ()> {
     let mut count = 0;
-    for &s in order {
+    for s in order {
         count +=
             unsafe { supernode(sn, plan, s as usize, a, kind, l, w, wb.as_deref_mut(), feat)? };
     }
