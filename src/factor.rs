@@ -73,11 +73,7 @@ impl Plan {
     pub fn new(sn: &SymbolicSupernodalCholesky<u32>, gain: Option<f64>) -> Plan {
         let ns = sn.n_supernodes();
         let (begin, end) = (sn.supernode_begin(), sn.supernode_end());
-        let n = end.last().map_or(0, |&e| e as usize);
-        let mut owner = vec![0u32; n];
-        for s in 0..ns {
-            owner[begin[s] as usize..end[s] as usize].fill(s as u32);
-        }
+        let owner = crate::supernodal::owners(sn);
         let pattern = |s: usize| {
             &sn.row_idx()[sn.col_ptr_for_row_idx()[s] as usize..][..sn.nnz_per_super()[s] as usize]
         };
@@ -238,42 +234,24 @@ pub(crate) fn factor(
             let r = unsafe { group(sn, plan, all, a, kind, values, wa, None, feat) };
             return Some((r, false));
         };
-        let (mut ra, mut rb) = (Ok(0), Ok(0));
         // SAFETY (both groups): `a` and `b` are unions of whole subtrees,
         // disjoint, so each supernode's descendants are in its own group
         // and finished before it; `l` holds `sn.len_val()` values.
-        let helped = crate::pair::join(
-            || {
-                ra = unsafe {
-                    group(
-                        sn,
-                        plan,
-                        split.a.iter().copied(),
-                        a,
-                        kind,
-                        values,
-                        wa,
-                        None,
-                        feat,
-                    )
-                }
-            },
-            || {
-                rb = unsafe {
-                    group(
-                        sn,
-                        plan,
-                        split.b.iter().copied(),
-                        a,
-                        kind,
-                        values,
-                        wb,
-                        None,
-                        feat,
-                    )
-                }
-            },
-        );
+        let run = |order: &[u32], w: &mut Scratch| unsafe {
+            group(
+                sn,
+                plan,
+                order.iter().copied(),
+                a,
+                kind,
+                values,
+                w,
+                None,
+                feat,
+            )
+        };
+        let (mut ra, mut rb) = (Ok(0), Ok(0));
+        let helped = crate::pair::join(|| ra = run(&split.a, wa), || rb = run(&split.b, wb));
         // A failed group leaves the top's inputs unfinished: stop there.
         let (Ok(ca), Ok(cb)) = (ra, rb) else {
             return Some((Err(()), helped));

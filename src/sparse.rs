@@ -1747,9 +1747,8 @@ impl Cholesky {
                 .is_ok()
         });
         self.valid = ok;
-        let res: Result<(), ()> = if ok { Ok(()) } else { Err(()) };
         self.ldlt = false;
-        match (res.is_ok(), regularise) {
+        match (ok, regularise) {
             (true, None) => Some(FactorKind::Exact),
             (true, Some(_)) => Some(FactorKind::Regularised),
             (false, _) => None,

@@ -366,6 +366,16 @@ fn backward_body<T: Real>(
     }
 }
 
+/// The supernode of each column of `sn`'s factor.
+pub(crate) fn owners(sn: &SymbolicSupernodalCholesky<u32>) -> Vec<u32> {
+    let (begin, end) = (sn.supernode_begin(), sn.supernode_end());
+    let mut owner = vec![0u32; end.last().map_or(0, |&e| e as usize)];
+    for s in 0..sn.n_supernodes() {
+        owner[begin[s] as usize..end[s] as usize].fill(s as u32);
+    }
+    owner
+}
+
 /// A factor's supernodes split for two threads (Geist and Ng's
 /// subtree-to-subcube mapping, for two): two groups of disjoint subtrees of
 /// the supernodal elimination tree, `a` and `b`, and the supernodes above
@@ -411,11 +421,7 @@ impl Split {
     ) -> Option<Split> {
         let ns = sn.n_supernodes();
         let (begin, end) = (sn.supernode_begin(), sn.supernode_end());
-        let n = end.last().map_or(0, |&e| e as usize);
-        let mut owner = vec![0u32; n];
-        for s in 0..ns {
-            owner[begin[s] as usize..end[s] as usize].fill(s as u32);
-        }
+        let owner = owners(sn);
         // A supernode's parent holds its pattern's first row (its nearest
         // ancestor); parents come after their children.
         let mut parent = vec![NONE; ns];
