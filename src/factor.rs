@@ -28,8 +28,9 @@ use crate::supernodal::Split;
 const NONE: u32 = u32::MAX;
 
 /// A supernode above the groups is gathered by two threads from this many
-/// flops of work (its updates and own block): ~50 us, against a hand-off
-/// of 12-20 us.
+/// flops of work (its updates and own block): 9-50 us at the 4-23 GFlop/s
+/// of whole unsplit factorisations in `split_factor_table`, against a
+/// hand-off of 12-20 us. Not tuned.
 const CUT_MIN_WORK: u64 = 200_000;
 
 /// Which factorisation, with faer's dynamic regularisation (`delta`,

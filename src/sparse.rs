@@ -1199,10 +1199,16 @@ const SPLIT_MIN_VALUES: usize = 100_000;
 /// thread's ([`Split::new`]).
 const SPLIT_GAIN: f64 = 0.8;
 
-/// Factorisations of fewer values are made by one thread.
+/// Factorisations of fewer values are made by one thread, as solves are.
+/// Not tuned: `split_factor_table` shows a gain below it too (L = 24
+/// p = 0.8 sparsified, 46K values), not tried in the solver.
 const FACTOR_SPLIT_MIN_VALUES: usize = 100_000;
 /// A factorisation's split serves if its estimated time is below this
-/// share of one thread's ([`crate::factor::Plan::new`]).
+/// share of one thread's ([`crate::factor::Plan::new`]). The estimate (in
+/// flops) is pessimistic: at 0.8, as for the solves, all but one of
+/// `split_factor_table`'s eight L = 64 factors went unsplit (estimates
+/// 0.79-0.89), where two threads took 0.75-0.85 of one's time (before the
+/// column cuts).
 const FACTOR_SPLIT_GAIN: f64 = 0.95;
 
 fn plan_of(symbolic: &SymbolicCholesky<u32>) -> Option<crate::factor::Plan> {
