@@ -75,9 +75,7 @@ impl Plan {
         let ns = sn.n_supernodes();
         let (begin, end) = (sn.supernode_begin(), sn.supernode_end());
         let owner = crate::supernodal::owners(sn);
-        let pattern = |s: usize| {
-            &sn.row_idx()[sn.col_ptr_for_row_idx()[s] as usize..][..sn.nnz_per_super()[s] as usize]
-        };
+        let pattern = |s| crate::supernodal::pattern(sn, s);
         // Patterns are sorted, so the rows a descendant has in one
         // supernode are consecutive; going through descendants in
         // ascending order lists each supernode's in ascending order.
@@ -122,7 +120,7 @@ impl Plan {
             work[s] += c * c * c / 3 + c * c * pattern(s).len() as u64;
         }
         let mut cut = vec![0u32; ns];
-        let split = gain.and_then(|g| Split::with_work(sn, work.clone(), g));
+        let split = gain.and_then(|g| Split::with_work(sn, &owner, work.clone(), g));
         if let Some(split) = &split {
             for &s in &split.top {
                 let s = s as usize;
@@ -352,9 +350,7 @@ unsafe fn gather(
     let begin = sn.supernode_begin();
     let end = sn.supernode_end();
     let val_ptr = sn.col_ptr_for_val();
-    let pattern = |s: usize| {
-        &sn.row_idx()[sn.col_ptr_for_row_idx()[s] as usize..][..sn.nnz_per_super()[s] as usize]
-    };
+    let pattern = |s| crate::supernodal::pattern(sn, s);
     let (s0, s1) = (begin[s] as usize, end[s] as usize);
     let pat = pattern(s);
     let ncols = s1 - s0;

@@ -2570,8 +2570,9 @@ pub(crate) mod tests {
     /// The split factorisation ([`crate::factor`]) gives the bits of
     /// faer's own supernodal factorisation, on one thread and on two (the
     /// helper made to take group `b` and halves of the top's blocks'
-    /// gathers), for `L L^T` of a definite matrix,
-    /// floored `L L^T` and `L D L^T` of an indefinite one, and fails where
+    /// gathers), for `L L^T` of a definite matrix, with and without a
+    /// floor (one its pivots stay above: on the indefinite ones faer's
+    /// floored `L L^T` failed), `L D L^T` of an indefinite one, and fails where
     /// faer's plain `L L^T` fails: exact and sparsified patterns, AMD and
     /// nested dissection, at a displaced state.
     #[test]

@@ -366,6 +366,11 @@ fn backward_body<T: Real>(
     }
 }
 
+/// The rows of supernode `s`'s block below its diagonal (ascending).
+pub(crate) fn pattern(sn: &SymbolicSupernodalCholesky<u32>, s: usize) -> &[u32] {
+    &sn.row_idx()[sn.col_ptr_for_row_idx()[s] as usize..][..sn.nnz_per_super()[s] as usize]
+}
+
 /// The supernode of each column of `sn`'s factor.
 pub(crate) fn owners(sn: &SymbolicSupernodalCholesky<u32>) -> Vec<u32> {
     let (begin, end) = (sn.supernode_begin(), sn.supernode_end());
@@ -408,20 +413,20 @@ impl Split {
                 ncols * (ncols + sn.nnz_per_super()[s] as u64)
             })
             .collect();
-        Split::with_work(sn, work, gain)
+        Split::with_work(sn, &owners(sn), work, gain)
     }
 
     /// The split whose estimated time, `max(a, b) + top` in `work` (per
     /// supernode), is least; None if that is not below `gain` times the
-    /// whole.
+    /// whole. `owner` is [`owners`]`(sn)`.
     pub fn with_work(
         sn: &SymbolicSupernodalCholesky<u32>,
+        owner: &[u32],
         work: Vec<u64>,
         gain: f64,
     ) -> Option<Split> {
         let ns = sn.n_supernodes();
         let (begin, end) = (sn.supernode_begin(), sn.supernode_end());
-        let owner = owners(sn);
         // A supernode's parent holds its pattern's first row (its nearest
         // ancestor); parents come after their children.
         let mut parent = vec![NONE; ns];
