@@ -44,11 +44,14 @@ pub struct Pattern {
     pub n: usize,
     pub col_ptr: Vec<u32>,
     pub row_idx: Vec<u32>,
-    /// For element `e`, `scatter[offset[e]..offset[e+1]]` holds
-    /// `(local entry, value position)` for each local Hessian entry
-    /// (row-major index) that lands in the lower triangle: assembly loops
-    /// over these alone (half the entries, no test per entry).
-    scatter: Vec<(u32, u32)>,
+    /// For element `e`, `local[offset[e]..offset[e+1]]` and the same range
+    /// of `pos` hold the local entry (row-major index, below 36) and the
+    /// value position of each local Hessian entry that lands in the lower
+    /// triangle: assembly loops over these alone (half the entries, no
+    /// test per entry). Two arrays, 5 bytes an entry instead of 8: every
+    /// assembly reads them all (L = 64 p = 1: 381K entries a pattern).
+    local: Vec<u8>,
+    pos: Vec<u32>,
     offset: Vec<usize>,
     /// Value positions of the four end-node diagonals (j's and k's dofs) of
     /// each dropped triplet, `dropped.start` first (NONE where pinned).
@@ -102,24 +105,27 @@ const HALVES_MIN_DOFS: usize = 4096;
 impl Halves {
     /// The split column that balances the two lists' lengths (an even one:
     /// a node's two dofs stay together), from each element's smallest and
-    /// largest column.
-    fn new(p: &Pattern) -> Option<Halves> {
+    /// largest column. An element's columns are its free dofs (each has its
+    /// diagonal entry among the element's, whatever a sparsified pattern
+    /// drops), so the span is read off its nodes, not its entries.
+    fn new(p: &Pattern, model: &Model, dof: &[u32]) -> Option<Halves> {
         if p.n < HALVES_MIN_DOFS {
             return None;
         }
-        let mut col_of = vec![0u32; p.row_idx.len()];
-        for c in 0..p.n {
-            col_of[p.col_ptr[c] as usize..p.col_ptr[c + 1] as usize].fill(c as u32);
+        let mut span: Vec<Option<(u32, u32)>> = Vec::with_capacity(p.offset.len() - 1);
+        for el in model.element_nodes() {
+            let (mut lo, mut hi) = (NONE, 0);
+            for &node in el.as_slice() {
+                for d in [dof[2 * node], dof[2 * node + 1]] {
+                    if d != NONE {
+                        lo = lo.min(d);
+                        hi = hi.max(d);
+                    }
+                }
+            }
+            span.push((lo != NONE).then_some((lo, hi)));
         }
-        let ne = p.offset.len() - 1;
-        let span: Vec<Option<(u32, u32)>> = (0..ne)
-            .map(|e| {
-                let cols = p.scatter[p.offset[e]..p.offset[e + 1]]
-                    .iter()
-                    .map(|&(_, q)| col_of[q as usize]);
-                cols.clone().min().zip(cols.max())
-            })
-            .collect();
+        debug_assert_eq!(span.len(), p.offset.len() - 1);
         // lo[c]: elements whose smallest column is below c; hi[c]: whose
         // largest is at least c.
         let (mut lo, mut hi) = (vec![0usize; p.n + 1], vec![0usize; p.n + 1]);
@@ -227,7 +233,7 @@ impl Pattern {
             None => Self::build_by_dofs(model, dof, n, sparsify),
         };
         p.paired = p.columns_paired();
-        p.halves = Halves::new(&p);
+        p.halves = Halves::new(&p, model, dof);
         p
     }
 
@@ -395,7 +401,18 @@ impl Pattern {
         // A dof entry (2R + i, 2C + j) of an element sits in column 2C + j
         // at i - j (R = C) or 2 - j + 2 (k - 1) + i, k being R's index in
         // node column C.
-        let mut scatter = Vec::with_capacity(2 * bucket.len() + nn);
+        // Exactly: a kept off-diagonal node block scatters its four dof
+        // entries, a diagonal one its lower three (the guess of two per
+        // block it replaces was short, and the vectors grew at every build).
+        let entries: usize = (0..nn)
+            .map(|c| {
+                bucket[count[c] as usize..count[c + 1] as usize]
+                    .iter()
+                    .map(|&(r, _)| if r as usize == c { 3 } else { 4 })
+                    .sum::<usize>()
+            })
+            .sum();
+        let (mut local_of, mut pos) = (Vec::with_capacity(entries), Vec::with_capacity(entries));
         let mut offset = Vec::with_capacity(noff.len());
         offset.push(0usize);
         let mut dropped_diag = Vec::with_capacity(dropped.len());
@@ -428,12 +445,13 @@ impl Pattern {
                                 2 - j + 2 * (k - 1) + i
                             };
                             let p = col_ptr[(2 * c + j) as usize] + within;
-                            scatter.push((a * nd + 2 * nb as u32 + j, p));
+                            local_of.push((a * nd + 2 * nb as u32 + j) as u8);
+                            pos.push(p);
                         }
                     }
                 }
             }
-            offset.push(scatter.len());
+            offset.push(pos.len());
             if dropped.contains(&e) {
                 dropped_diag.push([0, 1, 4, 5].map(|a| {
                     let c = local[a / 2];
@@ -445,12 +463,14 @@ impl Pattern {
                 }));
             }
         }
+        debug_assert_eq!(pos.len(), entries);
         let side = lattice_side(model);
         Pattern {
             n,
             col_ptr,
             row_idx,
-            scatter,
+            local: local_of,
+            pos,
             offset,
             dropped_diag,
             dropped,
@@ -566,16 +586,18 @@ impl Pattern {
             net_row_idx.extend_from_slice(&net_rows);
             net_col_ptr.push(net_row_idx.len() as u32);
         }
-        let mut scatter = Vec::with_capacity(row_idx.len() * 4);
+        let cap = row_idx.len() * 4;
+        let (mut local_of, mut pos) = (Vec::with_capacity(cap), Vec::with_capacity(cap));
         let mut compact = Vec::with_capacity(offset.len());
         compact.push(0usize);
         for e in 0..offset.len() - 1 {
             for (local, &p) in full[offset[e]..offset[e + 1]].iter().enumerate() {
                 if p != NONE {
-                    scatter.push((local as u32, p));
+                    local_of.push(local as u8);
+                    pos.push(p);
                 }
             }
-            compact.push(scatter.len());
+            compact.push(pos.len());
         }
         let dropped_diag = dropped
             .clone()
@@ -588,7 +610,8 @@ impl Pattern {
             n,
             col_ptr,
             row_idx,
-            scatter,
+            local: local_of,
+            pos,
             offset,
             dropped_diag,
             dropped,
@@ -811,7 +834,7 @@ impl Pattern {
         base: usize,
         compensate: f64,
     ) {
-        for &(local, p) in &self.scatter[self.offset[e]..self.offset[e + 1]] {
+        for (local, p) in self.entries(e) {
             if let Some(v) = part.get_mut((p as usize).wrapping_sub(base)) {
                 *v += h[local as usize];
             }
@@ -833,9 +856,19 @@ impl Pattern {
     /// this pattern keeps.
     #[inline]
     fn scatter_element(&self, e: usize, h: &[f64], values: &mut [f64]) {
-        for &(local, p) in &self.scatter[self.offset[e]..self.offset[e + 1]] {
+        for (local, p) in self.entries(e) {
             values[p as usize] += h[local as usize];
         }
+    }
+
+    /// Element `e`'s `(local entry, value position)` pairs.
+    #[inline]
+    fn entries(&self, e: usize) -> impl Iterator<Item = (u8, u32)> + '_ {
+        let r = self.offset[e]..self.offset[e + 1];
+        self.local[r.clone()]
+            .iter()
+            .copied()
+            .zip(self.pos[r].iter().copied())
     }
 
     /// `y = H x` for the symmetric matrix whose lower triangle is `values`.
@@ -1014,7 +1047,7 @@ fn advise_huge_pages<T>(v: &Vec<T>) {
 fn huge_range(start: usize, len: usize) -> Option<(usize, usize)> {
     const HUGE: usize = 2 << 20;
     let (a, b) = (start.next_multiple_of(HUGE), (start + len) & !(HUGE - 1));
-    (b > a && b - a <= HUGE_PAGES_MAX).then_some((a, b - a))
+    (b > a && b - a <= HUGE_PAGES_MAX).then(|| (a, b - a))
 }
 
 /// A node elimination order expanded to dofs (node `v` owns `2v, 2v+1`):
@@ -2043,7 +2076,8 @@ pub(crate) mod tests {
         assert_eq!(a.n, b.n, "{what}: n");
         assert_eq!(a.col_ptr, b.col_ptr, "{what}: col_ptr");
         assert_eq!(a.row_idx, b.row_idx, "{what}: row_idx");
-        assert_eq!(a.scatter, b.scatter, "{what}: scatter");
+        assert_eq!(a.local, b.local, "{what}: local");
+        assert_eq!(a.pos, b.pos, "{what}: pos");
         assert_eq!(a.offset, b.offset, "{what}: offset");
         assert_eq!(a.dropped_diag, b.dropped_diag, "{what}: dropped_diag");
         assert_eq!(a.dropped, b.dropped, "{what}: dropped");
@@ -2873,10 +2907,27 @@ pub(crate) mod tests {
         crate::pair::FORCE.with(|f| f.set(true));
         for p in [&exact, &sparse] {
             let h = p.halves.as_ref().expect("halves");
-            let with_entries = (0..p.offset.len() - 1).filter(|&e| p.offset[e + 1] > p.offset[e]);
-            assert!(with_entries
-                .clone()
-                .all(|e| h.lists.iter().any(|l| l.binary_search(&(e as u32)).is_ok())));
+            // Each list holds exactly the elements with an entry on its
+            // side of the cut, read off their entries.
+            let mut col_of = vec![0u32; p.nnz()];
+            for c in 0..p.n {
+                col_of[p.col_ptr[c] as usize..p.col_ptr[c + 1] as usize].fill(c as u32);
+            }
+            let ne = p.offset.len() - 1;
+            let entries = |e: usize| &p.pos[p.offset[e]..p.offset[e + 1]];
+            let side = |e: usize, below: bool| {
+                entries(e)
+                    .iter()
+                    .any(|&q| (col_of[q as usize] < h.col as u32) == below)
+            };
+            for (list, below) in [(&h.lists[0], true), (&h.lists[1], false)] {
+                let want: Vec<u32> = (0..ne)
+                    .filter(|&e| side(e, below))
+                    .map(|e| e as u32)
+                    .collect();
+                assert_eq!(list, &want);
+            }
+            let with_entries = (0..ne).filter(|&e| !entries(e).is_empty());
             let all = with_entries.count();
             assert!(
                 h.lists.iter().all(|l| l.len() < all * 6 / 10),
