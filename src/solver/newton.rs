@@ -430,13 +430,21 @@ pub struct Newton<'a> {
 impl<'a> Newton<'a> {
     pub fn new(p: &'a Problem<'a>, s: &ResolvedSolver, timings: &mut Timings) -> Self {
         let t0 = Instant::now();
-        let pattern = Pattern::new(p.model, &p.dof, p.n_free);
         // With bending, factor the sparsified Hessian: ~4x less fill, and PCG
         // against the exact one absorbs the difference.
         // ...unless bending is strong enough that it would not serve.
         let sparsify = p.model.kappa < SPARSIFY_BELOW * p.model.mu;
-        let pre = (!p.model.triplets.is_empty() && sparsify).then(|| {
-            let q = Pattern::sparsified(p.model, &p.dof, p.n_free);
+        let (mut pattern, mut sparsified) = (None, None);
+        if !p.model.triplets.is_empty() && sparsify {
+            // The two patterns at once where a core is free (each a
+            // function of the model alone).
+            crate::pair::join(
+                || pattern = Some(Pattern::new(p.model, &p.dof, p.n_free)),
+                || sparsified = Some(Pattern::sparsified(p.model, &p.dof, p.n_free)),
+            );
+        }
+        let pattern = pattern.unwrap_or_else(|| Pattern::new(p.model, &p.dof, p.n_free));
+        let pre = sparsified.map(|q| {
             let v = vec![0.0; q.nnz()];
             (q, v)
         });
