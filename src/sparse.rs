@@ -999,7 +999,7 @@ pub enum Ordering {
     NestedDissection,
 }
 
-/// The largest buffer [`advise_huge_pages`] advises. Huge pages come from
+/// The largest buffer [`HugeBuf`] puts on huge pages. Huge pages come from
 /// the kernel's large free blocks, and in a VM that reports free memory to
 /// its host (this machine: Firecracker, free page reporting at order 11)
 /// those are the blocks the host has taken back: touching them first waits
@@ -1016,38 +1016,105 @@ pub enum Ordering {
 /// 1.51 s; L = 64 unchanged (its factors are under 6 MB).
 const HUGE_PAGES_MAX: usize = 32 << 20;
 
-/// Asks the kernel to back a large, not yet touched buffer with
-/// transparent huge pages (Linux, where they are on `madvise`): a factor's
-/// values are written once per factorisation, and their first touch
-/// otherwise takes a page fault per 4 KiB, which in a virtual machine cost
-/// ~6 % of an L = 64 p = 1 kappa_tilde 1e-2 solve (`perf`: 41 of its 691
-/// samples in the factor's page faults; with the advice its page faults
-/// went 7884 -> 4266). Advice only: nothing changes where it is declined,
-/// and buffers holding no whole huge page, or whole huge pages of more
-/// than [`HUGE_PAGES_MAX`] bytes, are left alone.
-fn advise_huge_pages<T>(v: &Vec<T>) {
-    #[cfg(target_os = "linux")]
-    {
-        let start = v.as_ptr() as usize;
-        if let Some((a, len)) = huge_range(start, v.capacity() * std::mem::size_of::<T>()) {
-            // SAFETY: madvise only advises on a range of pages this vector
-            // owns (whole huge pages inside its allocation); it reads and
-            // writes no memory and its failure is harmless.
-            unsafe {
-                libc::madvise(a as *mut libc::c_void, len, libc::MADV_HUGEPAGE);
-            }
-        }
-    }
-    #[cfg(not(target_os = "linux"))]
-    let _ = v;
+/// A zeroed buffer of `len` values for a factor, backed by transparent
+/// huge pages where it can be (Linux, where they are on `madvise`): a
+/// factor's values are written once per factorisation, and their first
+/// touch otherwise takes a page fault per 4 KiB, which in a virtual machine
+/// cost ~6 % of an L = 64 p = 1 kappa_tilde 1e-2 solve (`perf`: 41 of its
+/// 691 samples in the factor's page faults). From 2 MiB up to
+/// [`HUGE_PAGES_MAX`] it is allocated on a 2 MiB boundary in whole 2 MiB
+/// pages ([`huge_layout`]) and advised before its first touch: advice on a
+/// vector could cover only the whole pages inside its allocation, which
+/// starts off the boundary (of the 5.2 MB f32 copy of an L = 64 p = 0.8
+/// factor, one or two pages, and its 4 KiB faults were 773 of that solve's
+/// 3100; with this buffer the solve's page faults went 4469 -> 3181).
+/// Other sizes are allocated as a vector's would be. Advice only: nothing
+/// changes where it is declined.
+pub(crate) struct HugeBuf<T: Copy> {
+    ptr: std::ptr::NonNull<T>,
+    len: usize,
+    layout: std::alloc::Layout,
 }
 
-/// The whole 2 MiB pages inside `len` bytes from `start`, `(first, bytes)`,
-/// if they are at least one and at most [`HUGE_PAGES_MAX`].
-fn huge_range(start: usize, len: usize) -> Option<(usize, usize)> {
+// SAFETY: a HugeBuf owns its values alone, as a Vec does.
+unsafe impl<T: Copy + Send> Send for HugeBuf<T> {}
+// SAFETY: shared access only reads, as for a Vec.
+unsafe impl<T: Copy + Sync> Sync for HugeBuf<T> {}
+
+/// Types whose all-zero bits are a value (0.0): what [`HugeBuf::zeroed`]
+/// may hold.
+pub(crate) trait ZeroBits: Copy {}
+impl ZeroBits for f32 {}
+impl ZeroBits for f64 {}
+
+impl<T: ZeroBits> HugeBuf<T> {
+    /// `len` values of all-zero bits (0.0).
+    pub(crate) fn zeroed(len: usize) -> Self {
+        let size = len * std::mem::size_of::<T>();
+        if size == 0 {
+            return HugeBuf {
+                ptr: std::ptr::NonNull::dangling(),
+                len,
+                layout: std::alloc::Layout::new::<()>(),
+            };
+        }
+        let huge = huge_layout(size).filter(|_| cfg!(target_os = "linux"));
+        let layout = huge
+            .or_else(|| std::alloc::Layout::array::<T>(len).ok())
+            .expect("a factor's size fits a layout");
+        let huge = huge.is_some();
+        // SAFETY: the layout's size is not zero.
+        let raw = unsafe { std::alloc::alloc(layout) };
+        let Some(ptr) = std::ptr::NonNull::new(raw as *mut T) else {
+            std::alloc::handle_alloc_error(layout)
+        };
+        #[cfg(target_os = "linux")]
+        if huge {
+            // SAFETY: advice on pages of this allocation alone; it reads and
+            // writes no memory and its failure is harmless.
+            unsafe {
+                libc::madvise(raw as *mut libc::c_void, layout.size(), libc::MADV_HUGEPAGE);
+            }
+        }
+        // SAFETY: `raw` holds `size` writable bytes; zero bits are a value
+        // of `T` (`ZeroBits`). The first touch, after the advice.
+        unsafe { std::ptr::write_bytes(raw, 0, size) };
+        HugeBuf { ptr, len, layout }
+    }
+}
+
+impl<T: Copy> Drop for HugeBuf<T> {
+    fn drop(&mut self) {
+        if self.layout.size() > 0 {
+            // SAFETY: allocated in `zeroed` with this layout.
+            unsafe { std::alloc::dealloc(self.ptr.as_ptr() as *mut u8, self.layout) };
+        }
+    }
+}
+
+impl<T: Copy> std::ops::Deref for HugeBuf<T> {
+    type Target = [T];
+    fn deref(&self) -> &[T] {
+        // SAFETY: `len` initialised values at `ptr` (or none, dangling).
+        unsafe { std::slice::from_raw_parts(self.ptr.as_ptr(), self.len) }
+    }
+}
+
+impl<T: Copy> std::ops::DerefMut for HugeBuf<T> {
+    fn deref_mut(&mut self) -> &mut [T] {
+        // SAFETY: as for `deref`, and `&mut self` is unique.
+        unsafe { std::slice::from_raw_parts_mut(self.ptr.as_ptr(), self.len) }
+    }
+}
+
+/// The layout of a [`HugeBuf`] of `size` bytes on huge pages: whole 2 MiB
+/// pages on a 2 MiB boundary, from one page up to [`HUGE_PAGES_MAX`].
+fn huge_layout(size: usize) -> Option<std::alloc::Layout> {
     const HUGE: usize = 2 << 20;
-    let (a, b) = (start.next_multiple_of(HUGE), (start + len) & !(HUGE - 1));
-    (b > a && b - a <= HUGE_PAGES_MAX).then(|| (a, b - a))
+    (HUGE..=HUGE_PAGES_MAX)
+        .contains(&size)
+        .then(|| std::alloc::Layout::from_size_align(size.next_multiple_of(HUGE), HUGE).ok())
+        .flatten()
 }
 
 /// A node elimination order expanded to dofs (node `v` owns `2v, 2v+1`):
@@ -1554,7 +1621,7 @@ const OWN_LDLT_FLOPS: f64 = 40.0;
 pub struct Cholesky {
     /// Shared with every factor of the same pattern ([`shared`]).
     analysis: std::sync::Arc<Analysis>,
-    l_values: Vec<f64>,
+    l_values: HugeBuf<f64>,
     /// The matrix's values in elimination order, and the right-hand side
     /// ([`Permuted`]).
     permuted_values: Vec<f64>,
@@ -1571,7 +1638,7 @@ pub struct Cholesky {
     negative_pivots: Vec<(usize, f64)>,
     /// An f32 copy of the factor for [`Cholesky::solve_single`],
     /// made on first use (`single_valid`).
-    l_single: Vec<f32>,
+    l_single: HugeBuf<f32>,
     /// Scratch of the supernodal solves ([`supernodal_solve`]) in each
     /// precision.
     solve_scratch: Vec<f64>,
@@ -1639,8 +1706,7 @@ impl Cholesky {
                 .or(symbolic.factorize_numeric_ldlt_scratch::<f64>(Par::Seq, Default::default())),
         );
         let solve_buf = MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq));
-        let l_values = vec![0.0; symbolic.len_val()];
-        advise_huge_pages(&l_values);
+        let l_values = HugeBuf::zeroed(symbolic.len_val());
         let permuted = analysis.permuted.is_some();
         let own_ldlt = permuted && flops(symbolic) < OWN_LDLT_FLOPS * symbolic.len_val() as f64;
         Cholesky {
@@ -1654,7 +1720,7 @@ impl Cholesky {
             valid: false,
             ldlt: false,
             negative_pivots: Vec::new(),
-            l_single: Vec::new(),
+            l_single: HugeBuf::zeroed(0),
             solve_scratch: Vec::new(),
             solve_scratch_single: Vec::new(),
             split_x: Vec::new(),
@@ -1916,13 +1982,12 @@ impl Cholesky {
     pub fn solve_single(&mut self, rhs: &mut [f64]) {
         debug_assert!(self.valid);
         if !self.single_valid {
-            self.l_single.clear();
-            if self.l_single.capacity() < self.l_values.len() {
-                self.l_single = Vec::with_capacity(self.l_values.len());
-                advise_huge_pages(&self.l_single);
+            if self.l_single.len() != self.l_values.len() {
+                self.l_single = HugeBuf::zeroed(self.l_values.len());
             }
-            self.l_single
-                .extend(self.l_values.iter().map(|&x| x as f32));
+            for (s, &x) in self.l_single.iter_mut().zip(self.l_values.iter()) {
+                *s = x as f32;
+            }
             self.single_valid = true;
         }
         self.solve_with(rhs, true);
@@ -2020,26 +2085,31 @@ pub(crate) mod tests {
     use crate::lattice::{Lattice, Network};
 
     #[test]
-    fn huge_page_advice_covers_whole_pages_of_buffers_up_to_the_bound() {
+    fn factor_buffers_take_whole_huge_pages_up_to_the_bound() {
         const H: usize = 2 << 20;
-        // Whole pages inside the buffer only: an unaligned start skips to
-        // the next boundary, the partial tail is left.
-        assert_eq!(huge_range(4 * H + 8, 3 * H), Some((5 * H, 2 * H)));
-        assert_eq!(huge_range(4 * H, 3 * H), Some((4 * H, 3 * H)));
-        // No whole page inside.
-        assert_eq!(huge_range(4 * H + 8, H + H / 2), None);
-        assert_eq!(huge_range(4 * H, H - 1), None);
-        // Up to the bound, and not beyond (a cold first touch, see
-        // `HUGE_PAGES_MAX`).
-        assert_eq!(
-            huge_range(4 * H, HUGE_PAGES_MAX),
-            Some((4 * H, HUGE_PAGES_MAX))
-        );
-        assert_eq!(huge_range(4 * H, HUGE_PAGES_MAX + H), None);
-        assert_eq!(
-            huge_range(4 * H + 8, HUGE_PAGES_MAX + H),
-            Some((5 * H, HUGE_PAGES_MAX))
-        );
+        // Whole pages on a page boundary, from one page up to the bound,
+        // and not beyond (a cold first touch, see `HUGE_PAGES_MAX`).
+        assert_eq!(huge_layout(H - 1), None);
+        for (size, rounded) in [(H, H), (H + 8, 2 * H), (3 * H - 8, 3 * H)] {
+            let l = huge_layout(size).unwrap();
+            assert_eq!((l.size(), l.align()), (rounded, H));
+        }
+        assert_eq!(huge_layout(HUGE_PAGES_MAX).unwrap().size(), HUGE_PAGES_MAX);
+        assert_eq!(huge_layout(HUGE_PAGES_MAX + 8), None);
+        // Zeroed, of the asked length, on the boundary where huge; small,
+        // empty and too large ones are plain allocations.
+        for len in [0, 1, 1000, H / 8 + 3, (HUGE_PAGES_MAX + H) / 8] {
+            let mut b = HugeBuf::<f64>::zeroed(len);
+            assert_eq!(b.len(), len);
+            assert!(b.iter().all(|&x| x.to_bits() == 0));
+            let huge = huge_layout(8 * len).is_some() && cfg!(target_os = "linux");
+            assert_eq!(huge, b.as_ptr() as usize % H == 0 && len > 0, "len {len}");
+            if let Some(x) = b.last_mut() {
+                *x = 1.0;
+            }
+        }
+        let f = HugeBuf::<f32>::zeroed(H / 4);
+        assert_eq!((f.len(), f.as_ptr() as usize % H), (H / 4, 0));
     }
 
     /// An 8x8 lattice with every node free, displaced so triplets are bent.
@@ -2327,7 +2397,7 @@ pub(crate) mod tests {
                 let diff = faer_
                     .l_values
                     .iter()
-                    .zip(&own.l_values)
+                    .zip(own.l_values.iter())
                     .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
                 assert!(
                     diff <= 1e-10 * big,
