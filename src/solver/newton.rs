@@ -434,13 +434,27 @@ impl<'a> Newton<'a> {
         // against the exact one absorbs the difference.
         // ...unless bending is strong enough that it would not serve.
         let sparsify = p.model.kappa < SPARSIFY_BELOW * p.model.mu;
-        let (mut pattern, mut sparsified) = (None, None);
+        // The sparsified pattern is ordered by AMD alone: nested dissection
+        // saves it at most ~10 % of a factorisation (L = 256), less than its
+        // second ordering and analyses cost below that (measured in
+        // `sparse::tests::ordering_table`).
+        let (mut pattern, mut spectral, mut sparsified, mut pre_chol) = (None, None, None, None);
         if !p.model.triplets.is_empty() && sparsify {
-            // The two patterns at once where a core is free (each a
-            // function of the model alone).
+            // The exact pattern and the spectral inverse on one thread, the
+            // sparsified pattern and its analysis on the other, where a core
+            // is free (each a function of the model alone).
             crate::pair::join(
-                || pattern = Some(Pattern::new(p.model, &p.dof, p.n_free)),
-                || sparsified = Some(Pattern::sparsified(p.model, &p.dof, p.n_free)),
+                || {
+                    pattern = Some(Pattern::new(p.model, &p.dof, p.n_free));
+                    spectral = Some(Spectral::new(p.model, &p.dof));
+                },
+                || {
+                    let q = Pattern::sparsified(p.model, &p.dof, p.n_free);
+                    if p.n_free > 0 {
+                        pre_chol = Some(Cholesky::with_ordering(&q, Ordering::Amd));
+                    }
+                    sparsified = Some(q);
+                },
             );
         }
         let pattern = pattern.unwrap_or_else(|| Pattern::new(p.model, &p.dof, p.n_free));
@@ -448,11 +462,7 @@ impl<'a> Newton<'a> {
             let v = vec![0.0; q.nnz()];
             (q, v)
         });
-        // The sparsified pattern is ordered by AMD alone: nested dissection
-        // saves it at most ~10 % of a factorisation (L = 256), less than its
-        // second ordering and analyses cost below that (measured in
-        // `sparse::tests::ordering_table`).
-        let spectral = Spectral::new(p.model, &p.dof);
+        let spectral = spectral.unwrap_or_else(|| Spectral::new(p.model, &p.dof));
         // On a complete lattice the exact pattern's ordering is known
         // without comparing both (AMD's analysis was ~5 % of an L = 64
         // p = 1 kappa_tilde 1e-2 solve).
@@ -467,9 +477,10 @@ impl<'a> Newton<'a> {
         // lattices at kappa_tilde 1e-2 to 1, L = 16-48, f = 0.4-2).
         let exact_pending = spectral.is_some() && pre.is_none() && p.n_free > 0;
         let (chol, setup_error) = if p.n_free > 0 && !exact_pending {
-            let first = match &pre {
-                Some((q, _)) => Cholesky::with_ordering(q, Ordering::Amd),
-                None => Cholesky::with_ordering(&pattern, exact_ordering),
+            let first = match (&pre, pre_chol) {
+                (Some(_), Some(c)) => c,
+                (Some((q, _)), None) => Cholesky::with_ordering(q, Ordering::Amd),
+                (None, _) => Cholesky::with_ordering(&pattern, exact_ordering),
             };
             match first {
                 Ok(c) => (Some(c), None),
