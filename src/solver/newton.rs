@@ -293,7 +293,8 @@ pub struct Newton<'a> {
     /// tries a bound without bending first.
     complete: bool,
     /// That check's own sparsified pattern, values and factor, where the
-    /// solve made none (strong bending): made on first use.
+    /// solve made none (strong bending): made by the other thread during
+    /// setup (`Newton::new`), else on first use.
     bound: Option<(Pattern, Vec<f64>, Cholesky)>,
     /// The exact pattern's analysis is put off until a factor is wanted
     /// ([`Newton::ensure_chol`]).
@@ -439,6 +440,7 @@ impl<'a> Newton<'a> {
         // second ordering and analyses cost below that (measured in
         // `sparse::tests::ordering_table`).
         let (mut pattern, mut spectral, mut sparsified, mut pre_chol) = (None, None, None, None);
+        let mut bound = None;
         if !p.model.triplets.is_empty() && sparsify {
             // The exact pattern and the spectral inverse on one thread, the
             // sparsified pattern and its analysis on the other, where a core
@@ -457,12 +459,28 @@ impl<'a> Newton<'a> {
                 },
             );
         }
+        let spectral = spectral.unwrap_or_else(|| Spectral::new(p.model, &p.dof));
+        if pattern.is_none() && spectral.is_some() && s.check_minimum && p.n_free > 0 {
+            // A complete lattice at strong bending: the final check's first
+            // bound (`check_minimum`, `Bound::WithoutBending`) on the
+            // sparsified pattern, built and analysed on the other thread
+            // meanwhile rather than after the solve.
+            crate::pair::join(
+                || pattern = Some(Pattern::new(p.model, &p.dof, p.n_free)),
+                || {
+                    let q = Pattern::sparsified(p.model, &p.dof, p.n_free);
+                    if let Ok(c) = Cholesky::with_ordering(&q, Ordering::Amd) {
+                        let v = vec![0.0; q.nnz()];
+                        bound = Some((q, v, c));
+                    }
+                },
+            );
+        }
         let pattern = pattern.unwrap_or_else(|| Pattern::new(p.model, &p.dof, p.n_free));
         let pre = sparsified.map(|q| {
             let v = vec![0.0; q.nnz()];
             (q, v)
         });
-        let spectral = spectral.unwrap_or_else(|| Spectral::new(p.model, &p.dof));
         // On a complete lattice the exact pattern's ordering is known
         // without comparing both (AMD's analysis was ~5 % of an L = 64
         // p = 1 kappa_tilde 1e-2 solve).
@@ -520,7 +538,7 @@ impl<'a> Newton<'a> {
             exact_ordering,
             exact_cost: None,
             complete: spectral.is_some(),
-            bound: None,
+            bound,
             exact_pending,
             shifted: Vec::new(),
             relax: Relax::new(p.model, |a| p.dof[2 * a] != u32::MAX),
