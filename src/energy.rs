@@ -96,6 +96,12 @@ pub struct Model {
     pub dipoles: Vec<Dipole>,
 }
 
+/// Models of fewer nodes take their gradient on one thread
+/// ([`Model::gradient_split`]): L = 64 and up are split (L = 64 p = 0.8,
+/// best of 200 in one process: 171 -> 113 us a gradient). Not measured
+/// below.
+pub const GRADIENT_SPLIT_MIN_NODES: usize = 4096;
+
 impl Model {
     /// The model of `net` restricted to elements whose nodes satisfy `keep`
     /// (the solver drops parts that carry no load: their energy is exactly 0).
@@ -183,27 +189,75 @@ impl Model {
 
     /// Gradient of the objective into `g` (overwritten, length 2N).
     pub fn gradient(&self, u: &[f64], t: f64, g: &mut [f64]) {
+        self.gradient_of::<false>(u, t, 0, g);
+    }
+
+    /// [`Model::gradient`] by two threads where a core is free
+    /// (`pair::join`), from [`GRADIENT_SPLIT_MIN_NODES`] nodes: each writes
+    /// the nodes on its side of a cut, over the elements with a node there
+    /// in element order (an element across the cut is computed by both), so
+    /// each entry sums the same terms in the same order: the same bits.
+    /// Newton's; cg and fire keep one thread.
+    pub fn gradient_split(&self, u: &[f64], t: f64, g: &mut [f64]) {
+        if self.nodes < GRADIENT_SPLIT_MIN_NODES {
+            return self.gradient(u, t, g);
+        }
+        self.gradient_cut(u, t, self.nodes / 2, g);
+    }
+
+    fn gradient_cut(&self, u: &[f64], t: f64, cut: usize, g: &mut [f64]) {
+        let (lo, hi) = g.split_at_mut(2 * cut);
+        crate::pair::join(
+            || self.gradient_of::<true>(u, t, 0, lo),
+            || self.gradient_of::<true>(u, t, cut, hi),
+        );
+    }
+
+    /// The gradient's entries of nodes `first..first + g.len() / 2` into
+    /// `g` (overwritten); `PART` false: of every node (`first` 0).
+    #[inline]
+    fn gradient_of<const PART: bool>(&self, u: &[f64], t: f64, first: usize, g: &mut [f64]) {
         g.iter_mut().for_each(|x| *x = 0.0);
+        let end = first + g.len() / 2;
+        let mine = |v: usize| !PART || (first <= v && v < end);
+        let put = |g: &mut [f64], v: usize, x: [f64; 2]| {
+            if mine(v) {
+                acc(g, v - first, x);
+            }
+        };
         for b in &self.bonds {
+            if !(mine(b.i) || mine(b.j)) {
+                continue;
+            }
             let v = add(b.e0, disp(u, b.i, b.j));
             let (r, dr) = stretch_of(b.e0, disp(u, b.i, b.j));
             let c = self.mu * dr / r;
-            scatter2(g, b.i, b.j, [c * v[0], c * v[1]]);
+            let f = [c * v[0], c * v[1]];
+            put(g, b.i, neg(f));
+            put(g, b.j, f);
         }
         for tr in &self.triplets {
+            if !(mine(tr.j) || mine(tr.k) || mine(tr.i)) {
+                continue;
+            }
             let a = add(tr.e0, disp(u, tr.i, tr.j));
             let c = add(neg(tr.e0), disp(u, tr.i, tr.k));
             let (ga, gc) = bend_grad(a, c);
             let (ga, gc) = (scale(ga, self.kappa), scale(gc, self.kappa));
-            acc(g, tr.j, ga);
-            acc(g, tr.k, gc);
-            acc(g, tr.i, neg(add(ga, gc)));
+            put(g, tr.j, ga);
+            put(g, tr.k, gc);
+            put(g, tr.i, neg(add(ga, gc)));
         }
         for d in &self.dipoles {
+            if !(mine(d.m) || mine(d.n)) {
+                continue;
+            }
             let l = add(d.l0, disp(u, d.m, d.n));
             let len = norm(l);
             let c = t * d.sf / len;
-            scatter2(g, d.m, d.n, [c * l[0], c * l[1]]);
+            let f = [c * l[0], c * l[1]];
+            put(g, d.m, neg(f));
+            put(g, d.n, f);
         }
     }
 
@@ -684,6 +738,24 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let u = (0..2 * 64).map(|_| amp * rand_unit(&mut rng)).collect();
         (model, u)
+    }
+
+    /// The gradient by two threads has one thread's bits, at every cut
+    /// (the ends, mid-row, and where the dipoles and elements wrap), with
+    /// the helper made to take its half.
+    #[test]
+    fn gradient_split_gives_one_threads_bits() {
+        let (m, u) = setup(0.05, 0.3);
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let mut one = vec![f64::NAN; 2 * m.nodes];
+        m.gradient(&u, 0.7, &mut one);
+        crate::pair::FORCE.with(|f| f.set(true));
+        for cut in [0, 1, 5, 8, 24, 31, 32, 57, 63, 64] {
+            let mut two = vec![f64::NAN; 2 * m.nodes];
+            m.gradient_cut(&u, 0.7, cut, &mut two);
+            assert_eq!(bits(&two), bits(&one), "cut {cut}");
+        }
+        crate::pair::FORCE.with(|f| f.set(false));
     }
 
     #[test]

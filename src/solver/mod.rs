@@ -663,7 +663,7 @@ pub(crate) fn gradient_curvature(
         for ((a, &x), &y) in at.iter_mut().zip(u).zip(d) {
             *a = x + sign * h * y;
         }
-        model.gradient(at, t, if sign > 0.0 { &mut *out } else { &mut *scratch });
+        model.gradient_split(at, t, if sign > 0.0 { &mut *out } else { &mut *scratch });
     }
     for ((o, &m), &g) in out.iter_mut().zip(scratch.iter()).zip(g0) {
         *o = (*o + m - 2.0 * g) / (h * h);

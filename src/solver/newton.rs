@@ -1622,7 +1622,7 @@ impl StepSolver for Newton<'_> {
                 self.path_len = 0;
                 self.refactor_next = true;
             }
-            model.gradient(u, t, &mut self.g);
+            model.gradient_split(u, t, &mut self.g);
             let (mut rmax, _) = residual(&self.g, self.p.loaded_nodes);
             // The line search evaluated the energies at this very `u`.
             let mut e0 = self.accepted.take().unwrap_or_else(|| model.energies(u, t));
@@ -1655,7 +1655,7 @@ impl StepSolver for Newton<'_> {
                     if done.steps == 0 {
                         break;
                     }
-                    model.gradient(u, t, &mut self.g);
+                    model.gradient_split(u, t, &mut self.g);
                     rmax = residual(&self.g, self.p.loaded_nodes).0;
                     out.patch_steps += done.steps;
                 }
@@ -2036,7 +2036,7 @@ impl StepSolver for Newton<'_> {
         let curvature = dot(&self.pv, &self.hp) / dot(&self.pv, &self.pv).max(1e-300);
         timings.solve_ms += ms(t0);
         // The curvature step picks its sign from the gradient.
-        self.p.model.gradient(u, t, &mut self.g);
+        self.p.model.gradient_split(u, t, &mut self.g);
         self.p.gather(&self.g, &mut self.gr);
         tracing::debug!(
             target: "fibernet::newton",
