@@ -165,26 +165,63 @@ impl Model {
 
     /// Energies at displacement `u` and load factor `t` (dipole forces `t f`).
     pub fn energies(&self, u: &[f64], t: f64) -> Energies {
-        let mut e = Energies::default();
+        let mut e = Energies {
+            stretch: self.stretch_energy(u),
+            bend: self.bend_energy(u),
+            ..Energies::default()
+        };
+        self.add_dipole_energies(u, t, &mut e);
+        e
+    }
+
+    /// [`Model::energies`] with the stretching and the bending sums on two
+    /// threads where a core is free (`pair::join`), from
+    /// [`GRADIENT_SPLIT_MIN_NODES`] nodes: each sum is one thread's, in
+    /// element order, so the bits are the same. Newton's (its line
+    /// searches); cg and fire keep one thread.
+    pub fn energies_split(&self, u: &[f64], t: f64) -> Energies {
+        if self.nodes < GRADIENT_SPLIT_MIN_NODES {
+            return self.energies(u, t);
+        }
+        let (mut stretch, mut bend) = (0.0, 0.0);
+        crate::pair::join(
+            || stretch = self.stretch_energy(u),
+            || bend = self.bend_energy(u),
+        );
+        let mut e = Energies {
+            stretch,
+            bend,
+            ..Energies::default()
+        };
+        self.add_dipole_energies(u, t, &mut e);
+        e
+    }
+
+    fn stretch_energy(&self, u: &[f64]) -> f64 {
         let mut s = 0.0;
         for b in &self.bonds {
             let (_, dr) = stretch_of(b.e0, disp(u, b.i, b.j));
             s += dr * dr;
         }
-        e.stretch = 0.5 * self.mu * s;
+        0.5 * self.mu * s
+    }
+
+    fn bend_energy(&self, u: &[f64]) -> f64 {
         let mut bsum = 0.0;
         for tr in &self.triplets {
             let a = add(tr.e0, disp(u, tr.i, tr.j));
             let c = add(neg(tr.e0), disp(u, tr.i, tr.k));
             bsum += one_plus_cos(a, c);
         }
-        e.bend = self.kappa * bsum;
+        self.kappa * bsum
+    }
+
+    fn add_dipole_energies(&self, u: &[f64], t: f64, e: &mut Energies) {
         for d in &self.dipoles {
             let (_, dl) = stretch_of_len(d.l0, d.len0, disp(u, d.m, d.n));
             e.dipole_rest += t * d.sf * dl;
             e.dipole_ref += t * d.sf * d.len0;
         }
-        e
     }
 
     /// Gradient of the objective into `g` (overwritten, length 2N).
@@ -738,6 +775,25 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let u = (0..2 * 64).map(|_| amp * rand_unit(&mut rng)).collect();
         (model, u)
+    }
+
+    /// The energies by two threads have one thread's bits.
+    #[test]
+    fn energies_split_give_one_threads_bits() {
+        let (m, dof, _) = crate::sparse::tests::reduced_seeded(64, 0.8, 1);
+        let _ = dof;
+        let u: Vec<f64> = (0..2 * m.nodes)
+            .map(|k| 0.03 * ((k * 37 % 13) as f64 - 6.0) / 6.0)
+            .collect();
+        assert!(m.nodes >= GRADIENT_SPLIT_MIN_NODES);
+        let one = m.energies(&u, 0.7);
+        crate::pair::FORCE.with(|f| f.set(true));
+        let two = m.energies_split(&u, 0.7);
+        crate::pair::FORCE.with(|f| f.set(false));
+        let bits =
+            |e: &Energies| [e.stretch, e.bend, e.dipole_rest, e.dipole_ref].map(f64::to_bits);
+        assert_eq!(bits(&two), bits(&one));
+        assert!(one.bend > 0.0 && one.stretch > 0.0);
     }
 
     /// The gradient by two threads has one thread's bits, at every cut

@@ -83,9 +83,9 @@ impl<'a> Problem<'a> {
 }
 
 /// The energies at `x` if a step may land there: finite, and no dipole
-/// collapsed.
+/// collapsed (Newton's and its patches', hence two threads).
 pub(crate) fn admissible(model: &Model, x: &[f64], t: f64) -> Option<Energies> {
-    let e = model.energies(x, t);
+    let e = model.energies_split(x, t);
     (e.objective().is_finite() && collapsed(model, x).is_none()).then_some(e)
 }
 

@@ -1570,7 +1570,7 @@ impl StepSolver for Newton<'_> {
         if self.predictor && t_prev > 0.0 && t > t_prev {
             // The winner's energies start the first iteration (not
             // evaluated again there).
-            let mut best_e = model.energies(u, t);
+            let mut best_e = model.energies_split(u, t);
             let mut best_u: Option<Vec<f64>> = None;
             if let Some(x) = self.extrapolate(t) {
                 if let Some(e) =
@@ -1625,7 +1625,10 @@ impl StepSolver for Newton<'_> {
             model.gradient_split(u, t, &mut self.g);
             let (mut rmax, _) = residual(&self.g, self.p.loaded_nodes);
             // The line search evaluated the energies at this very `u`.
-            let mut e0 = self.accepted.take().unwrap_or_else(|| model.energies(u, t));
+            let mut e0 = self
+                .accepted
+                .take()
+                .unwrap_or_else(|| model.energies_split(u, t));
             // The last step did not quarter the residual: Newton's model
             // failed somewhere. Solve the patches around the largest forces
             // alone first (see `patch`), while that leaves the residual
@@ -1661,7 +1664,7 @@ impl StepSolver for Newton<'_> {
                 }
                 if out.patch_steps > steps_before {
                     self.path_len = 0;
-                    e0 = model.energies(u, t);
+                    e0 = model.energies_split(u, t);
                 }
                 timings.patch_ms += ms(t0);
             }
@@ -2046,7 +2049,7 @@ impl StepSolver for Newton<'_> {
             "saddle: unstable direction"
         );
         let moved = curvature < 0.0 && {
-            let e0 = self.p.model.energies(u, t);
+            let e0 = self.p.model.energies_split(u, t);
             self.curvature_step(u, t, &e0, timings).is_some()
         };
         self.refactor_next = true;
