@@ -780,8 +780,7 @@ mod tests {
     /// The energies by two threads have one thread's bits.
     #[test]
     fn energies_split_give_one_threads_bits() {
-        let (m, dof, _) = crate::sparse::tests::reduced_seeded(64, 0.8, 1);
-        let _ = dof;
+        let (m, _, _) = crate::sparse::tests::reduced_seeded(64, 0.8, 1);
         let u: Vec<f64> = (0..2 * m.nodes)
             .map(|k| 0.03 * ((k * 37 % 13) as f64 - 6.0) / 6.0)
             .collect();

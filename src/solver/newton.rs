@@ -467,13 +467,7 @@ impl<'a> Newton<'a> {
             // meanwhile rather than after the solve.
             crate::pair::join(
                 || pattern = Some(Pattern::new(p.model, &p.dof, p.n_free)),
-                || {
-                    let q = Pattern::sparsified(p.model, &p.dof, p.n_free);
-                    if let Ok(c) = Cholesky::with_ordering(&q, Ordering::Amd) {
-                        let v = vec![0.0; q.nnz()];
-                        bound = Some((q, v, c));
-                    }
-                },
+                || bound = own_bound(p),
             );
         }
         let pattern = pattern.unwrap_or_else(|| Pattern::new(p.model, &p.dof, p.n_free));
@@ -1453,6 +1447,16 @@ fn exact_pays(sparse: (f64, usize), exact: (f64, usize), hnnz: usize, k: f64) ->
     cost(exact, 2.0) < EXACT_WORTH * cost(sparse, k)
 }
 
+/// The final check's own sparsified pattern, values and factor (AMD), for
+/// a solve that factors no sparsified Hessian (`Newton::bound`); None if
+/// its ordering fails.
+fn own_bound(p: &Problem) -> Option<(Pattern, Vec<f64>, Cholesky)> {
+    let q = Pattern::sparsified(p.model, &p.dof, p.n_free);
+    let c = Cholesky::with_ordering(&q, Ordering::Amd).ok()?;
+    let v = vec![0.0; q.nnz()];
+    Some((q, v, c))
+}
+
 /// The matrix the factor is of: the sparsified Hessian while it serves,
 /// else the exact one (fields, not `&self`, so the factor can be borrowed
 /// mutably beside it).
@@ -1497,11 +1501,7 @@ impl Newton<'_> {
         let own = self.pre.is_none();
         if own && matches!(kind, Bound::WithoutBending) && self.bound.is_none() {
             let t0 = Instant::now();
-            let q = Pattern::sparsified(model, &self.p.dof, self.p.n_free);
-            if let Ok(c) = Cholesky::with_ordering(&q, Ordering::Amd) {
-                let v = vec![0.0; q.nnz()];
-                self.bound = Some((q, v, c));
-            }
+            self.bound = own_bound(self.p);
             timings.symbolic_ms += ms(t0);
         }
         let (q, v, chol) = match (own, kind) {
