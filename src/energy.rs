@@ -96,10 +96,11 @@ pub struct Model {
     pub dipoles: Vec<Dipole>,
 }
 
-/// Models of fewer nodes take their gradient on one thread
-/// ([`Model::gradient_split`]): L = 64 and up are split (L = 64 p = 0.8,
-/// best of 200 in one process: 171 -> 113 us a gradient). Not measured
-/// below.
+/// Models of fewer nodes take their gradient and energies on one thread
+/// ([`Model::gradient_split`], [`Model::energies_split`]): L = 64 and up
+/// are split (L = 64 p = 0.8, best of 200 in one process: 171 -> 113 us a
+/// gradient; the energies' split measured only as Newton's `energy_ms`).
+/// Not measured below.
 pub const GRADIENT_SPLIT_MIN_NODES: usize = 4096;
 
 impl Model {

@@ -1063,22 +1063,30 @@ impl<T: ZeroBits> HugeBuf<T> {
             .or_else(|| std::alloc::Layout::array::<T>(len).ok())
             .expect("a factor's size fits a layout");
         let huge = huge.is_some();
-        // SAFETY: the layout's size is not zero.
-        let raw = unsafe { std::alloc::alloc(layout) };
+        // SAFETY: the layout's size is not zero. Off huge pages, a zeroed
+        // allocation (a large one is the kernel's zero pages, untouched
+        // until the factorisation writes them).
+        let raw = unsafe {
+            if huge {
+                std::alloc::alloc(layout)
+            } else {
+                std::alloc::alloc_zeroed(layout)
+            }
+        };
         let Some(ptr) = std::ptr::NonNull::new(raw as *mut T) else {
             std::alloc::handle_alloc_error(layout)
         };
-        #[cfg(target_os = "linux")]
         if huge {
+            #[cfg(target_os = "linux")]
             // SAFETY: advice on pages of this allocation alone; it reads and
             // writes no memory and its failure is harmless.
             unsafe {
                 libc::madvise(raw as *mut libc::c_void, layout.size(), libc::MADV_HUGEPAGE);
             }
+            // SAFETY: `raw` holds `size` writable bytes; zero bits are a
+            // value of `T` (`ZeroBits`). The first touch, after the advice.
+            unsafe { std::ptr::write_bytes(raw, 0, size) };
         }
-        // SAFETY: `raw` holds `size` writable bytes; zero bits are a value
-        // of `T` (`ZeroBits`). The first touch, after the advice.
-        unsafe { std::ptr::write_bytes(raw, 0, size) };
         HugeBuf { ptr, len, layout }
     }
 }
