@@ -33,7 +33,9 @@ use faer::{Conj, MatMut, Par, Side};
 
 use crate::energy::Model;
 use crate::ordering::{self, NodeGraph};
-use crate::supernodal::{split_solve, supernodal_ldlt, supernodal_solve, LdltScratch, Split};
+use crate::supernodal::{
+    split_solve, supernodal_ldlt, supernodal_ldlt_split, supernodal_solve, LdltScratch, Split,
+};
 
 const NONE: u32 = u32::MAX;
 
@@ -1625,6 +1627,11 @@ fn matrix<'b>(
 /// faer's 0.24 (p = 0.48, ~370 dofs: 0.043 against 0.069).
 const OWN_LDLT_FLOPS: f64 = 40.0;
 
+/// Whether `factor_abs` of a permuted analysis is ours ([`OWN_LDLT_FLOPS`]).
+fn own_ldlt(symbolic: &SymbolicCholesky<u32>) -> bool {
+    flops(symbolic) < OWN_LDLT_FLOPS * symbolic.len_val() as f64
+}
+
 /// A reusable sparse Cholesky factor over one pattern.
 pub struct Cholesky {
     /// Shared with every factor of the same pattern ([`shared`]).
@@ -1716,7 +1723,7 @@ impl Cholesky {
         let solve_buf = MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq));
         let l_values = HugeBuf::zeroed(symbolic.len_val());
         let permuted = analysis.permuted.is_some();
-        let own_ldlt = permuted && flops(symbolic) < OWN_LDLT_FLOPS * symbolic.len_val() as f64;
+        let own_ldlt = permuted && own_ldlt(symbolic);
         Cholesky {
             l_values,
             permuted_values: vec![0.0; if permuted { p.nnz() } else { 0 }],
@@ -1884,15 +1891,31 @@ impl Cholesky {
         let own = match (&self.analysis.permuted, self.analysis.symbolic.raw()) {
             (Some(pm), SymbolicCholeskyRaw::Supernodal(sn)) if self.own_ldlt => {
                 pm.permute(values, &mut self.permuted_values);
-                Some(supernodal_ldlt(
-                    sn,
-                    &pm.col_ptr,
-                    &pm.row_idx,
-                    &self.permuted_values,
-                    eps,
-                    &mut self.l_values,
-                    &mut self.ldlt_scratch,
-                ))
+                let split = self.analysis.plan.as_ref().and_then(|p| p.split.as_ref());
+                Some(match split {
+                    Some(split) => {
+                        supernodal_ldlt_split(
+                            sn,
+                            split,
+                            &pm.col_ptr,
+                            &pm.row_idx,
+                            &self.permuted_values,
+                            eps,
+                            &mut self.l_values,
+                            &mut self.ldlt_scratch,
+                        )
+                        .0
+                    }
+                    None => supernodal_ldlt(
+                        sn,
+                        &pm.col_ptr,
+                        &pm.row_idx,
+                        &self.permuted_values,
+                        eps,
+                        &mut self.l_values,
+                        &mut self.ldlt_scratch,
+                    ),
+                })
             }
             _ => None,
         };
@@ -2411,6 +2434,105 @@ pub(crate) mod tests {
                     diff <= 1e-10 * big,
                     "{name}, {what}: factors differ by {diff:e} of {big:e}"
                 );
+            }
+        }
+    }
+
+    /// Our `L D L^T` with two groups at once and the top after
+    /// (`supernodal_ldlt_split`) has one thread's bits, by the helper or
+    /// not, on definite, indefinite and singular Hessians, and fails where
+    /// one thread fails (a NaN entry). A second call reuses the scratch and
+    /// its cached update order.
+    #[test]
+    fn own_ldlt_in_halves_gives_one_threads_bits() {
+        for (l, p) in [(24, 0.67), (32, 0.5), (32, 0.8)] {
+            let (m, dof, n) = reduced(l, p);
+            let u: Vec<f64> = (0..2 * m.nodes)
+                .map(|k| 0.05 * (k as f64 * 0.37).cos())
+                .collect();
+            let pat = Pattern::new(&m, &dof, n);
+            let mut h = vec![0.0; pat.nnz()];
+            pat.assemble(&m, &u, 1.0, &mut h);
+            let eps = 1e-12 * pat.max_diag(&h);
+            let mut shifted = h.clone();
+            pat.shift_diag(&mut shifted, -0.05 * pat.max_diag(&h));
+            let mut singular = h.clone();
+            for c in 0..n {
+                for k in pat.col_ptr[c] as usize..pat.col_ptr[c + 1] as usize {
+                    if c == 7 || pat.row_idx[k] == 7 {
+                        singular[k] = 0.0;
+                    }
+                }
+            }
+            let mut broken = h.clone();
+            broken[pat.col_ptr[n / 2] as usize] = f64::NAN;
+            let c = Cholesky::unshared_amd(&pat).unwrap();
+            let (Some(pm), SymbolicCholeskyRaw::Supernodal(sn)) =
+                (&c.analysis.permuted, c.analysis.symbolic.raw())
+            else {
+                panic!("a permuted supernodal analysis");
+            };
+            let split = crate::factor::Plan::new(sn, Some(1.0))
+                .split
+                .expect("a split");
+            assert!(!split.a.is_empty() && !split.b.is_empty() && !split.top.is_empty());
+            for (what, vals) in [
+                ("as is", &h),
+                ("shifted", &shifted),
+                ("singular", &singular),
+                ("broken", &broken),
+            ] {
+                let mut a = vec![0.0; pat.nnz()];
+                pm.permute(vals, &mut a);
+                let mut one = vec![0.0; sn.len_val()];
+                let mut w1 = LdltScratch::default();
+                let ok = supernodal_ldlt(sn, &pm.col_ptr, &pm.row_idx, &a, eps, &mut one, &mut w1);
+                assert_eq!(ok, what != "broken", "L = {l} p = {p} {what}");
+                for threads in [1, 2] {
+                    let _busy: Vec<_> = (0..if threads == 1 { 64 } else { 0 })
+                        .map(|_| crate::pair::Running::enter())
+                        .collect();
+                    crate::pair::FORCE.with(|f| f.set(threads == 2));
+                    let mut w = LdltScratch::default();
+                    let mut runs = 0;
+                    let mut helped_once = false;
+                    for _ in 0..200 {
+                        let mut two = vec![7.0; sn.len_val()];
+                        let (got, helped) = supernodal_ldlt_split(
+                            sn,
+                            &split,
+                            &pm.col_ptr,
+                            &pm.row_idx,
+                            &a,
+                            eps,
+                            &mut two,
+                            &mut w,
+                        );
+                        assert!(threads == 2 || !helped);
+                        let at = format!("L = {l} p = {p} {what}, {threads} threads");
+                        assert_eq!(got, ok, "{at}");
+                        if ok {
+                            let same = two
+                                .iter()
+                                .zip(&one)
+                                .all(|(x, y)| x.to_bits() == y.to_bits());
+                            assert!(same, "{at}: bits differ");
+                        }
+                        runs += 1;
+                        helped_once |= helped;
+                        // (A failing group may end before the helper
+                        // takes the other.)
+                        let done = threads == 1 || !ok || crate::pair::cores() < 2;
+                        if runs >= 2 && (helped_once || done) {
+                            break;
+                        }
+                    }
+                    crate::pair::FORCE.with(|f| f.set(false));
+                    assert!(
+                        helped_once || threads == 1 || !ok || crate::pair::cores() < 2,
+                        "the helper never ran group b"
+                    );
+                }
             }
         }
     }

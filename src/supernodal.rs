@@ -850,6 +850,10 @@ pub(crate) struct LdltScratch {
     col: Vec<f64>,
     /// A descendant's rows in the target times its pivots.
     scaled: Vec<f64>,
+    /// The one-thread update order, for [`supernodal_ldlt_split`].
+    order: Option<LdltOrder>,
+    /// The helper thread's `pos`, `scaled` and `col` there.
+    second: Option<Box<LdltScratch>>,
 }
 
 const NONE: u32 = u32::MAX;
@@ -927,96 +931,44 @@ fn supernodal_ldlt_body(
 ) -> bool {
     let begin = sn.supernode_begin();
     let end = sn.supernode_end();
-    let ri_ptr = sn.col_ptr_for_row_idx();
     let val_ptr = sn.col_ptr_for_val();
-    let nnz = sn.nnz_per_super();
-    let row_idx = sn.row_idx();
     let ns = sn.n_supernodes();
     let n = a_ptr.len() - 1;
     w.pos.resize(n, 0);
     // A scratch serves one analysis (its factor's): the map once.
     if w.owner.len() != n {
-        w.owner.resize(n, 0);
-        for s in 0..ns {
-            for c in begin[s]..end[s] {
-                w.owner[c as usize] = s as u32;
-            }
-        }
+        w.owner = owners(sn);
     }
     w.head.clear();
     w.head.resize(ns, NONE);
     w.link.resize(ns, NONE);
     w.next.resize(ns, 0);
-    let pattern = |s: usize| &row_idx[ri_ptr[s] as usize..][..nnz[s] as usize];
     for s in 0..ns {
         let (b, e) = (begin[s] as usize, end[s] as usize);
         let ws = e - b;
-        let pat = pattern(s);
+        let pat = pattern(sn, s);
         let nrows = ws + pat.len();
         let (done, rest) = l.split_at_mut(val_ptr[s] as usize);
         let blk = &mut rest[..nrows * ws];
-        blk.fill(0.0);
-        for k in 0..ws {
-            w.pos[b + k] = k as u32;
-        }
-        for (k, &r) in pat.iter().enumerate() {
-            w.pos[r as usize] = (ws + k) as u32;
-        }
-        for j in b..e {
-            let c = (j - b) * nrows;
-            for p in a_ptr[j] as usize..a_ptr[j + 1] as usize {
-                blk[c + w.pos[a_idx[p] as usize] as usize] += a_val[p];
-            }
-        }
+        start_block(blk, b, e, pat, (a_ptr, a_idx, a_val), &mut w.pos);
         // Updates from the descendants with rows in [b, e).
         let mut d = w.head[s];
         while d != NONE {
             let du = d as usize;
             let follow = w.link[du];
-            let (db, de) = (begin[du] as usize, end[du] as usize);
-            let wd = de - db;
-            let dpat = pattern(du);
-            let dn = wd + dpat.len();
-            let dblk = &done[val_ptr[du] as usize..][..dn * wd];
+            let wd = (end[du] - begin[du]) as usize;
+            let dpat = pattern(sn, du);
+            let dblk = &done[val_ptr[du] as usize..][..(wd + dpat.len()) * wd];
             let q0 = w.next[du] as usize;
-            let mut q1 = q0;
-            while q1 < dpat.len() && (dpat[q1] as usize) < e {
-                q1 += 1;
-            }
-            // scaled[jq * wd + k] = L_d[row q0 + jq, k] D_d[k].
-            w.scaled.clear();
-            w.scaled.resize((q1 - q0) * wd, 0.0);
-            for k in 0..wd {
-                let (col, dk) = (&dblk[k * dn + wd..][..dpat.len()], dblk[k * dn + k]);
-                for jq in q0..q1 {
-                    w.scaled[(jq - q0) * wd + k] = col[jq] * dk;
-                }
-            }
-            for jq in q0..q1 {
-                let len = dpat.len() - jq;
-                w.col.clear();
-                w.col.resize(len, 0.0);
-                let sc = &w.scaled[(jq - q0) * wd..][..wd];
-                // Eight rows at a time, then four, then one.
-                let top = wd + jq;
-                let mut i = 0;
-                while i + 8 <= len {
-                    rows_times::<8>(dblk, dn, top + i, sc, &mut w.col[i..]);
-                    i += 8;
-                }
-                while i + 4 <= len {
-                    rows_times::<4>(dblk, dn, top + i, sc, &mut w.col[i..]);
-                    i += 4;
-                }
-                while i < len {
-                    rows_times::<1>(dblk, dn, top + i, sc, &mut w.col[i..]);
-                    i += 1;
-                }
-                let c = (dpat[jq] as usize - b) * nrows;
-                for (&r, &v) in dpat[jq..].iter().zip(&w.col) {
-                    blk[c + w.pos[r as usize] as usize] -= v;
-                }
-            }
+            let q1 = q0 + dpat[q0..].iter().take_while(|&&r| (r as usize) < e).count();
+            let up = Update {
+                dblk,
+                wd,
+                dpat,
+                q0,
+                q1,
+            };
+            up.apply(blk, nrows, b, &w.pos, &mut w.scaled, &mut w.col);
             w.next[du] = q1 as u32;
             if q1 < dpat.len() {
                 let t = w.owner[dpat[q1] as usize] as usize;
@@ -1025,34 +977,360 @@ fn supernodal_ldlt_body(
             }
             d = follow;
         }
-        // The supernode's own columns, right-looking.
-        for k in 0..ws {
-            let ck = k * nrows;
-            let mut dk = blk[ck + k];
-            if dk.abs() <= floor {
-                dk = if dk < 0.0 { -floor } else { floor };
-            }
-            if dk == 0.0 || !dk.is_finite() {
-                return false;
-            }
-            blk[ck + k] = dk;
-            for j in k + 1..ws {
-                let f = blk[ck + j] / dk;
-                let (left, right) = blk.split_at_mut(j * nrows);
-                let src = &left[ck + j..ck + nrows];
-                for (o, &v) in right[j..nrows].iter_mut().zip(src) {
-                    *o -= v * f;
-                }
-            }
-            for v in &mut blk[ck + k + 1..ck + nrows] {
-                *v /= dk;
-            }
+        if !own_columns(blk, ws, nrows, floor) {
+            return false;
         }
         if !pat.is_empty() {
             w.next[s] = 0;
             let t = w.owner[pat[0] as usize] as usize;
             w.link[s] = w.head[t];
             w.head[t] = s as u32;
+        }
+    }
+    true
+}
+
+/// Zeroes supernode `[b, e)`'s block (`pat` its rows below), points `pos`
+/// at its rows, and adds the matrix's columns `a` into it.
+#[inline(always)]
+fn start_block(
+    blk: &mut [f64],
+    b: usize,
+    e: usize,
+    pat: &[u32],
+    (a_ptr, a_idx, a_val): (&[u32], &[u32], &[f64]),
+    pos: &mut [u32],
+) {
+    let ws = e - b;
+    let nrows = ws + pat.len();
+    blk.fill(0.0);
+    for k in 0..ws {
+        pos[b + k] = k as u32;
+    }
+    for (k, &r) in pat.iter().enumerate() {
+        pos[r as usize] = (ws + k) as u32;
+    }
+    for j in b..e {
+        let c = (j - b) * nrows;
+        for p in a_ptr[j] as usize..a_ptr[j + 1] as usize {
+            blk[c + pos[a_idx[p] as usize] as usize] += a_val[p];
+        }
+    }
+}
+
+/// A finished descendant's update of one target: its block `dblk` (`wd`
+/// columns, rows `dpat` below them), and the rows `q0..q1` of `dpat`
+/// that lie in the target.
+struct Update<'b> {
+    dblk: &'b [f64],
+    wd: usize,
+    dpat: &'b [u32],
+    q0: usize,
+    q1: usize,
+}
+
+impl Update<'_> {
+    /// Subtracts the update from the target's block (`nrows` rows, first
+    /// column `b`; `pos` at its rows), one target column at a time.
+    #[inline(always)]
+    fn apply(
+        &self,
+        blk: &mut [f64],
+        nrows: usize,
+        b: usize,
+        pos: &[u32],
+        scaled: &mut Vec<f64>,
+        col: &mut Vec<f64>,
+    ) {
+        let Update {
+            dblk,
+            wd,
+            dpat,
+            q0,
+            q1,
+        } = *self;
+        let dn = wd + dpat.len();
+        // scaled[jq * wd + k] = L_d[row q0 + jq, k] D_d[k].
+        scaled.clear();
+        scaled.resize((q1 - q0) * wd, 0.0);
+        for k in 0..wd {
+            let (c, dk) = (&dblk[k * dn + wd..][..dpat.len()], dblk[k * dn + k]);
+            for jq in q0..q1 {
+                scaled[(jq - q0) * wd + k] = c[jq] * dk;
+            }
+        }
+        for jq in q0..q1 {
+            let len = dpat.len() - jq;
+            col.clear();
+            col.resize(len, 0.0);
+            let sc = &scaled[(jq - q0) * wd..][..wd];
+            // Eight rows at a time, then four, then one.
+            let top = wd + jq;
+            let mut i = 0;
+            while i + 8 <= len {
+                rows_times::<8>(dblk, dn, top + i, sc, &mut col[i..]);
+                i += 8;
+            }
+            while i + 4 <= len {
+                rows_times::<4>(dblk, dn, top + i, sc, &mut col[i..]);
+                i += 4;
+            }
+            while i < len {
+                rows_times::<1>(dblk, dn, top + i, sc, &mut col[i..]);
+                i += 1;
+            }
+            let c = (dpat[jq] as usize - b) * nrows;
+            for (&r, &v) in dpat[jq..].iter().zip(col.iter()) {
+                blk[c + pos[r as usize] as usize] -= v;
+            }
+        }
+    }
+}
+
+/// The supernode's own `ws` columns of its block (`nrows` rows),
+/// right-looking; false on a zero or non-finite pivot.
+#[inline(always)]
+fn own_columns(blk: &mut [f64], ws: usize, nrows: usize, floor: f64) -> bool {
+    for k in 0..ws {
+        let ck = k * nrows;
+        let mut dk = blk[ck + k];
+        if dk.abs() <= floor {
+            dk = if dk < 0.0 { -floor } else { floor };
+        }
+        if dk == 0.0 || !dk.is_finite() {
+            return false;
+        }
+        blk[ck + k] = dk;
+        for j in k + 1..ws {
+            let f = blk[ck + j] / dk;
+            let (left, right) = blk.split_at_mut(j * nrows);
+            let src = &left[ck + j..ck + nrows];
+            for (o, &v) in right[j..nrows].iter_mut().zip(src) {
+                *o -= v * f;
+            }
+        }
+        for v in &mut blk[ck + k + 1..ck + nrows] {
+            *v /= dk;
+        }
+    }
+    true
+}
+
+/// The updates each supernode receives in [`supernodal_ldlt`], in the
+/// order that function applies them (its lists of descendants are
+/// last-in first-out, so not ascending): `(d, q0, q1)`, descendant `d`'s
+/// pattern rows `q0..q1`. It depends on the structure alone.
+pub(crate) struct LdltOrder {
+    ptr: Vec<u32>,
+    upd: Vec<[u32; 3]>,
+}
+
+impl LdltOrder {
+    /// `supernodal_ldlt`'s list walk without the arithmetic.
+    fn new(sn: &SymbolicSupernodalCholesky<u32>, owner: &[u32]) -> LdltOrder {
+        let ns = sn.n_supernodes();
+        let end = sn.supernode_end();
+        let (mut head, mut link, mut next) = (vec![NONE; ns], vec![NONE; ns], vec![0u32; ns]);
+        let mut ptr = Vec::with_capacity(ns + 1);
+        let mut upd = Vec::new();
+        ptr.push(0);
+        for s in 0..ns {
+            let e = end[s] as usize;
+            let mut d = head[s];
+            while d != NONE {
+                let du = d as usize;
+                let follow = link[du];
+                let dpat = pattern(sn, du);
+                let q0 = next[du] as usize;
+                let q1 = q0 + dpat[q0..].iter().take_while(|&&r| (r as usize) < e).count();
+                upd.push([d, q0 as u32, q1 as u32]);
+                next[du] = q1 as u32;
+                if q1 < dpat.len() {
+                    let t = owner[dpat[q1] as usize] as usize;
+                    link[du] = head[t];
+                    head[t] = d;
+                }
+                d = follow;
+            }
+            let pat = pattern(sn, s);
+            if !pat.is_empty() {
+                let t = owner[pat[0] as usize] as usize;
+                link[s] = head[t];
+                head[t] = s as u32;
+            }
+            ptr.push(upd.len() as u32);
+        }
+        LdltOrder { ptr, upd }
+    }
+
+    fn of(&self, s: usize) -> &[[u32; 3]] {
+        &self.upd[self.ptr[s] as usize..self.ptr[s + 1] as usize]
+    }
+}
+
+/// The factor's values, shared by the two groups' threads: each writes
+/// only its own supernodes' blocks and reads only finished ones.
+#[derive(Clone, Copy)]
+struct Values(*mut f64);
+// SAFETY: as `factor::Values`: the groups write disjoint blocks and
+// `pair::join` returns only when both are done.
+unsafe impl Send for Values {}
+unsafe impl Sync for Values {}
+
+/// [`supernodal_ldlt`] with `split`'s groups `a` and `b` factored at once
+/// (`b` on the helper thread where one is free), then its top. Each
+/// supernode receives the same updates in the same order as on one thread
+/// ([`LdltOrder`]), so the factor has the same bits. Returns whether it
+/// succeeded, and whether the helper ran `b`.
+///
+/// Measured (`fibernet solve`, 9 interleaved runs): L = 64 p = 0.48
+/// kappa_tilde 1e-6, whose factor (200K values) splits into groups of
+/// 1.8M and 1.5M flops and a top of 2.1M (estimated 0.72 of one
+/// thread's), `factor_ms` 177 -> 146 (fastest), wall 568 -> 514 ms
+/// (median), results identical. The patches' factors (~25K values) split
+/// from 20K or 10K values showed no gain above the host's noise, so the
+/// split starts at the faer path's 100K.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn supernodal_ldlt_split(
+    sn: &SymbolicSupernodalCholesky<u32>,
+    split: &Split,
+    a_ptr: &[u32],
+    a_idx: &[u32],
+    a_val: &[f64],
+    floor: f64,
+    l: &mut [f64],
+    w: &mut LdltScratch,
+) -> (bool, bool) {
+    assert_eq!(l.len(), sn.len_val());
+    let n = a_ptr.len() - 1;
+    if w.owner.len() != n {
+        w.owner = owners(sn);
+    }
+    let LdltScratch {
+        pos,
+        owner,
+        col,
+        scaled,
+        order,
+        second,
+        ..
+    } = w;
+    let order = &*order.get_or_insert_with(|| LdltOrder::new(sn, owner));
+    let second = second.get_or_insert_with(Default::default);
+    pos.resize(n, 0);
+    second.pos.resize(n, 0);
+    let a = (a_ptr, a_idx, a_val);
+    let values = Values(l.as_mut_ptr());
+    let mut mine = (pos, scaled, col);
+    let mut theirs = (&mut second.pos, &mut second.scaled, &mut second.col);
+    // SAFETY (all three runs): `l` holds `sn.len_val()` values; `a` and
+    // `b` are disjoint unions of whole subtrees, so each supernode's
+    // descendants are in its own group, before it, and no supernode of
+    // one group is read or written by the other; the top runs after both.
+    let (mut ra, mut rb) = (true, true);
+    let helped = crate::pair::join(
+        || ra = unsafe { ldlt_group(sn, order, &split.a, a, floor, values, &mut mine) },
+        || rb = unsafe { ldlt_group(sn, order, &split.b, a, floor, values, &mut theirs) },
+    );
+    if !(ra && rb) {
+        return (false, helped);
+    }
+    let rt = unsafe { ldlt_group(sn, order, &split.top, a, floor, values, &mut mine) };
+    (rt, helped)
+}
+
+/// One thread's scratch of [`ldlt_group`]: `pos`, `scaled`, `col`.
+type GroupScratch<'b> = (&'b mut Vec<u32>, &'b mut Vec<f64>, &'b mut Vec<f64>);
+
+/// The supernodes `group` (ascending) of [`supernodal_ldlt_split`].
+///
+/// # Safety
+/// `l` points to `sn.len_val()` values; every descendant of a supernode
+/// of `group` is before it in `group` or finished, and no other thread
+/// reads or writes the blocks of `group`'s supernodes meanwhile.
+#[allow(clippy::too_many_arguments)]
+unsafe fn ldlt_group(
+    sn: &SymbolicSupernodalCholesky<u32>,
+    order: &LdltOrder,
+    group: &[u32],
+    a: (&[u32], &[u32], &[f64]),
+    floor: f64,
+    l: Values,
+    w: &mut GroupScratch,
+) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above); the rest is the
+        // caller's.
+        return unsafe { ldlt_group_avx2(sn, order, group, a, floor, l, w) };
+    }
+    unsafe { ldlt_group_body(sn, order, group, a, floor, l, w) }
+}
+
+/// The same body compiled for AVX2 (no FMA: the same bits).
+///
+/// # Safety
+/// As [`ldlt_group`]'s, on a CPU with AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn ldlt_group_avx2(
+    sn: &SymbolicSupernodalCholesky<u32>,
+    order: &LdltOrder,
+    group: &[u32],
+    a: (&[u32], &[u32], &[f64]),
+    floor: f64,
+    l: Values,
+    w: &mut GroupScratch,
+) -> bool {
+    unsafe { ldlt_group_body(sn, order, group, a, floor, l, w) }
+}
+
+/// # Safety
+/// As [`ldlt_group`]'s.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn ldlt_group_body(
+    sn: &SymbolicSupernodalCholesky<u32>,
+    order: &LdltOrder,
+    group: &[u32],
+    a: (&[u32], &[u32], &[f64]),
+    floor: f64,
+    l: Values,
+    (pos, scaled, col): &mut GroupScratch,
+) -> bool {
+    let (begin, end) = (sn.supernode_begin(), sn.supernode_end());
+    let val_ptr = sn.col_ptr_for_val();
+    for &s in group {
+        let s = s as usize;
+        let (b, e) = (begin[s] as usize, end[s] as usize);
+        let ws = e - b;
+        let pat = pattern(sn, s);
+        let nrows = ws + pat.len();
+        // SAFETY: s's block, written by this thread alone (caller).
+        let blk =
+            unsafe { std::slice::from_raw_parts_mut(l.0.add(val_ptr[s] as usize), nrows * ws) };
+        start_block(blk, b, e, pat, a, pos);
+        for &[d, q0, q1] in order.of(s) {
+            let du = d as usize;
+            let wd = (end[du] - begin[du]) as usize;
+            let dpat = pattern(sn, du);
+            // SAFETY: a finished descendant's block, disjoint from s's;
+            // nothing writes it any more (caller).
+            let dblk = unsafe {
+                std::slice::from_raw_parts(l.0.add(val_ptr[du] as usize), (wd + dpat.len()) * wd)
+            };
+            let up = Update {
+                dblk,
+                wd,
+                dpat,
+                q0: q0 as usize,
+                q1: q1 as usize,
+            };
+            up.apply(blk, nrows, b, pos, scaled, col);
+        }
+        if !own_columns(blk, ws, nrows, floor) {
+            return false;
         }
     }
     true
