@@ -175,9 +175,10 @@ fn kernel() -> Option<private_gemm_x86::InstrSet> {
 }
 
 /// The factor's values, shared by the two groups' threads: each writes
-/// only its own supernodes' blocks and reads only finished ones.
+/// only its own supernodes' blocks and reads only finished ones (also
+/// [`crate::supernodal::supernodal_ldlt_split`]'s).
 #[derive(Clone, Copy)]
-struct Values(*mut f64);
+pub(crate) struct Values(pub(crate) *mut f64);
 // SAFETY: the groups write disjoint blocks (see `Values`); `pair::join`
 // returns only when both are done.
 unsafe impl Send for Values {}

@@ -2377,6 +2377,26 @@ pub(crate) mod tests {
         assert!(seen_st[0] > 0 && seen_st[2] > 0, "cases seen {seen_st:?}");
     }
 
+    /// The Hessian of `m` at `(u, t)` over `pat`; shifted by -0.05 of its
+    /// largest diagonal entry (indefinite); and with dof 7 decoupled and
+    /// without stiffness (singular: its pivot is exactly zero, set to the
+    /// floor).
+    fn ldlt_cases(pat: &Pattern, m: &Model, u: &[f64], t: f64) -> [Vec<f64>; 3] {
+        let mut h = vec![0.0; pat.nnz()];
+        pat.assemble(m, u, t, &mut h);
+        let mut shifted = h.clone();
+        pat.shift_diag(&mut shifted, -0.05 * pat.max_diag(&h));
+        let mut singular = h.clone();
+        for c in 0..pat.n {
+            for k in pat.col_ptr[c] as usize..pat.col_ptr[c + 1] as usize {
+                if c == 7 || pat.row_idx[k] == 7 {
+                    singular[k] = 0.0;
+                }
+            }
+        }
+        [h, shifted, singular]
+    }
+
     /// `supernodal_ldlt` gives faer's `L D L^T` on definite, indefinite
     /// and singular Hessians, small and patch-sized (measured: within
     /// 8.4e-15 of the largest entry at 8 x 8, 2.2e-11 at L = 24, where 27
@@ -2395,21 +2415,8 @@ pub(crate) mod tests {
         cases.push(("L = 24 p = 0.67", m, dof, n, u, 1.0));
         for (name, m, dof, n, u, t) in cases {
             let pat = Pattern::new(&m, &dof, n);
-            let mut h = vec![0.0; pat.nnz()];
-            pat.assemble(&m, &u, t, &mut h);
+            let [h, shifted, singular] = ldlt_cases(&pat, &m, &u, t);
             let eps = 1e-12 * pat.max_diag(&h);
-            let mut shifted = h.clone();
-            pat.shift_diag(&mut shifted, -0.05 * pat.max_diag(&h));
-            // Dof 7 decoupled and without stiffness: its pivot is exactly
-            // zero, set to the floor.
-            let mut singular = h.clone();
-            for c in 0..n {
-                for k in pat.col_ptr[c] as usize..pat.col_ptr[c + 1] as usize {
-                    if c == 7 || pat.row_idx[k] == 7 {
-                        singular[k] = 0.0;
-                    }
-                }
-            }
             for (what, vals) in [
                 ("as is", &h),
                 ("shifted", &shifted),
@@ -2451,19 +2458,8 @@ pub(crate) mod tests {
                 .map(|k| 0.05 * (k as f64 * 0.37).cos())
                 .collect();
             let pat = Pattern::new(&m, &dof, n);
-            let mut h = vec![0.0; pat.nnz()];
-            pat.assemble(&m, &u, 1.0, &mut h);
+            let [h, shifted, singular] = ldlt_cases(&pat, &m, &u, 1.0);
             let eps = 1e-12 * pat.max_diag(&h);
-            let mut shifted = h.clone();
-            pat.shift_diag(&mut shifted, -0.05 * pat.max_diag(&h));
-            let mut singular = h.clone();
-            for c in 0..n {
-                for k in pat.col_ptr[c] as usize..pat.col_ptr[c + 1] as usize {
-                    if c == 7 || pat.row_idx[k] == 7 {
-                        singular[k] = 0.0;
-                    }
-                }
-            }
             let mut broken = h.clone();
             broken[pat.col_ptr[n / 2] as usize] = f64::NAN;
             let c = Cholesky::unshared_amd(&pat).unwrap();

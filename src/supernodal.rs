@@ -7,6 +7,8 @@
 
 use faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky;
 
+use crate::factor::Values;
+
 /// The arithmetic of a factor's solves: each runs in its factor's own
 /// precision, the f32 copy's in f32 (twice the lanes per vector; its
 /// rounding is far below a stale factor's error).
@@ -1167,15 +1169,6 @@ impl LdltOrder {
         &self.upd[self.ptr[s] as usize..self.ptr[s + 1] as usize]
     }
 }
-
-/// The factor's values, shared by the two groups' threads: each writes
-/// only its own supernodes' blocks and reads only finished ones.
-#[derive(Clone, Copy)]
-struct Values(*mut f64);
-// SAFETY: as `factor::Values`: the groups write disjoint blocks and
-// `pair::join` returns only when both are done.
-unsafe impl Send for Values {}
-unsafe impl Sync for Values {}
 
 /// [`supernodal_ldlt`] with `split`'s groups `a` and `b` factored at once
 /// (`b` on the helper thread where one is free), then its top. Each
