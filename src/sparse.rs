@@ -33,9 +33,7 @@ use faer::{Conj, MatMut, Par, Side};
 
 use crate::energy::Model;
 use crate::ordering::{self, NodeGraph};
-use crate::supernodal::{
-    split_solve, supernodal_ldlt, supernodal_ldlt_split, supernodal_solve, LdltScratch, Split,
-};
+use crate::supernodal::{split_solve, supernodal_ldlt, supernodal_solve, LdltScratch, Split};
 
 const NONE: u32 = u32::MAX;
 
@@ -1892,30 +1890,16 @@ impl Cholesky {
             (Some(pm), SymbolicCholeskyRaw::Supernodal(sn)) if self.own_ldlt => {
                 pm.permute(values, &mut self.permuted_values);
                 let split = self.analysis.plan.as_ref().and_then(|p| p.split.as_ref());
-                Some(match split {
-                    Some(split) => {
-                        supernodal_ldlt_split(
-                            sn,
-                            split,
-                            &pm.col_ptr,
-                            &pm.row_idx,
-                            &self.permuted_values,
-                            eps,
-                            &mut self.l_values,
-                            &mut self.ldlt_scratch,
-                        )
-                        .0
-                    }
-                    None => supernodal_ldlt(
-                        sn,
-                        &pm.col_ptr,
-                        &pm.row_idx,
-                        &self.permuted_values,
-                        eps,
-                        &mut self.l_values,
-                        &mut self.ldlt_scratch,
-                    ),
-                })
+                Some(supernodal_ldlt(
+                    sn,
+                    split,
+                    &pm.col_ptr,
+                    &pm.row_idx,
+                    &self.permuted_values,
+                    eps,
+                    &mut self.l_values,
+                    &mut self.ldlt_scratch,
+                ))
             }
             _ => None,
         };
@@ -2452,6 +2436,7 @@ pub(crate) mod tests {
     /// its cached update order.
     #[test]
     fn own_ldlt_in_halves_gives_one_threads_bits() {
+        use crate::supernodal::supernodal_ldlt_split;
         for (l, p) in [(24, 0.67), (32, 0.5), (32, 0.8)] {
             let (m, dof, n) = reduced(l, p);
             let u: Vec<f64> = (0..2 * m.nodes)
@@ -2482,7 +2467,16 @@ pub(crate) mod tests {
                 pm.permute(vals, &mut a);
                 let mut one = vec![0.0; sn.len_val()];
                 let mut w1 = LdltScratch::default();
-                let ok = supernodal_ldlt(sn, &pm.col_ptr, &pm.row_idx, &a, eps, &mut one, &mut w1);
+                let ok = supernodal_ldlt(
+                    sn,
+                    None,
+                    &pm.col_ptr,
+                    &pm.row_idx,
+                    &a,
+                    eps,
+                    &mut one,
+                    &mut w1,
+                );
                 assert_eq!(ok, what != "broken", "L = {l} p = {p} {what}");
                 for threads in [1, 2] {
                     let _busy: Vec<_> = (0..if threads == 1 { 64 } else { 0 })

@@ -888,8 +888,12 @@ fn rows_times<const R: usize>(l: &[f64], dn: usize, row: usize, f: &[f64], out: 
 /// solver's patches: ~750 dofs, ~110 supernodes of ~7 columns) faer's
 /// general kernels cost more in dispatch than in flops. Plain products
 /// and sums (no FMA): the same bits on every machine.
+///
+/// With `split`, by [`supernodal_ldlt_split`] (the same bits).
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn supernodal_ldlt(
     sn: &SymbolicSupernodalCholesky<u32>,
+    split: Option<&Split>,
     a_ptr: &[u32],
     a_idx: &[u32],
     a_val: &[f64],
@@ -897,6 +901,9 @@ pub(crate) fn supernodal_ldlt(
     l: &mut [f64],
     w: &mut LdltScratch,
 ) -> bool {
+    if let Some(split) = split {
+        return supernodal_ldlt_split(sn, split, a_ptr, a_idx, a_val, floor, l, w).0;
+    }
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2 (checked just above).
