@@ -376,9 +376,17 @@ impl SubSolver for Direct {
     }
 }
 
-/// Runs a validated scene.
+/// Runs a validated scene. An interaction scene's three solves go through a
+/// [`crate::study::SolveCache`]: on a full lattice "dipole 2 alone" is
+/// usually "dipole 1 alone" translated, and is not solved again (the same
+/// energies, the field shifted); elsewhere every solve is made, as by
+/// [`Direct`].
 pub fn run(spec: &SceneSpec, obs: &mut dyn Observer) -> Outcome {
-    run_with(spec, obs, &mut Direct)
+    if spec.interaction {
+        run_with(spec, obs, &mut crate::study::SolveCache::new())
+    } else {
+        run_with(spec, obs, &mut Direct)
+    }
 }
 
 /// Runs a validated scene, taking its sub-solves from `solver`.

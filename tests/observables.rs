@@ -349,6 +349,54 @@ fn dipoles_separated_along_y_repel_at_short_range() {
     }
 }
 
+/// An interaction scene's "dipole 2 alone" is not solved again where it is
+/// "dipole 1 alone" translated (a full lattice, the same force): its
+/// energies are the first's to the bit and no progress of that solve is
+/// reported, while the interaction agrees with three separate solves. On a
+/// diluted network all three are solved.
+#[test]
+fn a_translated_lone_dipole_is_not_solved_again() {
+    use fibernet::observer::{Flow, Progress};
+    let scene = |p: f64| {
+        spec_of(json!({
+            "network": { "size": 32, "p": p, "seed": 3, "kappa_tilde": 1e-4 },
+            "dipoles": [ { "center": 32 * 16 + 8 }, { "offset": { "d_x": 9 } } ],
+            "interaction": true,
+        }))
+    };
+    let solves_seen = |spec: &SceneSpec| {
+        let mut seen = [false; 3];
+        let mut obs = |q: &Progress| {
+            seen[q.solve] = true;
+            Flow::Continue
+        };
+        let out = scene::run(spec, &mut obs);
+        (out, seen)
+    };
+    let full_spec = scene(1.0);
+    let (out, seen) = solves_seen(&full_spec);
+    assert_eq!(seen, [true, true, false]);
+    let i = out.result.interaction.unwrap();
+    assert!(i.converged);
+    assert_eq!(i.elastic.second.to_bits(), i.elastic.first.to_bits());
+    assert_eq!(i.lengths_alone[0].to_bits(), i.lengths_alone[1].to_bits());
+    let direct = scene::run_with(&full_spec, &mut NoObserver, &mut scene::Direct);
+    let d = direct.result.interaction.unwrap();
+    assert!(
+        (i.energy - d.energy).abs() <= 1e-9 * d.elastic.first,
+        "{} vs {} solved three times",
+        i.energy,
+        d.energy
+    );
+    assert_eq!(
+        (i.delta_n.tensile, i.delta_n.compressive),
+        (d.delta_n.tensile, d.delta_n.compressive)
+    );
+    let (out, seen) = solves_seen(&scene(0.9));
+    assert_eq!(seen, [true, true, true]);
+    assert!(out.result.interaction.unwrap().converged);
+}
+
 #[test]
 fn interaction_energy_tends_to_linear_response_at_small_force() {
     let rel = |f: f64| {
