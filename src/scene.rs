@@ -376,14 +376,38 @@ impl SubSolver for Direct {
     }
 }
 
-/// Runs a validated scene. An interaction scene's three solves go through a
-/// [`crate::study::SolveCache`]: on a full lattice "dipole 2 alone" is
-/// usually "dipole 1 alone" translated, and is not solved again (the same
-/// energies, the field shifted); elsewhere every solve is made, as by
-/// [`Direct`].
+/// An interaction scene's sub-solves in [`run`]: the lone ones through a
+/// [`crate::study::SolveCache`], so that on a full lattice "dipole 2 alone",
+/// usually "dipole 1 alone" translated, is not solved again (the same
+/// energies, the field shifted); the solve of all dipoles directly, as by
+/// [`Direct`] (nothing in one scene asks for it again, so the cache would
+/// only copy its field and load steps).
+struct LoneCache(crate::study::SolveCache);
+
+impl SubSolver for LoneCache {
+    fn solve(
+        &mut self,
+        spec: &SceneSpec,
+        net: &Network,
+        pairs: &[[usize; 2]],
+        which: &[usize],
+        obs: &mut dyn Observer,
+        solve_index: usize,
+        solves: usize,
+    ) -> SubSolve {
+        if which.len() == spec.dipoles.len() {
+            solve_dipoles(spec, net, pairs, which, obs, solve_index, solves)
+        } else {
+            self.0
+                .solve(spec, net, pairs, which, obs, solve_index, solves)
+        }
+    }
+}
+
+/// Runs a validated scene (an interaction scene through [`LoneCache`]).
 pub fn run(spec: &SceneSpec, obs: &mut dyn Observer) -> Outcome {
     if spec.interaction {
-        run_with(spec, obs, &mut crate::study::SolveCache::new())
+        run_with(spec, obs, &mut LoneCache(crate::study::SolveCache::new()))
     } else {
         run_with(spec, obs, &mut Direct)
     }
