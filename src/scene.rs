@@ -343,8 +343,10 @@ pub fn strains(net: &Network, u: &[f64]) -> StrainField {
 }
 
 /// Where a scene's sub-solves come from: [`solve_dipoles`] itself
-/// ([`Direct`]), or a study's cache that reuses identical (or, on a full
-/// lattice, translated) solves. Must return what `solve_dipoles` would.
+/// ([`Direct`]), or a cache that reuses identical (or, on a full lattice,
+/// translated) solves: a study's, or [`run`]'s for an interaction scene's
+/// lone solves (`LoneCache`). Must return what `solve_dipoles` would (a
+/// translated solve: to its roundoff).
 pub trait SubSolver {
     fn solve(
         &mut self,
@@ -358,7 +360,8 @@ pub trait SubSolver {
     ) -> SubSolve;
 }
 
-/// Every sub-solve is solved (what [`run`] uses).
+/// Every sub-solve is solved (what [`run`] uses for a scene without
+/// `interaction`).
 pub struct Direct;
 
 impl SubSolver for Direct {
@@ -404,7 +407,7 @@ impl SubSolver for LoneCache {
     }
 }
 
-/// Runs a validated scene (an interaction scene through [`LoneCache`]).
+/// Runs a validated scene (an interaction scene through `LoneCache`).
 pub fn run(spec: &SceneSpec, obs: &mut dyn Observer) -> Outcome {
     if spec.interaction {
         run_with(spec, obs, &mut LoneCache(crate::study::SolveCache::new()))
