@@ -50,6 +50,11 @@ pub struct NetworkStats {
     /// node, no fibre straight through it): at rest at every equilibrium,
     /// not solved, moved rigidly with their hinge.
     pub hinged_nodes: usize,
+    /// Of those, nodes of linkages on the load path (two or more nodes in a
+    /// row with two bonds each and no fibre straight through them): a
+    /// mechanism that carries no force, not solved, placed with its bars at
+    /// rest length between its anchors.
+    pub linkage_nodes: usize,
 }
 
 /// A dipole as solved.
@@ -128,6 +133,7 @@ pub struct SubSolve {
     pub solution: Solution,
     pub loaded_nodes: usize,
     pub hinged_nodes: usize,
+    pub linkage_nodes: usize,
     /// Third-order energies at full load (linear method, `solver.order: 3`).
     pub corrected: Option<crate::energy::Energies>,
 }
@@ -143,13 +149,22 @@ struct Setup {
     /// A dipole whose nodes lie in different components.
     split: Option<usize>,
     path: Option<hinge::LoadPath>,
+    /// Linkages on the load path, left out of the solve (see `hinge`).
+    linkages: Vec<hinge::Linkage>,
     /// Solved, unpinned nodes.
     free: Vec<bool>,
     loaded_nodes: usize,
 }
 
 impl Setup {
-    fn new(spec: &SceneSpec, net: &Network, pairs: &[[usize; 2]], which: &[usize]) -> Setup {
+    /// With `linkages`, the load path's linkages are left out of the solve.
+    fn new(
+        spec: &SceneSpec,
+        net: &Network,
+        pairs: &[[usize; 2]],
+        which: &[usize],
+        linkages: bool,
+    ) -> Setup {
         let lat = net.lattice;
         let mu = spec.network.mu;
         let kappa = spec.network.kappa_tilde * mu; // r0 = 1
@@ -177,10 +192,30 @@ impl Setup {
             model.bonds.retain(|b| on(b.i) && on(b.j));
             model.triplets.retain(|t| on(t.i) && on(t.j) && on(t.k));
         }
+        // Linkages carry no force at any equilibrium: placed afterwards.
+        // Not without bending: there the hard case L = 32 p = 0.67 ran into
+        // the iteration limit in its first load step without its six
+        // linkage nodes (450 iterations with them; not understood).
+        let linkages = match &path {
+            Some(p) if linkages && kappa > 0.0 => hinge::linkages(&model, &p.kept),
+            _ => Vec::new(),
+        };
+        let mut cut = vec![false; lat.nodes()];
+        for k in &linkages {
+            for &v in k.nodes() {
+                cut[v as usize] = true;
+            }
+        }
+        if !linkages.is_empty() {
+            model.bonds.retain(|b| !cut[b.i] && !cut[b.j]);
+        }
         // The load path lies within the loaded components.
-        let keep = |node: usize| match &path {
-            Some(p) => p.kept[node],
-            None => loaded[label[node] as usize],
+        let keep = |node: usize| {
+            !cut[node]
+                && match &path {
+                    Some(p) => p.kept[node],
+                    None => loaded[label[node] as usize],
+                }
         };
         // Pin the lowest solved node of each loaded component: periodic
         // translation is a zero mode of every component.
@@ -205,6 +240,7 @@ impl Setup {
             loaded,
             split,
             path,
+            linkages,
             free,
             loaded_nodes,
         }
@@ -223,7 +259,7 @@ impl Setup {
 pub fn exact_factor_ms(spec: &SceneSpec, u: &[f64]) -> Option<f64> {
     let (net, _, pairs) = build_network(spec);
     let all: Vec<usize> = (0..spec.dipoles.len()).collect();
-    let setup = Setup::new(spec, &net, &pairs, &all);
+    let setup = Setup::new(spec, &net, &pairs, &all, true);
     let problem = setup.problem();
     if problem.n_free == 0 || u.len() != 2 * setup.model.nodes {
         return None;
@@ -253,8 +289,25 @@ pub fn solve_dipoles(
     solve_index: usize,
     solves: usize,
 ) -> SubSolve {
+    solve_posed(spec, net, pairs, which, obs, solve_index, solves, true)
+}
+
+/// [`solve_dipoles`], the load path's linkages left out if `linkages`.
+/// Where one cannot be placed at rest length afterwards (its anchors drew it
+/// taut, so it would carry force), the scene is solved again with them.
+#[allow(clippy::too_many_arguments)]
+fn solve_posed(
+    spec: &SceneSpec,
+    net: &Network,
+    pairs: &[[usize; 2]],
+    which: &[usize],
+    obs: &mut dyn Observer,
+    solve_index: usize,
+    solves: usize,
+    linkages: bool,
+) -> SubSolve {
     let lat = net.lattice;
-    let setup = Setup::new(spec, net, pairs, which);
+    let setup = Setup::new(spec, net, pairs, which, linkages);
     let (label, ncomp, loaded, split, path) = (
         &setup.label,
         setup.ncomp,
@@ -312,6 +365,27 @@ pub fn solve_dipoles(
                 .map(|c| c.corrected)
         })
         .flatten();
+    if !setup.linkages.is_empty() {
+        let stopped = solution
+            .report
+            .reason
+            .as_deref()
+            .is_some_and(|r| r.contains("stopped by request"));
+        let linear = settings.method == crate::spec::Method::Linear;
+        let placed = |u: &mut [f64]| setup.linkages.iter().all(|k| k.place(u, linear));
+        let ok = placed(&mut solution.u) && solution.step_states.iter_mut().all(|u| placed(u));
+        // A failure with every linkage slack is the network's own: they
+        // carried no force on the way there either.
+        if !stopped && !ok {
+            tracing::debug!(
+                target: "fibernet::solver",
+                converged = solution.report.converged,
+                placed = ok,
+                "solving again with the load path's linkages"
+            );
+            return solve_posed(spec, net, pairs, which, obs, solve_index, solves, false);
+        }
+    }
     let follow = |u: &mut [f64]| {
         if let Some(path) = &path {
             for (v, &h) in path.follows.iter().enumerate() {
@@ -332,6 +406,7 @@ pub fn solve_dipoles(
         solution,
         loaded_nodes,
         hinged_nodes: path.as_ref().map_or(0, |p| p.hinged),
+        linkage_nodes: setup.linkages.iter().map(|k| k.nodes().len()).sum(),
         corrected,
     }
 }
@@ -451,6 +526,7 @@ pub fn run_with(spec: &SceneSpec, obs: &mut dyn Observer, solver: &mut dyn SubSo
             isolated_nodes: deg.iter().filter(|&&d| d == 0).count(),
             loaded_nodes: main.loaded_nodes,
             hinged_nodes: main.hinged_nodes,
+            linkage_nodes: main.linkage_nodes,
         },
         dipoles: spec
             .dipoles

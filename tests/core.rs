@@ -524,11 +524,13 @@ fn a_loose_tolerance_that_ends_near_a_saddle_is_solved_on_to_the_minimum() {
     // as 17 of 56 solves did (28 scenes at L = 32: p = 0.44-0.55, seeds
     // 1-8, kappa_tilde 1e-6 and 1e-2; force_tol 1e-6 and 1e-7). The last
     // load is now solved on to 1e-10 and certified, at the minimum the
-    // default tolerance finds.
+    // default tolerance finds. Since the load path's linkages are left out
+    // of the solve, that scene no longer ends on a saddle; p = 0.44 seed 1
+    // does at both tolerances.
     let l = 32;
     let scene = |tol: f64| {
         hard(json!({
-            "network": {"size": l, "p": 0.48, "seed": 2, "kappa_tilde": 1e-2},
+            "network": {"size": l, "p": 0.44, "seed": 1, "kappa_tilde": 1e-2},
             "dipoles": centre_dipole(l),
             "solver": {"force_tol": tol}
         }))
@@ -995,15 +997,16 @@ fn shared_symbolic_factorisations_are_reused_and_change_nothing() {
     }
 }
 
-/// Parts hinged off the load path are not solved but moved with their hinge:
-/// the *whole* network (every element of the loaded component, hinged ones
-/// included) must then be at equilibrium at the reported displacement, with
+/// Parts hinged off the load path are not solved but moved with their hinge,
+/// and linkages are not solved but placed at rest length: the *whole*
+/// network (every element of the loaded component, hinged ones and
+/// linkages included) must then be at equilibrium at the reported displacement, with
 /// the reported energies.
 #[test]
-fn hinged_off_parts_are_at_rest_with_their_hinge() {
+fn hinged_off_parts_and_linkages_are_at_rest() {
     use fibernet::energy::{Dipole, Model};
     let l = 32;
-    let mut seen = 0;
+    let (mut seen, mut linkage) = (0, 0);
     for (p, seed, kt) in [
         (0.5, 1, 1e-2),
         (0.6, 1, 1e-2),
@@ -1022,6 +1025,7 @@ fn hinged_off_parts_are_at_rest_with_their_hinge() {
             assert_eq!(r.network.hinged_nodes, 0, "the full lattice has no hinge");
         }
         seen += r.network.hinged_nodes;
+        linkage += r.network.linkage_nodes;
         let (net, _, pairs) = scene::build_network(&spec);
         let (label, _) = net.components();
         let c = label[pairs[0][0]];
@@ -1051,6 +1055,43 @@ fn hinged_off_parts_are_at_rest_with_their_hinge() {
         seen >= 5,
         "the diluted scenes have hinged parts ({seen} nodes)"
     );
+    assert!(
+        linkage >= 2,
+        "the diluted scenes have linkages ({linkage} nodes)"
+    );
+}
+
+/// A solve without the load path's linkages that fails while they are
+/// slack is the network's own failure, reported as it is (not made again
+/// with them): L = 16 p = 0.5 has linkages on the load path (seen at a load
+/// it resists), and at f = 2 its dipole collapses.
+#[test]
+fn a_failure_with_slack_linkages_is_reported_as_it_is() {
+    let at = |f: f64| {
+        run(json!({
+            "network": {"size": 16, "p": 0.5, "seed": 1, "kappa_tilde": 1e-4},
+            "dipoles": [{"nodes": [136, 138], "force": f}]
+        }))
+    };
+    let resisted = at(0.3).result;
+    assert!(resisted.solver.converged, "{:?}", resisted.solver.reason);
+    assert!(
+        resisted.network.linkage_nodes > 0,
+        "no linkage to leave out"
+    );
+    let failed = at(2.0);
+    let r = &failed.result;
+    assert!(!r.solver.converged);
+    assert!(
+        r.solver
+            .reason
+            .as_deref()
+            .is_some_and(|r| r.contains("collapsed")),
+        "{:?}",
+        r.solver.reason
+    );
+    assert_eq!(r.network.linkage_nodes, resisted.network.linkage_nodes);
+    assert!(failed.displacement.iter().all(|x| x.is_finite()));
 }
 
 /// On the full lattice the Hessian changes little from one load step to the

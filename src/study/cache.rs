@@ -54,6 +54,7 @@ struct Entry {
     solution: Solution,
     loaded_nodes: usize,
     hinged_nodes: usize,
+    linkage_nodes: usize,
     corrected: Option<crate::energy::Energies>,
     point: usize,
     /// First loaded node of the solve as computed (its frame).
@@ -231,6 +232,7 @@ impl SubSolver for SolveCache {
                 solution: copy_solution(&e.solution, u, steps),
                 loaded_nodes: e.loaded_nodes,
                 hinged_nodes: e.hinged_nodes,
+                linkage_nodes: e.linkage_nodes,
                 corrected: e.corrected,
             };
         }
@@ -263,6 +265,7 @@ impl SubSolver for SolveCache {
                     solution: copy_solution(&sub.solution, Vec::new(), Vec::new()),
                     loaded_nodes: sub.loaded_nodes,
                     hinged_nodes: sub.hinged_nodes,
+                    linkage_nodes: sub.linkage_nodes,
                     corrected: sub.corrected,
                     point: self.point,
                     origin: pairs[which[0]][0],
