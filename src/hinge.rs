@@ -455,14 +455,25 @@ mod tests {
     /// of unit bars above it, and a lone two-bond node 5 below (a triangle
     /// with 0 and 4: rigid).
     fn linkage_model(arm_triplet: bool) -> Model {
-        let h = 3f64.sqrt() / 2.0;
+        linkage_model_at(arm_triplet, 3f64.sqrt() / 2.0)
+    }
+
+    /// [`linkage_model`] with nodes 1 and 2 at height `h` (0: in line with
+    /// the anchors, a straight string).
+    fn linkage_model_at(arm_triplet: bool, h: f64) -> Model {
+        let (x1, x2) = if h == 0.0 {
+            (2.0 / 3.0, 4.0 / 3.0)
+        } else {
+            (0.5, 1.5)
+        };
+        let down = 3f64.sqrt() / 2.0;
         let pos = [
             [0.0, 0.0],
-            [0.5, h],
-            [1.5, h],
+            [x1, h],
+            [x2, h],
             [2.0, 0.0],
             [1.0, 0.0],
-            [0.5, -h],
+            [0.5, -down],
         ];
         let bond = |i: usize, j: usize| crate::energy::BondEl {
             i,
@@ -529,6 +540,10 @@ mod tests {
         }
         // A triplet through node 1 holds the first bar: node 2 is left alone.
         assert!(linkages(&linkage_model(true), &[true; 6]).is_empty());
+        // Without bending a straight run can carry tension: not a linkage.
+        let mut straight = linkage_model_at(false, 0.0);
+        straight.triplets.clear();
+        assert!(linkages(&straight, &[true; 6]).is_empty());
         // Nodes off the load path are not part of one.
         let mut kept = [true; 6];
         kept[2] = false;
