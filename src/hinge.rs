@@ -344,15 +344,15 @@ impl Linkage {
                 };
                 y[i] = (y[i] - off) / diag[i];
             }
+            if !y.iter().all(|x| x.is_finite()) {
+                return false;
+            }
             // du = -J^T y: node j (1..=k) is bar j-1's far end, bar j's near.
             for j in 1..=k {
                 let w = self.path[j] as usize;
                 for c in 0..2 {
                     u[2 * w + c] -= jv[j - 1][c] * y[j - 1] - jv[j][c] * y[j];
                 }
-            }
-            if u.iter().any(|x| !x.is_finite()) {
-                return false;
             }
         }
         false
