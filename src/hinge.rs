@@ -133,16 +133,17 @@ pub fn load_path(model: &Model) -> LoadPath {
 }
 
 /// A linkage on the load path: two or more nodes in a row, each with two
-/// bonds and in no bending triplet or dipole, between two other nodes (its
-/// anchors). Its nodes' bonds are not straight (a straight pair through a
-/// node is a triplet), so at any equilibrium each node's two bond tensions,
+/// bonds that are not straight and in no bending triplet or dipole, between
+/// two other nodes (its anchors). So at any equilibrium each node's two bond
+/// tensions,
 /// which must balance, vanish: the linkage carries no force, and with `k`
 /// nodes on `k + 1` bars it is a mechanism of `k - 1` degrees of freedom
 /// (zero modes of H, at every state). Solving it anyway only adds those
 /// zero modes, which make its nodes' path through the load steps arbitrary
 /// (a factor's tiny pivot sets it), and that defeats the predictor's
 /// extrapolation and the reuse of stale factors (L = 64 p = 0.6
-/// kappa_tilde 1e-2: 13 factorisations with its five linkages, 5 without).
+/// kappa_tilde 1e-2: 13 factorisations with its ten linkage nodes, 5
+/// without).
 /// Like a hinged part it is left out of the solve and placed afterwards
 /// ([`Linkage::place`]), at bars of rest length: which holds wherever its
 /// anchors stay closer than its length (else the scene is solved with it).
@@ -283,7 +284,8 @@ impl Linkage {
             ]
         };
         let (mut r, mut jv) = (vec![0.0; m], vec![[0.0; 2]; m]);
-        let mut g = vec![0.0; m * m];
+        // J J^T is tridiagonal: its diagonal and the entries beside it.
+        let (mut diag, mut off) = (vec![0.0; m], vec![0.0; m]);
         for _ in 0..50 {
             // Bar i's residual (zero at rest length) and its gradient with
             // respect to its far node (minus that for its near one).
@@ -311,38 +313,30 @@ impl Linkage {
             }
             // J J^T over the linkage's own nodes (the anchors are held): bar
             // i moves node i (its near end) and i + 1 (its far end).
-            g.iter_mut().for_each(|x| *x = 0.0);
             for i in 0..m {
                 let own = (i > 0) as u32 + (i + 1 < m) as u32;
-                g[i * m + i] = own as f64 * (jv[i][0] * jv[i][0] + jv[i][1] * jv[i][1]);
+                diag[i] = own as f64 * (jv[i][0] * jv[i][0] + jv[i][1] * jv[i][1]);
                 if i + 1 < m {
-                    let c = -(jv[i][0] * jv[i + 1][0] + jv[i][1] * jv[i + 1][1]);
-                    g[i * m + i + 1] = c;
-                    g[(i + 1) * m + i] = c;
+                    off[i] = -(jv[i][0] * jv[i + 1][0] + jv[i][1] * jv[i + 1][1]);
                 }
             }
             // Tridiagonal solve of G y = r (G positive definite while no two
             // neighbouring bars are parallel).
             let mut y = r.clone();
-            let mut diag: Vec<f64> = (0..m).map(|i| g[i * m + i]).collect();
             for i in 1..m {
                 if !(diag[i - 1] > 1e-300) {
                     return false;
                 }
-                let f = g[i * m + i - 1] / diag[i - 1];
-                diag[i] -= f * g[(i - 1) * m + i];
+                let f = off[i - 1] / diag[i - 1];
+                diag[i] -= f * off[i - 1];
                 y[i] -= f * y[i - 1];
             }
             if !(diag[m - 1] > 1e-300) {
                 return false;
             }
             for i in (0..m).rev() {
-                let off = if i + 1 < m {
-                    g[i * m + i + 1] * y[i + 1]
-                } else {
-                    0.0
-                };
-                y[i] = (y[i] - off) / diag[i];
+                let beside = if i + 1 < m { off[i] * y[i + 1] } else { 0.0 };
+                y[i] = (y[i] - beside) / diag[i];
             }
             if !y.iter().all(|x| x.is_finite()) {
                 return false;
