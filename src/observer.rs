@@ -11,6 +11,10 @@ pub struct Progress {
     pub steps: usize,
     /// Iteration within the step.
     pub iteration: usize,
+    /// 0; 1 while a solve is made again with the load path's linkages
+    /// solved, after the solve without them drew one taut (its steps count
+    /// from 1 again).
+    pub attempt: usize,
     /// Current max residual force `max_i |dE/dr_i|`.
     pub max_force: f64,
     /// Current objective `E_s + E_b + E_d'` (where the solver has it; NaN

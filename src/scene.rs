@@ -319,6 +319,8 @@ fn solve_posed(
     let mut problem = setup.problem();
     // Per-step observables come from the solve with all dipoles.
     problem.record_steps = spec.analysis.per_step && which.len() == spec.dipoles.len();
+    // The solve made again with the linkages (below) is the second attempt.
+    problem.attempt = usize::from(!linkages);
     let settings = spec.solver.resolved();
     let mut solution = if let Some(k) = split {
         // Each part would feel a net force: no equilibrium exists.
@@ -383,7 +385,16 @@ fn solve_posed(
                 placed = ok,
                 "solving again with the load path's linkages"
             );
-            return solve_posed(spec, net, pairs, which, obs, solve_index, solves, false);
+            let r = &solution.report;
+            let discarded = crate::solver::Discarded {
+                converged: r.converged,
+                iterations: r.iterations,
+                factorizations: r.factorizations,
+                wall_ms: r.wall_ms,
+            };
+            let mut again = solve_posed(spec, net, pairs, which, obs, solve_index, solves, false);
+            again.solution.report.discarded = Some(discarded);
+            return again;
         }
     }
     let follow = |u: &mut [f64]| {

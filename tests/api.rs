@@ -72,6 +72,28 @@ async fn submit_poll_result_matches_cli() {
     assert_eq!(served, cli, "service result differs from `fibernet solve`");
 }
 
+/// A scene solved twice (its linkage drawn taut the first time) ends with
+/// the second attempt's progress, and its result, with the first attempt's
+/// cost, is the CLI's.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_solve_made_again_reports_its_attempt() {
+    let app = spawn_app().await;
+    let api = Api::from(&app);
+    let spec = taut_linkage_spec(0.9).0;
+    let id = api.submit(&spec).await;
+    let job = api.wait_status(&id, "succeeded", SHORT).await;
+    assert_eq!(job["progress"]["attempt"], 1, "{job}");
+    assert_eq!(job["progress"]["step"], 10, "{job}");
+    let r = api.get(&format!("/v1/jobs/{id}/result")).await;
+    let mut served: Value = serde_json::from_str(&r.text().await.unwrap()).unwrap();
+    assert!(served["solver"]["discarded"]["iterations"].as_u64() > Some(0));
+    assert_eq!(served["network"]["linkage_nodes"], 0);
+    let mut cli = solve_cli(&spec);
+    strip_timing(&mut served);
+    strip_timing(&mut cli);
+    assert_eq!(served, cli);
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn strains_are_gzipped_and_clusters_served() {
     let app = spawn_app().await;

@@ -1,6 +1,8 @@
 //! Physics-core checks through the public scene API: invariance, symmetry,
 //! the linear limit, solver agreement, and the hard cases.
 
+mod common;
+
 use fibernet::observer::{Flow, NoObserver, Progress};
 use fibernet::scene::{self, Outcome};
 use fibernet::spec::{self, SceneSpec};
@@ -1092,6 +1094,97 @@ fn a_failure_with_slack_linkages_is_reported_as_it_is() {
     );
     assert_eq!(r.network.linkage_nodes, resisted.network.linkage_nodes);
     assert!(failed.displacement.iter().all(|x| x.is_finite()));
+}
+
+/// A linkage drawn taut carries force, so the solve that left it out is
+/// discarded and the scene solved again with it. The network: an extensile
+/// dipole on a straight fibre of two bonds, `m - mid - n`, and beside it a
+/// linkage of three bars from `m` to `n` (two nodes, each kinked), nothing
+/// else. While `|m - n| = D < 3` the linkage is slack and the fibre alone
+/// carries the load `f t`: `D = 2 (1 + f t)`, `E = (f t)^2`. Beyond, the
+/// linkage is a straight bar of three in parallel with the fibre:
+/// `f t = (D/2 - 1) + (D/3 - 1)` and `E = (D/2 - 1)^2 + 3/2 (D/3 - 1)^2`.
+/// At `f = 0.9` it is drawn taut from `t = 5/9`; at `f = 0.4` never.
+#[test]
+fn a_linkage_drawn_taut_is_solved_with_the_rest() {
+    let lat = &fibernet::lattice::Lattice::new(8);
+    let [m, _, n, a, b] = common::taut_linkage_spec(0.0).1;
+    let at = |f: f64, obs: &mut dyn fibernet::observer::Observer| {
+        scene::run(&spec_of(common::taut_linkage_spec(f).0), obs)
+    };
+    let theory = |ft: f64| {
+        let d = 1.2 * (ft + 2.0);
+        if d <= 3.0 {
+            ft * ft
+        } else {
+            (d / 2.0 - 1.0).powi(2) + 1.5 * (d / 3.0 - 1.0).powi(2)
+        }
+    };
+    let at_rest_length = |u: &[f64], path: [usize; 4]| {
+        path.windows(2)
+            .map(|w| {
+                let (p, q) = (lat.position(w[0]), lat.position(w[1]));
+                let dx = q[0] - p[0] + u[2 * w[1]] - u[2 * w[0]];
+                let dy = q[1] - p[1] + u[2 * w[1] + 1] - u[2 * w[0] + 1];
+                (dx.hypot(dy) - 1.0).abs()
+            })
+            .fold(0.0f64, f64::max)
+    };
+    // Slack throughout: left out of the solve, placed at rest length.
+    let slack = at(0.4, &mut NoObserver);
+    let r = &slack.result;
+    assert!(r.solver.converged, "{:?}", r.solver.reason);
+    assert_eq!(r.network.linkage_nodes, 2);
+    assert!(r.solver.discarded.is_none());
+    for s in &r.solver.steps {
+        assert_rel(s.energy.elastic, theory(0.4 * s.load), 1e-9, "slack step");
+    }
+    assert!(at_rest_length(&slack.displacement, [m, a, b, n]) < 1e-12);
+    // Drawn taut: the first solve is discarded, the second solves it.
+    let mut seen: Vec<(usize, usize)> = Vec::new();
+    let mut watch = |p: &Progress| {
+        if seen.last() != Some(&(p.attempt, p.step)) {
+            seen.push((p.attempt, p.step));
+        }
+        Flow::Continue
+    };
+    let taut = at(0.9, &mut watch);
+    let r = &taut.result;
+    assert!(r.solver.converged, "{:?}", r.solver.reason);
+    let first = r
+        .solver
+        .discarded
+        .as_ref()
+        .expect("the first solve discarded");
+    assert!(first.iterations > 0 && first.wall_ms > 0.0, "{first:?}");
+    assert_eq!(r.network.linkage_nodes, 0, "solved, not left out");
+    for s in &r.solver.steps {
+        assert_rel(s.energy.elastic, theory(0.9 * s.load), 1e-9, "step");
+    }
+    // Taut, its bars are stretched alike along the line m - n (the
+    // structure floats: turned, perhaps, as a whole).
+    let u = &taut.displacement;
+    let from_m = |v: usize| {
+        let (p, q) = (lat.position(m), lat.position(v));
+        [
+            q[0] - p[0] + u[2 * v] - u[2 * m],
+            q[1] - p[1] + u[2 * v + 1] - u[2 * m + 1],
+        ]
+    };
+    let mn = from_m(n);
+    let d = mn[0].hypot(mn[1]);
+    assert_rel(d, 1.2 * 2.9, 1e-9, "D");
+    for (v, k) in [(a, 1.0), (b, 2.0)] {
+        let x = from_m(v);
+        assert_rel((x[0] * mn[0] + x[1] * mn[1]) / d, k * d / 3.0, 1e-9, "bar");
+        assert!(
+            (x[0] * mn[1] - x[1] * mn[0]).abs() / d < 1e-9,
+            "off the line"
+        );
+    }
+    // Progress: each attempt's steps from 1 to 10, the second marked.
+    let want: Vec<(usize, usize)> = (0..2).flat_map(|k| (1..=10).map(move |s| (k, s))).collect();
+    assert_eq!(seen, want);
 }
 
 /// On the full lattice the Hessian changes little from one load step to the

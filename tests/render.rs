@@ -381,8 +381,10 @@ fn progress_bar_line() {
     assert!((TermProgress::fraction(&p) - 0.5).abs() < 1e-12);
     let bar = TermProgress::new(Box::new(std::io::sink()));
     let line = bar.line(&p);
-    assert!(line.contains("step 6/10"), "{line}");
+    assert!(line.contains("step 6/10  it"), "{line}");
     assert!(line.contains(" 50%"), "{line}");
+    let again = bar.line(&Progress { attempt: 1, ..p });
+    assert!(again.contains("step 6/10 again"), "{again}");
 }
 
 #[test]

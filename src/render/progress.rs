@@ -52,7 +52,7 @@ impl TermProgress {
         let f = Self::fraction(p);
         let fill = (f * self.width as f64).round() as usize;
         format!(
-            "[{}{}] {:3.0}%  solve {}/{}  step {}/{}  it {}  |F| {:.1e}  {:.1} s",
+            "[{}{}] {:3.0}%  solve {}/{}  step {}/{}{}  it {}  |F| {:.1e}  {:.1} s",
             "#".repeat(fill),
             ".".repeat(self.width - fill.min(self.width)),
             100.0 * f,
@@ -60,6 +60,8 @@ impl TermProgress {
             p.solves.max(1),
             p.step,
             p.steps,
+            // The solve made again with the load path's linkages.
+            if p.attempt > 0 { " again" } else { "" },
             p.iteration,
             p.max_force,
             self.start.elapsed().as_secs_f64()

@@ -32,6 +32,8 @@ pub struct Problem<'a> {
     /// Keep the state of every load step in [`Solution::step_states`]
     /// (for per-step observables). (default: false)
     pub record_steps: bool,
+    /// [`Progress::attempt`] of this solve. (default: 0)
+    pub attempt: usize,
 }
 
 impl<'a> Problem<'a> {
@@ -53,6 +55,7 @@ impl<'a> Problem<'a> {
             n_free: n as usize,
             loaded_nodes,
             record_steps: false,
+            attempt: 0,
         }
     }
 
@@ -234,6 +237,21 @@ pub struct SolveReport {
     pub timings: Timings,
     pub settings: ResolvedSolver,
     pub steps: Vec<StepLog>,
+    /// The solve that was made first and discarded, where there was one:
+    /// without the load path's linkages, it left a linkage's anchors
+    /// farther apart than the linkage is long (drawn taut, it would carry
+    /// force), so this solve is the scene's made again with them solved.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub discarded: Option<Discarded>,
+}
+
+/// What a discarded solve cost (see [`SolveReport::discarded`]).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Discarded {
+    pub converged: bool,
+    pub iterations: usize,
+    pub factorizations: usize,
+    pub wall_ms: f64,
 }
 
 /// Final state and report.
@@ -386,6 +404,7 @@ pub fn solve(
             solve: solve_index,
             solves,
             steps,
+            attempt: problem.attempt,
             ..Progress::default()
         },
         stopped: false,
@@ -545,6 +564,7 @@ pub fn solve(
         timings,
         settings: settings.clone(),
         steps: logs,
+        discarded: None,
     };
     Solution {
         u,

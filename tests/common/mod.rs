@@ -27,6 +27,35 @@ pub fn slow_spec() -> Value {
            "solver": {"method": "fire", "force_tol": 1e-10}})
 }
 
+/// The network of `core::a_linkage_drawn_taut_is_solved_with_the_rest` on
+/// L = 8: a fibre `m - mid - n` and beside it a linkage `m - a - b - n`
+/// (kinked at `a` and `b`), every other bond removed; with an extensile
+/// dipole on `(m, n)` at `f`. Returns the spec and `[m, mid, n, a, b]`.
+pub fn taut_linkage_spec(f: f64) -> (Value, [usize; 5]) {
+    let lat = &fibernet::lattice::Lattice::new(8);
+    let m = lat.index(2, 2);
+    let mid = lat.neighbour(m, 0);
+    let n = lat.neighbour(mid, 0);
+    let a = lat.neighbour(m, 1);
+    let b = lat.neighbour(a, 0);
+    assert_eq!(lat.neighbour(b, 5), n, "the linkage ends at n");
+    let keep = [[m, mid], [mid, n], [m, a], [a, b], [b, n]];
+    let removed: Vec<[usize; 2]> = (0..lat.nodes())
+        .flat_map(|v| (0..3).map(move |d| [v, lat.neighbour(v, d)]))
+        .filter(|e| {
+            !keep
+                .iter()
+                .any(|k| k == e || (k[0] == e[1] && k[1] == e[0]))
+        })
+        .collect();
+    let spec = json!({
+        "network": {"size": 8, "kappa_tilde": 1e-2, "removed_bonds": removed},
+        "dipoles": [{"nodes": [m, n], "force": f, "kind": "extensile"}],
+        "analysis": {"fields": true}
+    });
+    (spec, [m, mid, n, a, b])
+}
+
 /// About two seconds on one core (L=64, FIRE).
 pub fn medium_spec() -> Value {
     json!({"network": {"size": 64}, "dipoles": [{"nodes": [2080, 2084]}],

@@ -72,6 +72,11 @@ pub struct JobProgress {
     pub steps: usize,
     /// Iteration within the step.
     pub iteration: usize,
+    /// 0; 1 while a solve is made again with the load path's linkages
+    /// solved, after the solve without them drew one taut (its steps count
+    /// from 1 again).
+    #[serde(default)]
+    pub attempt: usize,
     /// Max residual force, units of mu r0.
     pub max_force: f64,
     /// Current total energy, when the core reports it.
