@@ -53,7 +53,8 @@ pub struct NetworkStats {
     /// Of those, nodes of linkages on the load path (two or more nodes in a
     /// row with two bonds each and no fibre straight through them): a
     /// mechanism that carries no force, not solved, placed with its bars at
-    /// rest length between its anchors.
+    /// rest length between its anchors. 0 where the scene was solved again
+    /// with them, one having been drawn taut (`solver.discarded`).
     pub linkage_nodes: usize,
 }
 
