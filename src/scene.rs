@@ -361,13 +361,6 @@ fn solve_posed(
             }
         }
     };
-    // Linear order 3: energies to O(f^3) from the same linear state.
-    let corrected = (settings.order == Some(3) && solution.report.converged)
-        .then(|| {
-            crate::analysis::interaction::third_order::correct_linear(&problem, &solution.u)
-                .map(|c| c.corrected)
-        })
-        .flatten();
     if !setup.linkages.is_empty() {
         let stopped = solution
             .report
@@ -398,6 +391,15 @@ fn solve_posed(
             return again;
         }
     }
+    // Linear order 3: energies to O(f^3) from the same linear state (not
+    // for a solve discarded above; linkage bars, elongated at second order
+    // only, add O(f^4)).
+    let corrected = (settings.order == Some(3) && solution.report.converged)
+        .then(|| {
+            crate::analysis::interaction::third_order::correct_linear(&problem, &solution.u)
+                .map(|c| c.corrected)
+        })
+        .flatten();
     let follow = |u: &mut [f64]| {
         if let Some(path) = &path {
             for (v, &h) in path.follows.iter().enumerate() {
