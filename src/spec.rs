@@ -630,10 +630,26 @@ fn finite_in(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), SpecError> {
     if !v.is_finite() || v < lo || v > hi {
         return Err(SpecError::new(
             field,
-            format!("must be a finite number in [{lo}, {hi}], got {v}"),
+            format!(
+                "must be a finite number in [{}, {}], got {}",
+                short(lo),
+                short(hi),
+                short(v)
+            ),
         ));
     }
     Ok(())
+}
+
+/// A number as a person would write it in a message: `1e308`, not 309
+/// digits (`{}` prints every digit of a large `f64`), `0.4` as `0.4`.
+fn short(v: f64) -> String {
+    let a = v.abs();
+    if a != 0.0 && a.is_finite() && !(1e-4..1e6).contains(&a) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
 }
 
 impl SceneSpec {

@@ -822,6 +822,17 @@ fn bad_specs_name_their_field() {
         let err = spec::from_value(v.clone()).expect_err("invalid");
         assert_eq!(err.field, field, "{v}: {err}");
     }
+    // Numbers in messages are short: the bound and the value as written,
+    // not a 309-digit expansion of 1e308.
+    let err = spec::from_value(json!({
+        "network": {"size": 8}, "dipoles": [{"nodes": [1, 2], "force": 1e308}]
+    }))
+    .expect_err("invalid");
+    assert!(err.to_string().contains("in [0, 1e6], got 1e308"), "{err}");
+    let err =
+        spec::from_value(json!({"network": {"size": 8, "p": 1.5}, "dipoles": [{"nodes": [1, 2]}]}))
+            .expect_err("invalid");
+    assert!(err.to_string().contains("in [0, 1], got 1.5"), "{err}");
     // An untagged enum's error says what it accepts.
     let err = spec::from_value(json!({
         "network": {"size": 8}, "dipoles": [{"center": 20, "orientation": "diag"}]
