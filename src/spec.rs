@@ -643,7 +643,7 @@ fn finite_in(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), SpecError> {
 
 /// A number as a person would write it in a message: `1e308`, not 309
 /// digits (`{}` prints every digit of a large `f64`), `0.4` as `0.4`.
-fn short(v: f64) -> String {
+pub(crate) fn short(v: f64) -> String {
     let a = v.abs();
     if a != 0.0 && a.is_finite() && !(1e-4..1e6).contains(&a) {
         format!("{v:e}")

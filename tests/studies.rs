@@ -83,6 +83,16 @@ fn expansion_counts_order_and_errors() {
         field_of(json!({ "base": base(16, 1.0), "axes": { "p": [0.5, 0.6, 1.5] } })),
         "axes.p[2]"
     );
+    // The bounds as written (`1e6`, not `1000000`), the value as sent.
+    let err =
+        study::from_value(json!({ "base": base(16, 1.0), "axes": { "force": [0.1, 1e308] } }))
+            .expect_err("invalid sweep");
+    assert_eq!(err.field, "axes.force[1]");
+    let msg = err.to_string();
+    assert!(
+        msg.contains("in [0, 1e6], got 1e") && msg.len() < 80,
+        "{msg}"
+    );
     assert_eq!(
         field_of(json!({ "base": base(16, 1.0), "axes": { "seed": [1, -2] } })),
         "axes.seed[1]"

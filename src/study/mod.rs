@@ -171,7 +171,11 @@ fn check_axis_value(name: &str, k: usize, v: &Value) -> Result<(), SpecError> {
             Some(x) if x.is_finite() && x >= lo && x <= hi => Ok(()),
             _ => Err(err(
                 &field,
-                format!("must be a number in [{lo}, {hi}], got {v}"),
+                format!(
+                    "must be a number in [{}, {}], got {v}",
+                    crate::spec::short(lo),
+                    crate::spec::short(hi)
+                ),
             )),
         }
     };
