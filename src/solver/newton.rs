@@ -95,6 +95,23 @@ const STALE_PROGRESS: f64 = 0.5;
 /// L = 256 (p = 1 and 0.8, probe 11) it gives up none. CG converges
 /// superlinearly, hence the slack.
 const STALE_SLACK: f64 = 1.5;
+/// PCG iterations (or the stale probe, if more) after which a *fresh*
+/// factor that [`pcg_hopeless`] says will not converge within its limit is
+/// given up too: its direction then serves as a limit-run's would (line
+/// search, or the exact pattern or a smaller shift, as for a failure at the
+/// limit), without the iterations up to `MAX_PCG` that would not converge.
+/// Near rigidity a fresh sparsified or shifted factor often fails so (L = 64
+/// p = 0.6 kappa_tilde 1e-6, load step 1: four of 25 iterations each).
+/// Measured (`fibernet solve`, iterations / factorisations / PCG
+/// iterations, against no fresh probe): the 20 bench seeds (L = 64
+/// kappa_tilde 1e-6, p = 0.35-0.67, seeds 1-4) 3296 / 3402 / 19388 ->
+/// 3283 / 3380 / 12647, 0.92x the time (p = 0.48 seed 1 98 / 101 / 200 ->
+/// 100 / 102 / 62, 0.85x over 9 interleaved runs); the 55-scene grid at
+/// kappa_tilde 1e-6 1686 / 1599 / 5151 -> 1684 / 1604 / 4969, at 1e-4 and
+/// 1e-2 unchanged; L = 256 p = 0.8 unchanged. At 6 (`refresh` at L = 64), 8
+/// and 12 the seeds took 3185, 3049 and 3403 iterations, the grid 1743,
+/// 1704 and 1712.
+const FRESH_PROBE: usize = 10;
 /// The longest run of load steps that factor their first iterate outright
 /// after stale starts failed ([`Newton::starts`]).
 const START_BACKOFF: u32 = 8;
@@ -129,6 +146,21 @@ impl Starts {
             self.fresh = self.run;
         }
     }
+}
+
+/// [`FRESH_PROBE`], or None where a test turned it off.
+fn fresh_probe() -> Option<usize> {
+    #[cfg(test)]
+    if NO_FRESH_PROBE.with(|c| c.get()) {
+        return None;
+    }
+    Some(FRESH_PROBE)
+}
+
+#[cfg(test)]
+thread_local! {
+    /// Fresh factors run PCG to their limit (the probe's test).
+    static NO_FRESH_PROBE: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
 }
 
 /// How a PCG solve ended.
@@ -823,6 +855,11 @@ impl<'a> Newton<'a> {
         let target = (eta * bnorm).max(0.1 * self.tol);
         let floor = LINEAR_FLOOR * self.tol / std::f64::consts::SQRT_2;
         let probe = (self.refresh / 2).max(STALE_PROBE);
+        let probe = if self.fresh {
+            fresh_probe().map_or(usize::MAX, |p| p.max(probe))
+        } else {
+            probe
+        };
         while res.iterations < limit {
             self.pattern.matvec(&self.values, &self.pv, &mut self.hp);
             let php = dot(&self.pv, &self.hp);
@@ -841,12 +878,10 @@ impl<'a> Newton<'a> {
                 res.converged = true;
                 break;
             }
-            // A stale factor that has not halved the residual by now, or
-            // whose rate would not reach the target in time, will not
-            // converge within its limit: stop paying for it.
-            if !self.fresh
-                && res.iterations == probe
-                && stale_hopeless(rnorm / bnorm, target / bnorm, probe, limit)
+            // A factor, stale or fresh, that has not halved the residual by
+            // now, or whose rate would not reach the target in time, will
+            // not converge within its limit: stop paying for it.
+            if res.iterations == probe && pcg_hopeless(rnorm / bnorm, target / bnorm, probe, limit)
             {
                 break;
             }
@@ -1323,11 +1358,11 @@ fn path_ahead(x: [&[f64]; 3], (h0, h1): (f64, f64), m: f64, out: &mut [f64]) {
     }
 }
 
-/// Whether a stale PCG solve at relative residual `q` after `probe`
-/// iterations should be given up: it has not halved the residual, or at its
-/// rate so far (taken as linear) it would reach `target` only after more
-/// than `STALE_SLACK` times its `limit`.
-fn stale_hopeless(q: f64, target: f64, probe: usize, limit: usize) -> bool {
+/// Whether a PCG solve at relative residual `q` after `probe` iterations
+/// should be given up: it has not halved the residual, or at its rate so
+/// far (taken as linear) it would reach `target` only after more than
+/// `STALE_SLACK` times its `limit`.
+fn pcg_hopeless(q: f64, target: f64, probe: usize, limit: usize) -> bool {
     if q > STALE_PROGRESS {
         return true;
     }
@@ -2147,6 +2182,40 @@ fn worst_free_node(g: &[f64], dof: &[u32]) -> usize {
 mod tests {
     use super::*;
 
+    /// On a near-rigid scene where fresh sparsified and shifted factors fail
+    /// PCG at its limit, giving them up at [`FRESH_PROBE`] saves PCG
+    /// iterations and ends in the same minimum.
+    #[test]
+    fn fresh_factors_that_cannot_converge_are_given_up() {
+        let spec = crate::spec::from_value(serde_json::json!({
+            "network": {"size": 64, "p": 0.48, "seed": 1, "kappa_tilde": 1e-6},
+            "dipoles": [{"nodes": [2080, 2084]}]
+        }))
+        .unwrap();
+        let run = |probe: bool| {
+            NO_FRESH_PROBE.with(|c| c.set(!probe));
+            let out = crate::scene::run(&spec, &mut crate::observer::NoObserver);
+            NO_FRESH_PROBE.with(|c| c.set(false));
+            out.result
+        };
+        let (with, without) = (run(true), run(false));
+        for r in [&with, &without] {
+            assert!(
+                r.solver.converged && r.solver.max_force <= 1e-10,
+                "{:?}",
+                r.solver.reason
+            );
+        }
+        assert!(
+            2 * with.solver.linear_iterations < without.solver.linear_iterations,
+            "{} against {}",
+            with.solver.linear_iterations,
+            without.solver.linear_iterations
+        );
+        let (a, b) = (with.energy.elastic, without.energy.elastic);
+        assert!((a - b).abs() <= 1e-9 * b.abs(), "{a} against {b}");
+    }
+
     /// Stale starts that fail start runs of fresh ones, 1, 2, 4, 8, 8
     /// steps long while each retry fails; one that serves ends the doubling.
     #[test]
@@ -2452,18 +2521,18 @@ mod tests {
     #[test]
     fn stale_probe_gives_up_only_solves_too_slow_to_finish() {
         // Converged at iteration 8: 0.015 after 3 reaches 4.1e-5 by ~7.
-        assert!(!stale_hopeless(1.5e-2, 4.1e-5, 3, 8));
+        assert!(!pcg_hopeless(1.5e-2, 4.1e-5, 3, 8));
         // Failed at 8 with 0.039: 0.16 after 3 would need ~15.
-        assert!(stale_hopeless(1.6e-1, 1.1e-4, 3, 8));
+        assert!(pcg_hopeless(1.6e-1, 1.1e-4, 3, 8));
         // Not halved: given up whatever the target.
-        assert!(stale_hopeless(0.6, 0.55, 3, 8));
+        assert!(pcg_hopeless(0.6, 0.55, 3, 8));
         // Already below the target (PCG stops before asking).
-        assert!(!stale_hopeless(1e-6, 1e-5, 3, 8));
+        assert!(!pcg_hopeless(1e-6, 1e-5, 3, 8));
         // The slack: a projection of 9-12 iterations is still run out.
         let q: f64 = 0.1;
         let needs = |target: f64| 3.0 * target.ln() / q.ln();
-        assert!(needs(1e-4) <= STALE_SLACK * 8.0 && !stale_hopeless(q, 1e-4, 3, 8));
-        assert!(needs(1e-5) > STALE_SLACK * 8.0 && stale_hopeless(q, 1e-5, 3, 8));
+        assert!(needs(1e-4) <= STALE_SLACK * 8.0 && !pcg_hopeless(q, 1e-4, 3, 8));
+        assert!(needs(1e-5) > STALE_SLACK * 8.0 && pcg_hopeless(q, 1e-5, 3, 8));
     }
 
     #[test]
