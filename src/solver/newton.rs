@@ -101,7 +101,8 @@ const STALE_SLACK: f64 = 1.5;
 /// search, or the exact pattern or a smaller shift, as for a failure at the
 /// limit), without the iterations up to `MAX_PCG` that would not converge.
 /// Near rigidity a fresh sparsified or shifted factor often fails so (L = 64
-/// p = 0.6 kappa_tilde 1e-6, load step 1: four of 25 iterations each).
+/// p = 0.6 kappa_tilde 1e-6, load step 1: four such solves ran their 25
+/// iterations each).
 /// Measured (`fibernet solve`, iterations / factorisations / PCG
 /// iterations, against no fresh probe): the 20 bench seeds (L = 64
 /// kappa_tilde 1e-6, p = 0.35-0.67, seeds 1-4) 3296 / 3402 / 19388 ->
@@ -110,7 +111,8 @@ const STALE_SLACK: f64 = 1.5;
 /// kappa_tilde 1e-6 1686 / 1599 / 5151 -> 1684 / 1604 / 4969, at 1e-4 and
 /// 1e-2 unchanged; L = 256 p = 0.8 unchanged. At 6 (`refresh` at L = 64), 8
 /// and 12 the seeds took 3185, 3049 and 3403 iterations, the grid 1743,
-/// 1704 and 1712.
+/// 1704 and 1712 (factorisations 1672, 1634, 1637): of those tried, 10 alone
+/// took fewer iterations than no probe on both sets.
 const FRESH_PROBE: usize = 10;
 /// The longest run of load steps that factor their first iterate outright
 /// after stale starts failed ([`Newton::starts`]).
