@@ -109,8 +109,8 @@ const STALE_SLACK: f64 = 1.5;
 /// 3283 / 3380 / 12647, 0.92x the time (p = 0.48 seed 1 98 / 101 / 200 ->
 /// 100 / 102 / 62, 0.85x over 9 interleaved runs); the 55-scene grid at
 /// kappa_tilde 1e-6 1686 / 1599 / 5151 -> 1684 / 1604 / 4969, at 1e-4 and
-/// 1e-2 unchanged; L = 256 p = 0.8 unchanged. At 6 (`refresh` at L = 64), 8
-/// and 12 the seeds took 3185, 3049 and 3403 iterations, the grid 1743,
+/// 1e-2 unchanged; L = 256 p = 0.8 unchanged. At `refresh` (6-7 at L = 64),
+/// 8 and 12 the seeds took 3185, 3049 and 3403 iterations, the grid 1743,
 /// 1704 and 1712 (factorisations 1672, 1634, 1637): of those tried, 10 alone
 /// took fewer iterations than no probe on both sets.
 const FRESH_PROBE: usize = 10;
