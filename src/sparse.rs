@@ -1212,44 +1212,47 @@ impl Permuted {
             let (a, b) = (inv[p.row_idx[k] as usize], inv[c]);
             (a.min(b), a.max(b))
         };
+        // Two counting passes and no sort: the entries bucketed by target
+        // row, then dealt out row by row into their target columns, so
+        // each column's rows arrive ascending. (Sorting each column took
+        // twice as long: L = 64 exact patterns, best of 30, p = 1 1.85 ->
+        // 0.96 ms, p = 0.8 1.42 -> 0.75, p = 0.67 1.10 -> 0.60.)
         let mut col_ptr = vec![0u32; n + 1];
+        let mut row_ptr = vec![0u32; n + 1];
         for c in 0..n {
             for k in p.col_ptr[c] as usize..p.col_ptr[c + 1] as usize {
-                col_ptr[target(c, k).0 as usize + 1] += 1;
+                let (col, row) = target(c, k);
+                col_ptr[col as usize + 1] += 1;
+                row_ptr[row as usize + 1] += 1;
             }
         }
         for c in 0..n {
             col_ptr[c + 1] += col_ptr[c];
+            row_ptr[c + 1] += row_ptr[c];
         }
-        let mut next = col_ptr.clone();
-        let mut row_idx = vec![0u32; nnz];
-        let mut dest = vec![0u32; nnz];
+        // By target row: (target column, source entry).
+        let mut by_row = vec![(0u32, 0u32); nnz];
         for c in 0..n {
             for k in p.col_ptr[c] as usize..p.col_ptr[c + 1] as usize {
                 let (col, row) = target(c, k);
-                let at = &mut next[col as usize];
-                row_idx[*at as usize] = row;
-                dest[k] = *at;
+                let at = &mut row_ptr[row as usize];
+                by_row[*at as usize] = (col, k as u32);
                 *at += 1;
             }
         }
-        // Sort each column's rows, carrying the destinations along.
-        let mut slot = vec![0u32; nnz];
-        let (mut order, mut rows): (Vec<u32>, Vec<u32>) = (Vec::new(), Vec::new());
-        for c in 0..n {
-            let (a, b) = (col_ptr[c] as usize, col_ptr[c + 1] as usize);
-            order.clear();
-            order.extend(a as u32..b as u32);
-            order.sort_unstable_by_key(|&i| row_idx[i as usize]);
-            for (j, &i) in order.iter().enumerate() {
-                slot[i as usize] = (a + j) as u32;
+        // `row_ptr[r]` is now where row r's bucket ends.
+        let mut next = col_ptr.clone();
+        let mut row_idx = vec![0u32; nnz];
+        let mut dest = vec![0u32; nnz];
+        let mut start = 0;
+        for (row, &end) in row_ptr[..n].iter().enumerate() {
+            for &(col, k) in &by_row[start..end as usize] {
+                let at = &mut next[col as usize];
+                row_idx[*at as usize] = row as u32;
+                dest[k as usize] = *at;
+                *at += 1;
             }
-            rows.clear();
-            rows.extend(order.iter().map(|&i| row_idx[i as usize]));
-            row_idx[a..b].copy_from_slice(&rows);
-        }
-        for d in &mut dest {
-            *d = slot[*d as usize];
+            start = end as usize;
         }
         Permuted {
             fwd,
@@ -3142,6 +3145,54 @@ pub(crate) mod tests {
         exact1.assemble_two(&mut b, &sparse1, &mut b2, &m, &u, 0.7);
         crate::pair::FORCE.with(|f| f.set(false));
         assert_eq!((bits(&a), bits(&a2)), (bits(&b), bits(&b2)));
+    }
+
+    /// `Permuted::new` against its definition: each entry (r, c) goes to
+    /// (inv[r], inv[c]) swapped into the lower triangle, columns sorted by
+    /// row, `dest` naming each source entry's place; under AMD, nested
+    /// dissection and a scrambled order (dipoles' far couplings included).
+    #[test]
+    fn permuted_patterns_are_the_renumbered_lower_triangle_sorted() {
+        for (l, p, sparsified) in [(16, 1.0, false), (24, 0.8, false), (24, 0.8, true)] {
+            let (m, dof, n) = reduced(l, p);
+            let pat = Pattern::build(&m, &dof, n, sparsified);
+            let nodes = n / 2;
+            let scrambled: Vec<u32> = (0..nodes as u64)
+                .map(|k| ((k * 7919 + 13) % nodes as u64) as u32)
+                .collect();
+            assert!(crate::ordering::is_permutation(&scrambled, nodes));
+            for perm in [
+                pat.node_order(Ordering::Amd).unwrap(),
+                pat.node_order(Ordering::NestedDissection).unwrap(),
+                scrambled,
+            ] {
+                let (fwd, inv) = expand(&perm, n);
+                let got = Permuted::new(&pat, fwd, &inv);
+                let mut want: Vec<(u32, u32, usize)> = Vec::new();
+                for c in 0..n {
+                    for k in pat.col_ptr[c] as usize..pat.col_ptr[c + 1] as usize {
+                        let (a, b) = (inv[pat.row_idx[k] as usize], inv[c]);
+                        want.push((a.min(b), a.max(b), k));
+                    }
+                }
+                want.sort_unstable();
+                let mut col_ptr = vec![0u32; n + 1];
+                for &(col, _, _) in &want {
+                    col_ptr[col as usize + 1] += 1;
+                }
+                for c in 0..n {
+                    col_ptr[c + 1] += col_ptr[c];
+                }
+                let row_idx: Vec<u32> = want.iter().map(|&(_, r, _)| r).collect();
+                let mut dest = vec![u32::MAX; want.len()];
+                for (at, &(_, _, k)) in want.iter().enumerate() {
+                    dest[k] = at as u32;
+                }
+                assert_eq!(got.col_ptr, col_ptr, "L={l} p={p}");
+                assert_eq!(got.row_idx, row_idx, "L={l} p={p}");
+                assert_eq!(got.dest, dest, "L={l} p={p}");
+            }
+        }
     }
 
     #[test]
