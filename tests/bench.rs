@@ -21,8 +21,44 @@ fn run(spec: Value) -> Measure {
         want_u: true,
         time_floor: true,
         one_thread: false,
+        warm: false,
     })
     .expect("valid spec")
+}
+
+/// A warm job (the scene solved once first, untimed, in the same
+/// process) measures the same solve: the same path and numbers, bit for
+/// bit, and only the second solve's time.
+#[test]
+fn a_warm_job_measures_the_same_solve_after_a_first() {
+    for size in [8, 16] {
+        let spec = json!({
+            "network": {"size": size, "p": 0.8, "seed": 2, "kappa_tilde": 1e-6},
+            "dipoles": [{"nodes": bench::centre_dipole(size)}],
+            "solver": {"method": "newton"},
+        });
+        let job = |warm| Job {
+            spec: spec.clone(),
+            budget_s: 60.0,
+            want_u: false,
+            time_floor: false,
+            one_thread: false,
+            warm,
+        };
+        let cold = measure(&job(false)).expect("valid spec");
+        let warm = measure(&job(true)).expect("valid spec");
+        assert!(cold.converged && warm.converged);
+        assert_eq!(
+            (warm.iterations, warm.factorizations, warm.linear_iterations),
+            (cold.iterations, cold.factorizations, cold.linear_iterations),
+            "L = {size}"
+        );
+        assert_eq!(warm.elastic.to_bits(), cold.elastic.to_bits(), "L = {size}");
+        assert_eq!(warm.max_force.to_bits(), cold.max_force.to_bits());
+        // Its times are of the one timed solve.
+        assert!(warm.solve_ms > 0.0 && warm.solve_ms == warm.main_solve_ms);
+        assert!(warm.job_ms >= warm.solve_ms);
+    }
 }
 
 #[test]
@@ -233,6 +269,7 @@ fn errors_against_a_reference_on_a_tiny_scene() {
         want_u: false,
         time_floor: false,
         one_thread: false,
+        warm: false,
     })
     .expect("valid spec");
     assert_eq!(repeat.exact_factor_ms, None);

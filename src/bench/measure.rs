@@ -43,6 +43,12 @@ pub struct Job {
     /// Solve on this thread alone (`pair::set_enabled(false)`).
     #[serde(default)]
     pub one_thread: bool,
+    /// Solve the scene once first, untimed, in the same process: what a
+    /// solve costs that follows another (a sweep's later points, a service
+    /// worker's next job), where the first pays for the process's cold
+    /// memory and code.
+    #[serde(default)]
+    pub warm: bool,
 }
 
 /// What one job measured.
@@ -203,6 +209,10 @@ fn run_one(spec: &SceneSpec, deadline: Instant, budget_s: f64) -> One {
 pub fn measure(job: &Job) -> Result<Measure, String> {
     let spec = crate::spec::from_value(job.spec.clone()).map_err(|e| e.to_string())?;
     crate::pair::set_enabled(!job.one_thread);
+    if job.warm {
+        let deadline = Instant::now() + Duration::from_secs_f64(job.budget_s.max(0.0));
+        run_one(&spec, deadline, job.budget_s);
+    }
     let start = Instant::now();
     let deadline = start + Duration::from_secs_f64(job.budget_s.max(0.0));
     let main = run_one(&spec, deadline, job.budget_s);

@@ -91,11 +91,17 @@ fn case(label: &str, family: &str, force_tol: Option<f64>, solver: Value) -> Sol
     }
 }
 
+/// Label and family of Newton (the default method, at its default tolerance).
+const NEWTON: &str = "newton";
 /// Label and family of Newton solved without the helper thread.
 pub const NEWTON_ONE_THREAD: &str = "newton 1 thread";
+/// Label and family of Newton solved after a first, untimed solve of the
+/// same scene in the same process ([`Job::warm`]).
+pub const NEWTON_WARM: &str = "newton warm";
 
 /// The solver set: newton (default 1e-10) with and without the helper
-/// thread ([`crate::pair`]), cg with the paper's rule under
+/// thread ([`crate::pair`]) and after a first solve in its process
+/// ([`NEWTON_WARM`]), cg with the paper's rule under
 /// both energy zeros, cg and fire to each force tolerance, linear.
 pub fn solver_cases(tols: &[f64], paper_rest: bool) -> Vec<SolverCase> {
     let mut v = vec![
@@ -105,6 +111,14 @@ pub fn solver_cases(tols: &[f64], paper_rest: bool) -> Vec<SolverCase> {
         case(
             NEWTON_ONE_THREAD,
             NEWTON_ONE_THREAD,
+            Some(1e-10),
+            json!({"method": "newton"}),
+        ),
+        // The same after a first solve in its process: every run here is a
+        // fresh process, the slow case (its memory and code are cold).
+        case(
+            NEWTON_WARM,
+            NEWTON_WARM,
             Some(1e-10),
             json!({"method": "newton"}),
         ),
@@ -374,7 +388,7 @@ impl Plan {
     /// The time (ms) below which a first run of `family` is repeated, on a
     /// standard scene or not.
     pub fn repeat_below(&self, family: &str, standard: bool) -> f64 {
-        if (family == "newton" || family == NEWTON_ONE_THREAD) && standard {
+        if [NEWTON, NEWTON_ONE_THREAD, NEWTON_WARM].contains(&family) && standard {
             self.newton_repeat_below_ms.max(self.repeat_below_ms)
         } else {
             self.repeat_below_ms
@@ -587,6 +601,7 @@ fn calibrate(after: &str, start: std::time::Instant, plan: &Plan) -> Calibration
                     want_u: false,
                     time_floor: false,
                     one_thread: false,
+                    warm: false,
                 });
                 if ok(&m) {
                     m.solve_ms
@@ -684,6 +699,7 @@ impl Runs {
         plan: &Plan,
         repeat_below_ms: f64,
         one_thread: bool,
+        warm: bool,
     ) -> Runs {
         let job = Job {
             spec,
@@ -691,6 +707,7 @@ impl Runs {
             want_u,
             time_floor: true,
             one_thread,
+            warm,
         };
         let first = measure_in_child(&job);
         let mut runs = Runs {
@@ -883,6 +900,7 @@ fn reference(scene: &Scene, budget_s: f64) -> (Reference, Measure) {
             want_u: true,
             time_floor: false,
             one_thread: false,
+            warm: false,
         });
         if m.converged {
             best = Some((method, tol, m));
@@ -959,9 +977,10 @@ fn run_scene(
         }
         let spec = with_solver(&scene.spec, &c.solver);
         let one_thread = c.family == NEWTON_ONE_THREAD;
+        let warm = c.family == NEWTON_WARM;
         // Newton gets at least the reference budget: its failures should be
         // its own, not the hard-case budget's.
-        let b = if c.family == "newton" || one_thread {
+        let b = if c.family == "newton" || one_thread || warm {
             budget_s.max(plan.reference_budget_s)
         } else if c.force_tol.is_some() && reference.is_some() {
             // Only the standard scenes have a reference (and the ratios
@@ -978,6 +997,7 @@ fn run_scene(
             plan,
             repeat_below_ms,
             one_thread,
+            warm,
         );
         let m = &runs.first;
         let row = row_from(
@@ -1046,7 +1066,15 @@ fn scaling(
         for &l in &plan.scaling_sizes {
             let spec = with_solver(&std_scene(l, p, 1e-6).spec, &json!({"method": "newton"}));
             let below = plan.scaling_repeat_below_ms;
-            let mut runs = Runs::measure(spec, plan.scaling_budget_s, false, plan, below, false);
+            let mut runs = Runs::measure(
+                spec,
+                plan.scaling_budget_s,
+                false,
+                plan,
+                below,
+                false,
+                false,
+            );
             runs.more_within(plan.scaling_runs_within_ms, plan.scaling_max_runs);
             let (m, floor) = (&runs.first, runs.floor());
             let t = spread(&runs.times);
