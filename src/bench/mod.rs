@@ -91,8 +91,6 @@ fn case(label: &str, family: &str, force_tol: Option<f64>, solver: Value) -> Sol
     }
 }
 
-/// Label and family of Newton (the default method, at its default tolerance).
-const NEWTON: &str = "newton";
 /// Label and family of Newton solved without the helper thread.
 pub const NEWTON_ONE_THREAD: &str = "newton 1 thread";
 /// Label and family of Newton solved after a first, untimed solve of the
@@ -388,7 +386,7 @@ impl Plan {
     /// The time (ms) below which a first run of `family` is repeated, on a
     /// standard scene or not.
     pub fn repeat_below(&self, family: &str, standard: bool) -> f64 {
-        if [NEWTON, NEWTON_ONE_THREAD, NEWTON_WARM].contains(&family) && standard {
+        if ["newton", NEWTON_ONE_THREAD, NEWTON_WARM].contains(&family) && standard {
             self.newton_repeat_below_ms.max(self.repeat_below_ms)
         } else {
             self.repeat_below_ms
