@@ -45,8 +45,9 @@ pub struct Job {
     pub one_thread: bool,
     /// Solve the scene once first, untimed, in the same process: what a
     /// solve costs that follows another (a sweep's later points, a service
-    /// worker's next job), where the first pays for the process's cold
-    /// memory and code.
+    /// worker's next job). A process's first solve ran slower here
+    /// (`BENCHMARKS.md`, *Fresh processes*; with glibc keeping freed memory
+    /// a later one stayed fast, so memory is part of why).
     #[serde(default)]
     pub warm: bool,
 }

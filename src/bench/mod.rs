@@ -113,7 +113,7 @@ pub fn solver_cases(tols: &[f64], paper_rest: bool) -> Vec<SolverCase> {
             json!({"method": "newton"}),
         ),
         // The same after a first solve in its process: every run here is a
-        // fresh process, the slow case (its memory and code are cold).
+        // fresh process, whose first solve ran slower (`Job::warm`).
         case(
             NEWTON_WARM,
             NEWTON_WARM,
