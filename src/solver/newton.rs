@@ -127,6 +127,10 @@ struct Starts {
     /// The length of the last run of fresh starts (0 after a stale start
     /// that served).
     run: u32,
+    /// PCG iterations of the first and the latest stale start that served
+    /// since the factor was made.
+    first: Option<usize>,
+    latest: Option<usize>,
 }
 
 impl Starts {
@@ -140,14 +144,71 @@ impl Starts {
     /// A stale start served (converged, at most `refresh` PCG iterations)
     /// or did not: the next load steps start fresh, twice as many as the
     /// last run if that run's retry failed too.
-    fn record(&mut self, served: bool) {
+    fn record(&mut self, served: bool, iterations: usize) {
         if served {
             self.run = 0;
+            self.first.get_or_insert(iterations);
+            self.latest = Some(iterations);
         } else {
             self.run = (2 * self.run).clamp(1, START_BACKOFF);
             self.fresh = self.run;
         }
     }
+}
+
+impl Starts {
+    /// A new factor: stale starts are counted from it.
+    fn factored(&mut self) {
+        self.first = None;
+        self.latest = None;
+    }
+
+    /// Whether to factor at this load step's start although a stale start
+    /// would still serve: the stale starts' PCG iterations have grown by a
+    /// rise since the factor was made, and a new one would save at least
+    /// that in each of the `steps` load steps left (this one included),
+    /// more than [`AMORTISE`] factorisations' worth (`refresh` PCG
+    /// iterations each). A stale start alone is judged by its own load
+    /// step ([`Starts::record`]), which refactors only once one stale
+    /// solve costs more than a factorisation.
+    fn amortised(&self, steps: usize, refresh: usize) -> bool {
+        if no_amortise() {
+            return false;
+        }
+        match (self.first, self.latest) {
+            (Some(a), Some(b)) if b > a => (b - a) * steps > AMORTISE * refresh,
+            _ => false,
+        }
+    }
+}
+
+/// Factorisations' worth of PCG iterations that the load steps left must
+/// save for [`Starts::amortised`] to refactor. Measured (`fibernet
+/// solve`, iterations / factorisations / PCG iterations): on the 55-scene
+/// grid it changes two scenes, both at kappa_tilde 1e-2. L = 64 p = 0.67
+/// (a standard scene) refactors at t = 0.4 instead of 0.9 for 13 / 3 / 70
+/// -> 13 / 3 / 60 (median of 15 interleaved runs 104.9 -> 91.8 ms);
+/// p = 0.7 seed 1 13 / 2 / 71 -> 13 / 3 / 54 (100.4 -> 98.7 ms). The 20
+/// bench seeds, the 18 kappa = 0 scenes and the L = 128 and 256 scaling
+/// points keep their counts. With 1 instead, five more scenes (p = 0.7 and
+/// 0.75 at 1e-2) took a factorisation more for 8-20 fewer PCG iterations
+/// and were no faster (an earlier measurement, at `bd20025`).
+const AMORTISE: usize = 2;
+
+/// Whether a test turned [`Starts::amortised`] off.
+fn no_amortise() -> bool {
+    #[cfg(test)]
+    if NO_AMORTISE.with(|c| c.get()) {
+        return true;
+    }
+    false
+}
+
+#[cfg(test)]
+thread_local! {
+    /// Load steps refactor only as [`Starts::record`] says (the amortised
+    /// refresh's test).
+    static NO_AMORTISE: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
 }
 
 /// [`FRESH_PROBE`], or None where a test turned it off.
@@ -755,6 +816,7 @@ impl<'a> Newton<'a> {
         self.fresh = true;
         self.refactor_next = false;
         self.stale_failed = false;
+        self.starts.factored();
         count
     }
 
@@ -1818,7 +1880,15 @@ impl StepSolver for Newton<'_> {
             if !self.factor_due() && std::mem::take(&mut self.stale_failed) {
                 self.refactor_next = true;
             }
-            if out.iterations == 0 && t_prev > 0.0 && self.starts.take_fresh() {
+            let steps_left = if t > t_prev {
+                ((1.0 - t_prev) / (t - t_prev)).round() as usize
+            } else {
+                0
+            };
+            if out.iterations == 0
+                && t_prev > 0.0
+                && (self.starts.take_fresh() || self.starts.amortised(steps_left, self.refresh))
+            {
                 self.refactor_next = true;
             }
             self.assemble(u, t, self.factor_due(), timings);
@@ -1959,8 +2029,10 @@ impl StepSolver for Newton<'_> {
                 // (While the spectral inverse serves no factor is stale, and
                 // `refresh` prices nothing.)
                 if !fresh && !spectral && out.iterations == 0 && t_prev > 0.0 {
-                    self.starts
-                        .record(pcg.converged && pcg.iterations <= self.refresh);
+                    self.starts.record(
+                        pcg.converged && pcg.iterations <= self.refresh,
+                        pcg.iterations,
+                    );
                 }
                 if !pcg.converged && !fresh {
                     // The stale factor is no longer a good preconditioner:
@@ -2237,11 +2309,71 @@ mod tests {
                 run = 0;
             }
             let Some(served) = outcomes.next() else { break };
-            s.record(served);
+            s.record(served, 0);
         }
         // After the fifth failure the run stays at 8; the success at the
         // sixth try resets it, so the seventh failure starts a run of 1.
         assert_eq!(fresh_runs, [1, 2, 4, 8, 8, 1]);
+    }
+
+    /// The amortised refresh weighs the rise of served stale starts since
+    /// the factor, times the load steps left, against twice `refresh`;
+    /// failed starts and a new factor reset nothing but what they should.
+    #[test]
+    fn stale_starts_that_grow_are_refactored_for_the_steps_left() {
+        let mut s = Starts::default();
+        assert!(!s.amortised(10, 8), "no stale start yet");
+        s.record(true, 3);
+        assert!(!s.amortised(10, 8), "one start: no rise");
+        s.record(true, 6);
+        // A rise of 3: 3 x 6 = 18 > 16, 3 x 5 = 15 is not.
+        assert!(s.amortised(6, 8));
+        assert!(!s.amortised(5, 8));
+        assert!(!s.amortised(6, 9), "3 x 6 = 18 is not above 2 x 9");
+        // A failed start is not a served one's count.
+        s.record(false, 25);
+        assert!(s.amortised(6, 8));
+        assert!(!s.amortised(5, 8));
+        s.factored();
+        assert!(!s.amortised(100, 1), "counted from the new factor");
+        s.record(true, 4);
+        s.record(true, 2);
+        assert!(!s.amortised(100, 1), "fewer iterations: no rise");
+    }
+
+    /// On a scene whose stale starts grow by the middle of the path, the
+    /// amortised refresh factors earlier (as many factorisations in all)
+    /// for fewer PCG iterations, and ends in the same minimum.
+    #[test]
+    fn an_amortised_refresh_saves_pcg_iterations() {
+        let spec = crate::spec::from_value(serde_json::json!({
+            "network": {"size": 64, "p": 0.67, "seed": 1, "kappa_tilde": 1e-2},
+            "dipoles": [{"nodes": [2080, 2084]}]
+        }))
+        .unwrap();
+        let run = |amortise: bool| {
+            NO_AMORTISE.with(|c| c.set(!amortise));
+            let out = crate::scene::run(&spec, &mut crate::observer::NoObserver);
+            NO_AMORTISE.with(|c| c.set(false));
+            out.result
+        };
+        let (with, without) = (run(true), run(false));
+        for r in [&with, &without] {
+            assert!(
+                r.solver.converged && r.solver.max_force <= 1e-10,
+                "{:?}",
+                r.solver.reason
+            );
+        }
+        assert_eq!(with.solver.factorizations, without.solver.factorizations);
+        assert!(
+            with.solver.linear_iterations < without.solver.linear_iterations,
+            "{} against {}",
+            with.solver.linear_iterations,
+            without.solver.linear_iterations
+        );
+        let (a, b) = (with.energy.elastic, without.energy.elastic);
+        assert!((a - b).abs() <= 1e-9 * b.abs(), "{a} against {b}");
     }
 
     /// A complete `l x l` lattice under a dipole of force `f` along a
