@@ -154,9 +154,7 @@ impl Starts {
             self.fresh = self.run;
         }
     }
-}
 
-impl Starts {
     /// A new factor: stale starts are counted from it.
     fn factored(&mut self) {
         self.first = None;
@@ -192,7 +190,7 @@ impl Starts {
 /// bench seeds, the 18 kappa = 0 scenes and the L = 128 and 256 scaling
 /// points keep their counts. With 1 instead, five more scenes (p = 0.7 and
 /// 0.75 at 1e-2) took a factorisation more for 8-20 fewer PCG iterations
-/// and were no faster (an earlier measurement, at `bd20025`).
+/// and were no faster (an earlier session's measurement).
 const AMORTISE: usize = 2;
 
 /// Whether a test turned [`Starts::amortised`] off.
@@ -1705,6 +1703,12 @@ impl StepSolver for Newton<'_> {
             self.accepted = Some(best_e);
             self.fresh = false;
         }
+        // Load steps left, this one included (for `Starts::amortised`).
+        let steps_left = if t > t_prev {
+            ((1.0 - t_prev) / (t - t_prev)).round() as usize
+        } else {
+            0
+        };
         let mut best = (f64::INFINITY, 0usize);
         // Objective at the start of the current stall window.
         let mut window_f = f64::INFINITY;
@@ -1880,11 +1884,6 @@ impl StepSolver for Newton<'_> {
             if !self.factor_due() && std::mem::take(&mut self.stale_failed) {
                 self.refactor_next = true;
             }
-            let steps_left = if t > t_prev {
-                ((1.0 - t_prev) / (t - t_prev)).round() as usize
-            } else {
-                0
-            };
             if out.iterations == 0
                 && t_prev > 0.0
                 && (self.starts.take_fresh() || self.starts.amortised(steps_left, self.refresh))
@@ -2317,8 +2316,9 @@ mod tests {
     }
 
     /// The amortised refresh weighs the rise of served stale starts since
-    /// the factor, times the load steps left, against twice `refresh`;
-    /// failed starts and a new factor reset nothing but what they should.
+    /// the factor, times the load steps left, against twice `refresh`; a
+    /// failed start leaves the count as it was, a new factor starts it
+    /// afresh.
     #[test]
     fn stale_starts_that_grow_are_refactored_for_the_steps_left() {
         let mut s = Starts::default();
