@@ -2255,38 +2255,50 @@ fn worst_free_node(g: &[f64], dof: &[u32]) -> usize {
 mod tests {
     use super::*;
 
-    /// On a near-rigid scene where fresh sparsified and shifted factors fail
-    /// PCG at its limit, giving them up at [`FRESH_PROBE`] saves PCG
-    /// iterations and ends in the same minimum.
-    #[test]
-    fn fresh_factors_that_cannot_converge_are_given_up() {
+    /// The L = 64 scene of `p` and `kappa_tilde` (seed 1, the centre
+    /// dipole) solved with a feature on and with it off (`off` set during
+    /// the second solve), both asserted converged: `(on, off)`.
+    fn with_and_without(
+        p: f64,
+        kappa_tilde: f64,
+        off: &'static std::thread::LocalKey<std::cell::Cell<bool>>,
+    ) -> (crate::scene::SceneResult, crate::scene::SceneResult) {
         let spec = crate::spec::from_value(serde_json::json!({
-            "network": {"size": 64, "p": 0.48, "seed": 1, "kappa_tilde": 1e-6},
+            "network": {"size": 64, "p": p, "seed": 1, "kappa_tilde": kappa_tilde},
             "dipoles": [{"nodes": [2080, 2084]}]
         }))
         .unwrap();
-        let run = |probe: bool| {
-            NO_FRESH_PROBE.with(|c| c.set(!probe));
+        let run = |disabled: bool| {
+            off.with(|c| c.set(disabled));
             let out = crate::scene::run(&spec, &mut crate::observer::NoObserver);
-            NO_FRESH_PROBE.with(|c| c.set(false));
+            off.with(|c| c.set(false));
             out.result
         };
-        let (with, without) = (run(true), run(false));
-        for r in [&with, &without] {
+        let (on, no) = (run(false), run(true));
+        for r in [&on, &no] {
             assert!(
                 r.solver.converged && r.solver.max_force <= 1e-10,
                 "{:?}",
                 r.solver.reason
             );
         }
+        let (a, b) = (on.energy.elastic, no.energy.elastic);
+        assert!((a - b).abs() <= 1e-9 * b.abs(), "{a} against {b}");
+        (on, no)
+    }
+
+    /// On a near-rigid scene where fresh sparsified and shifted factors fail
+    /// PCG at its limit, giving them up at [`FRESH_PROBE`] saves PCG
+    /// iterations and ends in the same minimum.
+    #[test]
+    fn fresh_factors_that_cannot_converge_are_given_up() {
+        let (with, without) = with_and_without(0.48, 1e-6, &NO_FRESH_PROBE);
         assert!(
             2 * with.solver.linear_iterations < without.solver.linear_iterations,
             "{} against {}",
             with.solver.linear_iterations,
             without.solver.linear_iterations
         );
-        let (a, b) = (with.energy.elastic, without.energy.elastic);
-        assert!((a - b).abs() <= 1e-9 * b.abs(), "{a} against {b}");
     }
 
     /// Stale starts that fail start runs of fresh ones, 1, 2, 4, 8, 8
@@ -2346,25 +2358,7 @@ mod tests {
     /// for fewer PCG iterations, and ends in the same minimum.
     #[test]
     fn an_amortised_refresh_saves_pcg_iterations() {
-        let spec = crate::spec::from_value(serde_json::json!({
-            "network": {"size": 64, "p": 0.67, "seed": 1, "kappa_tilde": 1e-2},
-            "dipoles": [{"nodes": [2080, 2084]}]
-        }))
-        .unwrap();
-        let run = |amortise: bool| {
-            NO_AMORTISE.with(|c| c.set(!amortise));
-            let out = crate::scene::run(&spec, &mut crate::observer::NoObserver);
-            NO_AMORTISE.with(|c| c.set(false));
-            out.result
-        };
-        let (with, without) = (run(true), run(false));
-        for r in [&with, &without] {
-            assert!(
-                r.solver.converged && r.solver.max_force <= 1e-10,
-                "{:?}",
-                r.solver.reason
-            );
-        }
+        let (with, without) = with_and_without(0.67, 1e-2, &NO_AMORTISE);
         assert_eq!(with.solver.factorizations, without.solver.factorizations);
         assert!(
             with.solver.linear_iterations < without.solver.linear_iterations,
@@ -2372,8 +2366,6 @@ mod tests {
             with.solver.linear_iterations,
             without.solver.linear_iterations
         );
-        let (a, b) = (with.energy.elastic, without.energy.elastic);
-        assert!((a - b).abs() <= 1e-9 * b.abs(), "{a} against {b}");
     }
 
     /// A complete `l x l` lattice under a dipole of force `f` along a
