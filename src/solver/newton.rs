@@ -186,7 +186,7 @@ impl Starts {
 /// grid it changes two scenes, both at kappa_tilde 1e-2. L = 64 p = 0.67
 /// (a standard scene) refactors at t = 0.4 instead of 0.9 for 13 / 3 / 70
 /// -> 13 / 3 / 60 (median of 15 interleaved runs 104.9 -> 91.8 ms);
-/// p = 0.7 seed 1 13 / 2 / 71 -> 13 / 3 / 54 (100.4 -> 98.7 ms). The 20
+/// p = 0.7 seed 1 14 / 2 / 71 -> 14 / 3 / 54 (100.4 -> 98.7 ms). The 20
 /// bench seeds, the 18 kappa = 0 scenes and the L = 128 and 256 scaling
 /// points keep their counts. With 1 instead, five more scenes (p = 0.7 and
 /// 0.75 at 1e-2) took a factorisation more for 8-20 fewer PCG iterations
