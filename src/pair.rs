@@ -58,6 +58,11 @@ pub fn set_enabled(on: bool) {
     ENABLED.store(on, Ordering::Relaxed);
 }
 
+/// Solves running in this process now.
+pub fn running() -> usize {
+    RUNNING.load(Ordering::Relaxed)
+}
+
 /// Counts a solve as running while it lives.
 pub struct Running(());
 

@@ -9,8 +9,14 @@
 //! node 0) and a hit in another frame is the stored solve translated: the
 //! energies are the very same numbers, the displacement field is permuted by
 //! the lattice shift. This is what makes "dipole 2 alone" free on `p = 1`.
+//!
+//! A study's points share one [`Store`] and may run two at a time; [`plan`]
+//! names the point that makes each solve (the first to ask), and a later
+//! point asking waits for it, so the numbers do not depend on scheduling.
 
 use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Condvar, Mutex};
 
 use serde::Serialize;
 
@@ -61,15 +67,117 @@ struct Entry {
     origin: usize,
 }
 
-/// The cache, used as the scene's [`SubSolver`].
+/// What the points of a study share: the solves, the counts, and which
+/// point solves what. Points may run on two threads at once; a solve is
+/// always made by the first point (in index order) that asks for it, in that
+/// point's frame, so a study's numbers and provenance do not depend on how
+/// its points were scheduled.
 #[derive(Default)]
-pub struct SolveCache {
+pub struct Store {
+    inner: Mutex<Inner>,
+    /// Signalled when a solve is stored, a point ends, or the study stops.
+    changed: Condvar,
+    /// The first point asking for each key ([`plan`]): the one that solves it.
+    owners: HashMap<String, usize>,
+    stop: AtomicBool,
+}
+
+#[derive(Default)]
+struct Inner {
     entries: HashMap<String, Entry>,
-    pub stats: CacheStats,
+    stats: CacheStats,
+    /// Points that have ended (indexed by point).
+    ended: Vec<bool>,
+}
+
+impl Store {
+    /// A store whose keys are owned as `plan` says.
+    pub fn planned(owners: HashMap<String, usize>) -> Store {
+        Store {
+            owners,
+            ..Store::default()
+        }
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Inner> {
+        self.inner.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    pub fn stats(&self) -> CacheStats {
+        self.lock().stats
+    }
+
+    /// Point `point` has ended: nothing more will be stored for it.
+    pub fn ended(&self, point: usize) {
+        let mut g = self.lock();
+        if g.ended.len() <= point {
+            g.ended.resize(point + 1, false);
+        }
+        g.ended[point] = true;
+        drop(g);
+        self.changed.notify_all();
+    }
+
+    /// The study stops: no point waits for another any more.
+    pub fn stop(&self) {
+        self.stop.store(true, Ordering::SeqCst);
+        self.changed.notify_all();
+    }
+
+    /// Whether point `point` must wait before solving `key` itself: while
+    /// the key's owner, an earlier point, may still store it (or, for a key
+    /// the plan does not know, while any earlier point runs).
+    fn must_wait(&self, g: &Inner, key: &str, point: usize) -> bool {
+        if self.stop.load(Ordering::SeqCst) {
+            return false;
+        }
+        let running = |j: usize| !g.ended.get(j).copied().unwrap_or(false);
+        match self.owners.get(key) {
+            Some(&o) => o < point && running(o),
+            None => (0..point).any(running),
+        }
+    }
+}
+
+/// The sub-solve keys each point of `points` asks for, in order, mapped to
+/// the first point asking: every solve of every scene (and, with
+/// `interaction` and two dipoles, each lone one, as [`crate::scene::run_with`]
+/// asks). A key missing here is still served right, only later.
+pub fn plan<'a>(
+    points: impl IntoIterator<Item = (usize, &'a SceneSpec)>,
+) -> HashMap<String, usize> {
+    let mut owners = HashMap::new();
+    for (point, spec) in points {
+        let (net, _, pairs) = crate::scene::build_network(spec);
+        let tag = network_tag(&net);
+        let mut asks = vec![(0..spec.dipoles.len()).collect::<Vec<_>>()];
+        if spec.interaction && pairs.len() == 2 {
+            asks.push(vec![0]);
+            asks.push(vec![1]);
+        }
+        for which in asks {
+            owners
+                .entry(key(spec, &net, &tag, &pairs, &which).0)
+                .or_insert(point);
+        }
+    }
+    owners
+}
+
+/// The cache, used as the scene's [`SubSolver`]: one point's view of a
+/// [`Store`] (its own, from [`SolveCache::new`], or a study's).
+pub struct SolveCache {
+    store: Arc<Store>,
     /// The point being run (recorded as provenance of new entries).
     pub point: usize,
     /// Records of the current point's solves (taken by the runner).
     pub records: Vec<SolveRecord>,
+}
+
+impl Default for SolveCache {
+    fn default() -> Self {
+        SolveCache::on(Arc::new(Store::default()), 0)
+    }
 }
 
 /// Maps nodes by the lattice translation taking node `a` to node 0.
@@ -181,14 +289,53 @@ impl SolveCache {
         Self::default()
     }
 
+    /// Point `point`'s view of `store`.
+    pub fn on(store: Arc<Store>, point: usize) -> Self {
+        SolveCache {
+            store,
+            point,
+            records: Vec::new(),
+        }
+    }
+
+    pub fn stats(&self) -> CacheStats {
+        self.store.stats()
+    }
+
     /// Number of distinct solves held.
     pub fn len(&self) -> usize {
-        self.entries.len()
+        self.store.lock().entries.len()
     }
 
     pub fn is_empty(&self) -> bool {
-        self.entries.is_empty()
+        self.len() == 0
     }
+}
+
+/// A stored solve served to `pairs` and `which`: the same, or translated.
+fn serve(
+    e: &Entry,
+    shift: &Option<Shift>,
+    pairs: &[[usize; 2]],
+    which: &[usize],
+) -> (SubSolve, &'static str) {
+    let (u, steps, source) = match shift {
+        Some(s) => {
+            let u = permute(&e.u, s, false);
+            let st = e.step_states.iter().map(|v| permute(v, s, false)).collect();
+            let moved = pairs[which[0]][0] != e.origin;
+            (u, st, if moved { "translated" } else { "cache" })
+        }
+        None => (e.u.clone(), e.step_states.clone(), "cache"),
+    };
+    let sub = SubSolve {
+        solution: copy_solution(&e.solution, u, steps),
+        loaded_nodes: e.loaded_nodes,
+        hinged_nodes: e.hinged_nodes,
+        linkage_nodes: e.linkage_nodes,
+        corrected: e.corrected,
+    };
+    (sub, source)
 }
 
 impl SubSolver for SolveCache {
@@ -204,40 +351,36 @@ impl SubSolver for SolveCache {
     ) -> SubSolve {
         let tag = network_tag(net);
         let (key, shift) = key(spec, net, &tag, pairs, which);
-        self.stats.solves_requested += 1;
         let short = key[..16].to_string();
-        if let Some(e) = self.entries.get(&key) {
-            self.stats.cache_hits += 1;
-            let (u, steps, source) = match &shift {
-                Some(s) => {
-                    let u = permute(&e.u, s, false);
-                    let st = e.step_states.iter().map(|v| permute(v, s, false)).collect();
-                    let moved = pairs[which[0]][0] != e.origin;
-                    (u, st, if moved { "translated" } else { "cache" })
+        let store = self.store.clone();
+        let mut g = store.lock();
+        g.stats.solves_requested += 1;
+        loop {
+            if let Some(e) = g.entries.get(&key) {
+                let (sub, source) = serve(e, &shift, pairs, which);
+                let from_point = e.point;
+                g.stats.cache_hits += 1;
+                if source == "translated" {
+                    g.stats.translated_hits += 1;
+                } else {
+                    g.stats.exact_hits += 1;
                 }
-                None => (e.u.clone(), e.step_states.clone(), "cache"),
-            };
-            if source == "translated" {
-                self.stats.translated_hits += 1;
-            } else {
-                self.stats.exact_hits += 1;
+                self.records.push(SolveRecord {
+                    dipoles: which.to_vec(),
+                    key: short,
+                    source,
+                    from_point,
+                });
+                return sub;
             }
-            self.records.push(SolveRecord {
-                dipoles: which.to_vec(),
-                key: short,
-                source,
-                from_point: e.point,
-            });
-            return SubSolve {
-                solution: copy_solution(&e.solution, u, steps),
-                loaded_nodes: e.loaded_nodes,
-                hinged_nodes: e.hinged_nodes,
-                linkage_nodes: e.linkage_nodes,
-                corrected: e.corrected,
-            };
+            if !store.must_wait(&g, &key, self.point) {
+                break;
+            }
+            g = store.changed.wait(g).unwrap_or_else(|e| e.into_inner());
         }
+        // Solved outside the lock: the other thread's point runs on.
+        drop(g);
         let sub = solve_dipoles(spec, net, pairs, which, obs, solve_index, solves);
-        self.stats.solves_done += 1;
         // A solve stopped by request is not a result: never reuse it.
         let stopped = sub
             .solution
@@ -245,6 +388,8 @@ impl SubSolver for SolveCache {
             .reason
             .as_deref()
             .is_some_and(|r| r.contains("stop"));
+        let mut g = store.lock();
+        g.stats.solves_done += 1;
         if !stopped {
             let (u, steps) = match &shift {
                 Some(s) => (
@@ -257,7 +402,7 @@ impl SubSolver for SolveCache {
                 ),
                 None => (sub.solution.u.clone(), sub.solution.step_states.clone()),
             };
-            self.entries.insert(
+            g.entries.insert(
                 key,
                 Entry {
                     u,
@@ -272,6 +417,8 @@ impl SubSolver for SolveCache {
                 },
             );
         }
+        drop(g);
+        store.changed.notify_all();
         self.records.push(SolveRecord {
             dipoles: which.to_vec(),
             key: short,

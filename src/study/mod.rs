@@ -30,6 +30,8 @@ pub mod cache;
 pub mod map;
 
 use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use serde::Serialize;
@@ -718,14 +720,19 @@ impl StudyObserver for Quiet {
     fn point_done(&mut self, _: &StudyProgress) {}
 }
 
-struct Bridge<'a> {
-    inner: &'a mut dyn StudyObserver,
+/// A point's solve observer: the study's, shared by the points running.
+struct Bridge<'a, 'o> {
+    inner: &'a Mutex<&'o mut (dyn StudyObserver + Send)>,
     stopped: bool,
 }
 
-impl Observer for Bridge<'_> {
+impl Observer for Bridge<'_, '_> {
     fn progress(&mut self, p: &Progress) -> Flow {
-        let f = self.inner.solve_progress(p);
+        let f = self
+            .inner
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .solve_progress(p);
         if f == Flow::Stop {
             self.stopped = true;
         }
@@ -733,33 +740,81 @@ impl Observer for Bridge<'_> {
     }
 }
 
-/// Runs a sweep: every point through one [`SolveCache`], then the maps.
-pub fn run(sweep: &Sweep, obs: &mut dyn StudyObserver) -> SweepResult {
+/// Points run at once: two where there are two cores (each solve then on
+/// one thread: a second point gains more than `pair`'s helper does).
+fn threads() -> usize {
+    crate::pair::cores().min(2)
+}
+
+/// Runs a sweep: every point through one shared [`cache::Store`], then the
+/// maps.
+pub fn run(sweep: &Sweep, obs: &mut (dyn StudyObserver + Send)) -> SweepResult {
+    run_on(sweep, obs, threads(), true).0
+}
+
+/// [`run`] on up to `threads` threads; with `gate`, the second takes a point
+/// only while fewer solves run in the process than there are cores (in the
+/// service another worker may be solving). Also returns the points the
+/// second thread ran.
+fn run_on(
+    sweep: &Sweep,
+    obs: &mut (dyn StudyObserver + Send),
+    threads: usize,
+    gate: bool,
+) -> (SweepResult, usize) {
     let t0 = Instant::now();
-    let mut cache = SolveCache::new();
-    let mut rows = Vec::with_capacity(sweep.points.len());
-    let mut complete = true;
-    let mut progress = StudyProgress {
-        points_done: 0,
-        points: sweep.points.len() + sweep.map_groups.len(),
-        cache: CacheStats::default(),
+    let owners = if threads > 1 {
+        cache::plan(sweep.points.iter().map(|p| (p.index, &p.spec)))
+    } else {
+        Default::default()
     };
-    for point in &sweep.points {
+    let store = Arc::new(cache::Store::planned(owners));
+    let points = sweep.points.len() + sweep.map_groups.len();
+    let next = AtomicUsize::new(0);
+    let rows = Mutex::new(Vec::with_capacity(sweep.points.len()));
+    let done = AtomicUsize::new(0);
+    let complete = AtomicBool::new(true);
+    let second = AtomicUsize::new(0);
+    let obs = Mutex::new(obs);
+    // Takes points in index order until none is left or the study stops.
+    let work = |helper: bool| loop {
+        if helper && gate {
+            while crate::pair::running() >= crate::pair::cores() {
+                if next.load(Ordering::SeqCst) >= sweep.points.len()
+                    || !complete.load(Ordering::SeqCst)
+                {
+                    return;
+                }
+                std::thread::sleep(std::time::Duration::from_millis(5));
+            }
+        }
+        let k = next.fetch_add(1, Ordering::SeqCst);
+        let Some(point) = sweep.points.get(k) else {
+            return;
+        };
+        if !complete.load(Ordering::SeqCst) {
+            store.ended(point.index);
+            return;
+        }
         let tp = Instant::now();
-        cache.point = point.index;
-        cache.records.clear();
+        let mut cache = SolveCache::on(store.clone(), point.index);
         let mut bridge = Bridge {
-            inner: obs,
+            inner: &obs,
             stopped: false,
         };
         let out = scene::run_with(&point.spec, &mut bridge, &mut cache);
+        store.ended(point.index);
         if bridge.stopped {
-            complete = false;
-            break;
+            complete.store(false, Ordering::SeqCst);
+            store.stop();
+            return;
+        }
+        if helper {
+            second.fetch_add(1, Ordering::SeqCst);
         }
         let r = &out.result;
         let converged = r.solver.converged && r.interaction.as_ref().is_none_or(|i| i.converged);
-        rows.push(Row {
+        rows.lock().unwrap_or_else(|e| e.into_inner()).push(Row {
             index: point.index,
             axes: point.axes.clone(),
             spec_hash: point.spec.hash(),
@@ -769,13 +824,33 @@ pub fn run(sweep: &Sweep, obs: &mut dyn StudyObserver) -> SweepResult {
                 .iter()
                 .map(|o| (o.clone(), observable(r, o)))
                 .collect(),
-            solves: std::mem::take(&mut cache.records),
+            solves: cache.records,
             wall_ms: tp.elapsed().as_secs_f64() * 1e3,
         });
-        progress.points_done += 1;
-        progress.cache = cache.stats;
-        obs.point_done(&progress);
-    }
+        let progress = StudyProgress {
+            points_done: done.fetch_add(1, Ordering::SeqCst) + 1,
+            points,
+            cache: store.stats(),
+        };
+        obs.lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .point_done(&progress);
+    };
+    std::thread::scope(|s| {
+        if threads > 1 {
+            s.spawn(|| work(true));
+        }
+        work(false);
+    });
+    let obs = obs.into_inner().unwrap_or_else(|e| e.into_inner());
+    let mut rows = rows.into_inner().unwrap_or_else(|e| e.into_inner());
+    rows.sort_by_key(|r| r.index);
+    let complete = complete.into_inner();
+    let mut progress = StudyProgress {
+        points_done: rows.len(),
+        points,
+        cache: store.stats(),
+    };
     let mut maps = Vec::new();
     if let Some(m) = &sweep.map {
         for g in &sweep.map_groups {
@@ -789,19 +864,20 @@ pub fn run(sweep: &Sweep, obs: &mut dyn StudyObserver) -> SweepResult {
         }
     }
     let linear_vs_nonlinear = compare(sweep, &rows, &maps);
-    SweepResult {
+    let result = SweepResult {
         fibernet: json!({ "version": crate::VERSION, "kind": "sweep" }),
         points: sweep.points.len(),
         axis_order: sweep.axis_order.clone(),
         observables: sweep.observables.clone(),
         ensembles: ensembles(sweep, &rows),
         rows,
-        cache: cache.stats,
+        cache: store.stats(),
         maps,
         linear_vs_nonlinear,
         complete,
         wall_ms: t0.elapsed().as_secs_f64() * 1e3,
-    }
+    };
+    (result, second.into_inner())
 }
 
 /// Groups rows by every axis but `seed` (only when a seed axis is given).
@@ -1048,5 +1124,38 @@ mod tests {
         assert_eq!(s.count, 3);
         assert_eq!(stat(&[5.0]).unwrap().std, None);
         assert!(stat(&[]).is_none());
+    }
+
+    /// The result as JSON without its wall times.
+    fn timeless(r: &SweepResult) -> Value {
+        let mut v = serde_json::to_value(r).unwrap();
+        v.as_object_mut().unwrap().remove("wall_ms");
+        for row in v["rows"].as_array_mut().unwrap() {
+            row.as_object_mut().unwrap().remove("wall_ms");
+        }
+        v
+    }
+
+    /// Points run on two threads give the very result of one thread: the
+    /// same numbers, and every shared solve made by the same point (the
+    /// first to ask), on diluted networks (one "dipole 1 alone" per seed)
+    /// and on a full lattice (translated lone solves).
+    #[test]
+    fn points_on_two_threads_give_one_threads_result() {
+        let base = |p: f64| {
+            json!({ "network": { "size": 16, "p": p, "kappa_tilde": 1e-4 },
+                    "dipoles": [ { "center": 134 } ] })
+        };
+        for (p, axes) in [
+            (0.85, json!({ "seed": [1, 2], "d_x": [4, 5, 6] })),
+            (1.0, json!({ "force": [0.2, 0.4], "d_x": [4, 5, 6] })),
+        ] {
+            let sweep = from_value(json!({ "base": base(p), "axes": axes })).unwrap();
+            let (one, _) = run_on(&sweep, &mut Quiet, 1, false);
+            let (two, second) = run_on(&sweep, &mut Quiet, 2, false);
+            assert!(second > 0, "p = {p}: the second thread ran no point");
+            assert!(one.cache.cache_hits > 0, "p = {p}: nothing shared");
+            assert_eq!(timeless(&one), timeless(&two), "p = {p}");
+        }
     }
 }
