@@ -10,9 +10,10 @@
 //! energies are the very same numbers, the displacement field is permuted by
 //! the lattice shift. This is what makes "dipole 2 alone" free on `p = 1`.
 //!
-//! A study's points share one [`Store`] and may run two at a time; [`plan`]
-//! names the point that makes each solve (the first to ask), and a later
-//! point asking waits for it, so the numbers do not depend on scheduling.
+//! A study's points share one [`Store`] and may run two at a time. Each
+//! point registers the keys it will ask for before it runs; a solve is made
+//! by the first point to register it, and a later point asking waits for
+//! that one, so the numbers do not depend on scheduling.
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -77,8 +78,6 @@ pub struct Store {
     inner: Mutex<Inner>,
     /// Signalled when a solve is stored, a point ends, or the study stops.
     changed: Condvar,
-    /// The first point asking for each key ([`plan`]): the one that solves it.
-    owners: HashMap<String, usize>,
     stop: AtomicBool,
 }
 
@@ -86,25 +85,30 @@ pub struct Store {
 struct Inner {
     entries: HashMap<String, Entry>,
     stats: CacheStats,
+    /// The first point asking for each key ([`Store::register`]): the one
+    /// that solves it.
+    owners: HashMap<String, usize>,
     /// Points that have ended (indexed by point).
     ended: Vec<bool>,
 }
 
 impl Store {
-    /// A store whose keys are owned as `plan` says.
-    pub fn planned(owners: HashMap<String, usize>) -> Store {
-        Store {
-            owners,
-            ..Store::default()
-        }
-    }
-
     fn lock(&self) -> std::sync::MutexGuard<'_, Inner> {
         self.inner.lock().unwrap_or_else(|e| e.into_inner())
     }
 
     pub fn stats(&self) -> CacheStats {
         self.lock().stats
+    }
+
+    /// Point `point` will ask for `keys` ([`asks`]): it makes those that no
+    /// earlier point asks for. Points are registered in index order, each
+    /// before it runs.
+    pub fn register(&self, point: usize, keys: Vec<String>) {
+        let mut g = self.lock();
+        for k in keys {
+            g.owners.entry(k).or_insert(point);
+        }
     }
 
     /// Point `point` has ended: nothing more will be stored for it.
@@ -126,42 +130,34 @@ impl Store {
 
     /// Whether point `point` must wait before solving `key` itself: while
     /// the key's owner, an earlier point, may still store it (or, for a key
-    /// the plan does not know, while any earlier point runs).
+    /// no point registered, while any earlier point runs).
     fn must_wait(&self, g: &Inner, key: &str, point: usize) -> bool {
         if self.stop.load(Ordering::SeqCst) {
             return false;
         }
         let running = |j: usize| !g.ended.get(j).copied().unwrap_or(false);
-        match self.owners.get(key) {
+        match g.owners.get(key) {
             Some(&o) => o < point && running(o),
             None => (0..point).any(running),
         }
     }
 }
 
-/// The sub-solve keys each point of `points` asks for, in order, mapped to
-/// the first point asking: every solve of every scene (and, with
-/// `interaction` and two dipoles, each lone one, as [`crate::scene::run_with`]
-/// asks). A key missing here is still served right, only later.
-pub fn plan<'a>(
-    points: impl IntoIterator<Item = (usize, &'a SceneSpec)>,
-) -> HashMap<String, usize> {
-    let mut owners = HashMap::new();
-    for (point, spec) in points {
-        let (net, _, pairs) = crate::scene::build_network(spec);
-        let tag = network_tag(&net);
-        let mut asks = vec![(0..spec.dipoles.len()).collect::<Vec<_>>()];
-        if spec.interaction && pairs.len() == 2 {
-            asks.push(vec![0]);
-            asks.push(vec![1]);
-        }
-        for which in asks {
-            owners
-                .entry(key(spec, &net, &tag, &pairs, &which).0)
-                .or_insert(point);
-        }
+/// The keys of the sub-solves a scene asks for: that of all its dipoles,
+/// and with `interaction` and two dipoles each lone one's, as
+/// [`crate::scene::run_with`] asks. A key missing here is still served
+/// right, only later ([`Store::must_wait`]).
+pub fn asks(spec: &SceneSpec) -> Vec<String> {
+    let (net, _, pairs) = crate::scene::build_network(spec);
+    let tag = network_tag(&net);
+    let mut asks = vec![(0..spec.dipoles.len()).collect::<Vec<_>>()];
+    if spec.interaction && pairs.len() == 2 {
+        asks.push(vec![0]);
+        asks.push(vec![1]);
     }
-    owners
+    asks.iter()
+        .map(|which| key(spec, &net, &tag, &pairs, which).0)
+        .collect()
 }
 
 /// The cache, used as the scene's [`SubSolver`]: one point's view of a

@@ -763,14 +763,11 @@ fn run_on(
     gate: bool,
 ) -> (SweepResult, usize) {
     let t0 = Instant::now();
-    let owners = if threads > 1 {
-        cache::plan(sweep.points.iter().map(|p| (p.index, &p.spec)))
-    } else {
-        Default::default()
-    };
-    let store = Arc::new(cache::Store::planned(owners));
+    let store = Arc::new(cache::Store::default());
     let points = sweep.points.len() + sweep.map_groups.len();
     let next = AtomicUsize::new(0);
+    // Points are taken, and their keys registered, one at a time, in order.
+    let claim = Mutex::new(());
     let rows = Mutex::new(Vec::with_capacity(sweep.points.len()));
     let done = AtomicUsize::new(0);
     let complete = AtomicBool::new(true);
@@ -788,8 +785,15 @@ fn run_on(
                 std::thread::sleep(std::time::Duration::from_millis(5));
             }
         }
-        let k = next.fetch_add(1, Ordering::SeqCst);
-        let Some(point) = sweep.points.get(k) else {
+        let taken = {
+            let _one = claim.lock().unwrap_or_else(|e| e.into_inner());
+            let point = sweep.points.get(next.fetch_add(1, Ordering::SeqCst));
+            if let (Some(p), true) = (point, threads > 1) {
+                store.register(p.index, cache::asks(&p.spec));
+            }
+            point
+        };
+        let Some(point) = taken else {
             return;
         };
         if !complete.load(Ordering::SeqCst) {
