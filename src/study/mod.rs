@@ -699,6 +699,8 @@ fn observable(r: &SceneResult, name: &str) -> Option<f64> {
 pub struct StudyProgress {
     pub points_done: usize,
     pub points: usize,
+    /// Points being solved now (two at once where a core is free).
+    pub points_running: usize,
     pub cache: CacheStats,
 }
 
@@ -708,6 +710,8 @@ pub trait StudyObserver {
     fn solve_progress(&mut self, p: &Progress) -> Flow;
     /// After each point.
     fn point_done(&mut self, p: &StudyProgress);
+    /// Before each point.
+    fn point_started(&mut self, _: &StudyProgress) {}
 }
 
 /// No-op study observer.
@@ -770,6 +774,7 @@ fn run_on(
     let claim = Mutex::new(());
     let rows = Mutex::new(Vec::with_capacity(sweep.points.len()));
     let done = AtomicUsize::new(0);
+    let running = AtomicUsize::new(0);
     let complete = AtomicBool::new(true);
     let second = AtomicUsize::new(0);
     let obs = Mutex::new(obs);
@@ -800,6 +805,29 @@ fn run_on(
             store.ended(point.index);
             return;
         }
+        // Each snapshot is taken under the observer's lock, so none is
+        // reported after a later one.
+        let report = |start: bool| {
+            let mut o = obs.lock().unwrap_or_else(|e| e.into_inner());
+            let running = if start {
+                running.fetch_add(1, Ordering::SeqCst) + 1
+            } else {
+                running.fetch_sub(1, Ordering::SeqCst) - 1
+            };
+            let progress = StudyProgress {
+                points_done: done.load(Ordering::SeqCst) + usize::from(!start),
+                points,
+                points_running: running,
+                cache: store.stats(),
+            };
+            if start {
+                o.point_started(&progress);
+            } else {
+                done.fetch_add(1, Ordering::SeqCst);
+                o.point_done(&progress);
+            }
+        };
+        report(true);
         let tp = Instant::now();
         let mut cache = SolveCache::on(store.clone(), point.index);
         let mut bridge = Bridge {
@@ -809,6 +837,7 @@ fn run_on(
         let out = scene::run_with(&point.spec, &mut bridge, &mut cache);
         store.ended(point.index);
         if bridge.stopped {
+            running.fetch_sub(1, Ordering::SeqCst);
             complete.store(false, Ordering::SeqCst);
             store.stop();
             return;
@@ -831,14 +860,7 @@ fn run_on(
             solves: cache.records,
             wall_ms: tp.elapsed().as_secs_f64() * 1e3,
         });
-        let progress = StudyProgress {
-            points_done: done.fetch_add(1, Ordering::SeqCst) + 1,
-            points,
-            cache: store.stats(),
-        };
-        obs.lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .point_done(&progress);
+        report(false);
     };
     std::thread::scope(|s| {
         if threads > 1 {
@@ -853,6 +875,7 @@ fn run_on(
     let mut progress = StudyProgress {
         points_done: rows.len(),
         points,
+        points_running: 0,
         cache: store.stats(),
     };
     let mut maps = Vec::new();
@@ -862,7 +885,10 @@ fn run_on(
                 break;
             }
             let order = m.order.or(g.spec.solver.order).unwrap_or(1);
+            progress.points_running = 1;
+            obs.point_started(&progress);
             maps.push(map::interaction_map(g, m.radius, order));
+            progress.points_running = 0;
             progress.points_done += 1;
             obs.point_done(&progress);
         }
@@ -1155,11 +1181,37 @@ mod tests {
             (1.0, json!({ "force": [0.2, 0.4], "d_x": [4, 5, 6] })),
         ] {
             let sweep = from_value(json!({ "base": base(p), "axes": axes })).unwrap();
-            let (one, _) = run_on(&sweep, &mut Quiet, 1, false);
-            let (two, second) = run_on(&sweep, &mut Quiet, 2, false);
+            let mut log = [Log::default(), Log::default()];
+            let (one, _) = run_on(&sweep, &mut log[0], 1, false);
+            let (two, second) = run_on(&sweep, &mut log[1], 2, false);
             assert!(second > 0, "p = {p}: the second thread ran no point");
             assert!(one.cache.cache_hits > 0, "p = {p}: nothing shared");
             assert_eq!(timeless(&one), timeless(&two), "p = {p}");
+            // Progress: points done never falls and ends at all of them;
+            // points running says how many threads were solving.
+            for (threads, log) in [1, 2].into_iter().zip(&log) {
+                let done: Vec<usize> = log.0.iter().map(|p| p.points_done).collect();
+                assert!(done.windows(2).all(|w| w[0] <= w[1]), "{done:?}");
+                assert_eq!(done.last(), Some(&sweep.points.len()));
+                let most = log.0.iter().map(|p| p.points_running).max();
+                assert_eq!(most, Some(threads), "p = {p}");
+            }
+        }
+    }
+
+    /// Every progress report, starts and ends alike.
+    #[derive(Default)]
+    struct Log(Vec<StudyProgress>);
+
+    impl StudyObserver for Log {
+        fn solve_progress(&mut self, _: &Progress) -> Flow {
+            Flow::Continue
+        }
+        fn point_done(&mut self, p: &StudyProgress) {
+            self.0.push(*p);
+        }
+        fn point_started(&mut self, p: &StudyProgress) {
+            self.0.push(*p);
         }
     }
 }

@@ -138,19 +138,25 @@ impl From<SweepRow> for SweepJob {
             succeeded: r.points_done,
             ..Default::default()
         };
+        let progress = r
+            .progress
+            .as_deref()
+            .and_then(|p| serde_json::from_str::<Value>(p).ok());
         match r.status.as_str() {
             "running" if rest > 0 => {
-                counts.running = 1;
-                counts.queued = rest - 1;
+                // Up to two points run at once (`study::run`).
+                let running = progress
+                    .as_ref()
+                    .and_then(|p| p["points_running"].as_i64())
+                    .unwrap_or(1);
+                counts.running = running.clamp(1, rest);
+                counts.queued = rest - counts.running;
             }
             "queued" | "running" => counts.queued = rest,
             "failed" => counts.failed = rest,
             _ => counts.cancelled = rest,
         }
-        let cache = r
-            .progress
-            .as_deref()
-            .and_then(|p| serde_json::from_str::<Value>(p).ok())
+        let cache = progress
             .and_then(|v| serde_json::from_value(v["cache"].clone()).ok())
             .unwrap_or_default();
         SweepJob {
@@ -499,6 +505,9 @@ impl StudyObserver for SweepObserver {
         }
     }
     fn point_done(&mut self, p: &StudyProgress) {
+        self.tx.send_replace(Some(*p));
+    }
+    fn point_started(&mut self, p: &StudyProgress) {
         self.tx.send_replace(Some(*p));
     }
 }
