@@ -496,13 +496,105 @@ impl SubSolver for LoneCache {
     }
 }
 
-/// Runs a validated scene (an interaction scene through `LoneCache`).
-pub fn run(spec: &SceneSpec, obs: &mut dyn Observer) -> Outcome {
-    if spec.interaction {
-        run_with(spec, obs, &mut LoneCache(crate::study::SolveCache::new()))
-    } else {
-        run_with(spec, obs, &mut Direct)
+/// Sub-solves made before [`run_with`] asks for them: the solve of all
+/// dipoles and each lone one, in the order asked.
+struct Made {
+    all: Option<SubSolve>,
+    lone: [Option<SubSolve>; 2],
+}
+
+impl SubSolver for Made {
+    fn solve(
+        &mut self,
+        spec: &SceneSpec,
+        net: &Network,
+        pairs: &[[usize; 2]],
+        which: &[usize],
+        obs: &mut dyn Observer,
+        solve_index: usize,
+        solves: usize,
+    ) -> SubSolve {
+        let made = match which {
+            w if w.len() == spec.dipoles.len() => self.all.take(),
+            &[k] if k < 2 => self.lone[k].take(),
+            _ => None,
+        };
+        made.unwrap_or_else(|| solve_dipoles(spec, net, pairs, which, obs, solve_index, solves))
     }
+}
+
+/// One observer for two solves at once.
+struct Shared<'a, 'o>(&'a std::sync::Mutex<&'o mut (dyn Observer + Send)>);
+
+impl Observer for Shared<'_, '_> {
+    fn progress(&mut self, p: &crate::observer::Progress) -> crate::observer::Flow {
+        self.0.lock().unwrap_or_else(|e| e.into_inner()).progress(p)
+    }
+}
+
+/// Runs a validated scene. An interaction scene's lone solves go through
+/// `LoneCache`, and where a core is free beside the solve of both dipoles
+/// (`pair::join`: the lone ones on the other thread, each solve then on
+/// one): the same numbers, as each solve is the same alone.
+pub fn run(spec: &SceneSpec, obs: &mut (dyn Observer + Send)) -> Outcome {
+    if !spec.interaction {
+        return run_with(spec, obs, &mut Direct);
+    }
+    run_interaction(spec, obs).0
+}
+
+/// [`run`] of an interaction scene; also whether the lone solves ran on
+/// the other thread.
+fn run_interaction(spec: &SceneSpec, obs: &mut (dyn Observer + Send)) -> (Outcome, bool) {
+    let (net, _, pairs) = build_network(spec);
+    if pairs.len() != 2 {
+        let out = run_with(spec, obs, &mut LoneCache(crate::study::SolveCache::new()));
+        return (out, false);
+    }
+    let shared = std::sync::Mutex::new(obs);
+    // Dipole 2 alone is dipole 1 alone (translated, on a full lattice): then
+    // it is served from that solve, after it, as in turn. Else it is solved
+    // by whichever thread is free first (the same solve either way).
+    let follows = crate::study::cache::same_solve(spec, &net, &pairs, &[0], &[1]);
+    let second = std::sync::Mutex::new(None);
+    let taken = std::sync::atomic::AtomicBool::new(false);
+    let take_second = |cache: &mut LoneCache| {
+        if !taken.swap(true, std::sync::atomic::Ordering::SeqCst) {
+            let sub = cache.solve(spec, &net, &pairs, &[1], &mut Shared(&shared), 2, 3);
+            *second.lock().unwrap_or_else(|e| e.into_inner()) = Some(sub);
+        }
+    };
+    let (mut all, mut first) = (None, None);
+    let helped = crate::pair::join(
+        || {
+            all = Some(solve_dipoles(
+                spec,
+                &net,
+                &pairs,
+                &[0, 1],
+                &mut Shared(&shared),
+                0,
+                3,
+            ));
+            if !follows {
+                take_second(&mut LoneCache(crate::study::SolveCache::new()));
+            }
+        },
+        || {
+            let mut cache = LoneCache(crate::study::SolveCache::new());
+            first = Some(cache.solve(spec, &net, &pairs, &[0], &mut Shared(&shared), 1, 3));
+            take_second(&mut cache);
+        },
+    );
+    let mut made = Made {
+        all,
+        lone: [
+            first,
+            second.into_inner().unwrap_or_else(|e| e.into_inner()),
+        ],
+    };
+    let obs = shared.into_inner().unwrap_or_else(|e| e.into_inner());
+    (run_with(spec, obs, &mut made), helped)
 }
 
 /// Runs a validated scene, taking its sub-solves from `solver`.
@@ -680,5 +772,64 @@ impl SubSolve {
                 (l0[0].hypot(l0[1]), l[0].hypot(l[1]))
             })
             .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An interaction scene whose lone solves ran on the other thread, beside
+    /// the solve of both dipoles, gives the very result of the three solves
+    /// in turn: on a full lattice (dipole 2 alone is dipole 1 alone
+    /// translated) and on a diluted one (three solves).
+    #[test]
+    fn lone_solves_beside_the_pair_give_the_result_in_turn() {
+        crate::pair::FORCE.with(|f| f.set(true));
+        for p in [1.0, 0.85] {
+            let spec = crate::spec::parse(
+                &serde_json::json!({
+                    "network": { "size": 16, "p": p, "kappa_tilde": 1e-4 },
+                    "dipoles": [ { "center": 134 }, { "offset": { "of": 0, "d_x": 6 } } ],
+                    "interaction": true
+                })
+                .to_string(),
+            )
+            .unwrap();
+            let mut helped = false;
+            // The helper may be busy with another test's half: try again.
+            let mut par = None;
+            for _ in 0..20 {
+                let (out, h) = run_interaction(&spec, &mut crate::observer::NoObserver);
+                par = Some(out);
+                helped = h;
+                if h || crate::pair::cores() < 2 {
+                    break;
+                }
+            }
+            let par = par.unwrap();
+            assert!(
+                helped || crate::pair::cores() < 2,
+                "p = {p}: never on two threads"
+            );
+            let seq = run_with(
+                &spec,
+                &mut crate::observer::NoObserver,
+                &mut LoneCache(crate::study::SolveCache::new()),
+            );
+            let timeless = |o: &Outcome| {
+                let mut v = serde_json::to_value(&o.result).unwrap();
+                v["solver"].as_object_mut().unwrap().remove("wall_ms");
+                v["solver"].as_object_mut().unwrap().remove("timings");
+                for st in v["solver"]["steps"].as_array_mut().unwrap() {
+                    st.as_object_mut().unwrap().remove("wall_ms");
+                }
+                v
+            };
+            assert!(par.result.interaction.as_ref().unwrap().converged);
+            assert_eq!(timeless(&par), timeless(&seq), "p = {p}");
+            assert_eq!(par.displacement, seq.displacement);
+        }
+        crate::pair::FORCE.with(|f| f.set(false));
     }
 }

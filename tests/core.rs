@@ -1120,7 +1120,7 @@ fn a_failure_with_slack_linkages_is_reported_as_it_is() {
 fn a_linkage_drawn_taut_is_solved_with_the_rest() {
     let lat = &fibernet::lattice::Lattice::new(8);
     let [m, _, n, a, b] = common::taut_linkage_spec(0.0).1;
-    let at = |f: f64, obs: &mut dyn fibernet::observer::Observer| {
+    let at = |f: f64, obs: &mut (dyn fibernet::observer::Observer + Send)| {
         scene::run(&spec_of(common::taut_linkage_spec(f).0), obs)
     };
     let theory = |ft: f64| {

@@ -143,6 +143,20 @@ impl Store {
     }
 }
 
+/// Whether the sub-solves of dipoles `a` and of `b` are one solve (the same,
+/// or on a full lattice translated): the cache serves the later from the
+/// earlier.
+pub fn same_solve(
+    spec: &SceneSpec,
+    net: &Network,
+    pairs: &[[usize; 2]],
+    a: &[usize],
+    b: &[usize],
+) -> bool {
+    let tag = network_tag(net);
+    key(spec, net, &tag, pairs, a).0 == key(spec, net, &tag, pairs, b).0
+}
+
 /// The keys of the sub-solves a scene asks for: that of all its dipoles,
 /// and with `interaction` and two dipoles each lone one's, as
 /// [`crate::scene::run_with`] asks. A key missing here is still served
