@@ -58,9 +58,31 @@ pub fn set_enabled(on: bool) {
     ENABLED.store(on, Ordering::Relaxed);
 }
 
-/// Solves running in this process now.
-pub fn running() -> usize {
-    RUNNING.load(Ordering::Relaxed)
+/// Threads of work running in this process: a service job, a study's
+/// thread while it takes points.
+static BUSY: AtomicUsize = AtomicUsize::new(0);
+
+/// Threads of work running now ([`Busy`]). A study takes a second thread
+/// only while this is below the cores: unlike the count of solves running,
+/// it does not drop between one job's solves.
+pub fn busy() -> usize {
+    BUSY.load(Ordering::SeqCst)
+}
+
+/// Counts a thread of work as running while it lives.
+pub struct Busy(());
+
+impl Busy {
+    pub fn enter() -> Busy {
+        BUSY.fetch_add(1, Ordering::SeqCst);
+        Busy(())
+    }
+}
+
+impl Drop for Busy {
+    fn drop(&mut self) {
+        BUSY.fetch_sub(1, Ordering::SeqCst);
+    }
 }
 
 /// Counts a solve as running while it lives.

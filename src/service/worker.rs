@@ -158,6 +158,7 @@ async fn execute(st: &Arc<Shared>, job: &JobRow, cancel: Arc<AtomicBool>) -> Out
         stop: None,
     };
     let joined = tokio::task::spawn_blocking(move || {
+        let _busy = crate::pair::Busy::enter();
         let mut obs = obs;
         let out = crate::scene::run(&spec, &mut obs);
         Done {

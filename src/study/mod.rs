@@ -757,9 +757,9 @@ pub fn run(sweep: &Sweep, obs: &mut (dyn StudyObserver + Send)) -> SweepResult {
 }
 
 /// [`run`] on up to `threads` threads; with `gate`, the second takes a point
-/// only while fewer solves run in the process than there are cores (in the
-/// service another worker may be solving). Also returns the points the
-/// second thread ran.
+/// only while fewer threads of work run in the process than there are cores
+/// ([`crate::pair::busy`]: in the service another worker may be running a
+/// job). Also returns the points the second thread ran.
 fn run_on(
     sweep: &Sweep,
     obs: &mut (dyn StudyObserver + Send),
@@ -781,7 +781,7 @@ fn run_on(
     // Takes points in index order until none is left or the study stops.
     let work = |helper: bool| loop {
         if helper && gate {
-            while crate::pair::running() >= crate::pair::cores() {
+            while crate::pair::busy() >= crate::pair::cores() {
                 if next.load(Ordering::SeqCst) >= sweep.points.len()
                     || !complete.load(Ordering::SeqCst)
                 {
@@ -801,6 +801,7 @@ fn run_on(
         let Some(point) = taken else {
             return;
         };
+        let _busy = helper.then(crate::pair::Busy::enter);
         if !complete.load(Ordering::SeqCst) {
             store.ended(point.index);
             return;
@@ -863,6 +864,7 @@ fn run_on(
         report(false);
     };
     std::thread::scope(|s| {
+        let _busy = crate::pair::Busy::enter();
         if threads > 1 {
             s.spawn(|| work(true));
         }
@@ -1197,6 +1199,25 @@ mod tests {
                 assert_eq!(most, Some(threads), "p = {p}");
             }
         }
+    }
+
+    /// While other work fills the other cores (a job on another worker), a
+    /// sweep takes no second thread.
+    #[test]
+    fn a_second_thread_waits_while_the_cores_are_busy() {
+        let sweep = from_value(json!({
+            "base": { "network": { "size": 16 }, "dipoles": [ { "center": 134 } ] },
+            "axes": { "force": [0.1, 0.2, 0.3, 0.4] }
+        }))
+        .unwrap();
+        let jobs: Vec<_> = (1..crate::pair::cores())
+            .map(|_| crate::pair::Busy::enter())
+            .collect();
+        let (r, second) = run_on(&sweep, &mut Quiet, 2, true);
+        drop(jobs);
+        assert_eq!(second, 0);
+        assert_eq!(r.rows.len(), 4);
+        assert!(r.complete);
     }
 
     /// Every progress report, starts and ends alike.
