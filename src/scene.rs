@@ -546,8 +546,12 @@ pub fn run(spec: &SceneSpec, obs: &mut (dyn Observer + Send)) -> Outcome {
 /// [`run`] of an interaction scene; also whether the lone solves ran on
 /// the other thread.
 fn run_interaction(spec: &SceneSpec, obs: &mut (dyn Observer + Send)) -> (Outcome, bool) {
+    // Not while other work fills the cores (the service counts this job in
+    // it too; a job on another worker, a sweep's threads): then the three
+    // solves in turn.
+    let busy = crate::pair::busy() >= crate::pair::cores();
     let (net, _, pairs) = build_network(spec);
-    if pairs.len() != 2 {
+    if pairs.len() != 2 || busy {
         let out = run_with(spec, obs, &mut LoneCache(crate::study::SolveCache::new()));
         return (out, false);
     }
@@ -797,15 +801,17 @@ mod tests {
             )
             .unwrap();
             let mut helped = false;
-            // The helper may be busy with another test's half: try again.
+            // The helper, or the cores, may be busy with other tests: try
+            // again.
             let mut par = None;
-            for _ in 0..20 {
+            for _ in 0..100 {
                 let (out, h) = run_interaction(&spec, &mut crate::observer::NoObserver);
                 par = Some(out);
                 helped = h;
                 if h || crate::pair::cores() < 2 {
                     break;
                 }
+                std::thread::sleep(std::time::Duration::from_millis(20));
             }
             let par = par.unwrap();
             assert!(
