@@ -58,6 +58,11 @@ pub fn set_enabled(on: bool) {
     ENABLED.store(on, Ordering::Relaxed);
 }
 
+/// Whether work may use a second thread ([`set_enabled`]).
+pub fn enabled() -> bool {
+    ENABLED.load(Ordering::Relaxed)
+}
+
 /// Threads of work running in this process: a service job, a study's
 /// thread while it takes points.
 static BUSY: AtomicUsize = AtomicUsize::new(0);
@@ -69,35 +74,37 @@ pub fn busy() -> usize {
     BUSY.load(Ordering::SeqCst)
 }
 
-/// Counts a thread of work as running while it lives.
-pub struct Busy(());
+/// One unit of a counter ([`Busy`], [`Running`]) while it lives.
+pub struct Counted(&'static AtomicUsize);
+
+impl Counted {
+    fn enter(counter: &'static AtomicUsize) -> Counted {
+        counter.fetch_add(1, Ordering::SeqCst);
+        Counted(counter)
+    }
+}
+
+impl Drop for Counted {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::SeqCst);
+    }
+}
+
+/// Counts a thread of work as running while its guard lives.
+pub struct Busy;
 
 impl Busy {
-    pub fn enter() -> Busy {
-        BUSY.fetch_add(1, Ordering::SeqCst);
-        Busy(())
+    pub fn enter() -> Counted {
+        Counted::enter(&BUSY)
     }
 }
 
-impl Drop for Busy {
-    fn drop(&mut self) {
-        BUSY.fetch_sub(1, Ordering::SeqCst);
-    }
-}
-
-/// Counts a solve as running while it lives.
-pub struct Running(());
+/// Counts a solve as running while its guard lives.
+pub struct Running;
 
 impl Running {
-    pub fn enter() -> Running {
-        RUNNING.fetch_add(1, Ordering::Relaxed);
-        Running(())
-    }
-}
-
-impl Drop for Running {
-    fn drop(&mut self) {
-        RUNNING.fetch_sub(1, Ordering::Relaxed);
+    pub fn enter() -> Counted {
+        Counted::enter(&RUNNING)
     }
 }
 

@@ -533,9 +533,9 @@ impl Observer for Shared<'_, '_> {
 }
 
 /// Runs a validated scene. An interaction scene's lone solves go through
-/// `LoneCache`, and where a core is free beside the solve of both dipoles
-/// (`pair::join`: the lone ones on the other thread, each solve then on
-/// one): the same numbers, as each solve is the same alone.
+/// `LoneCache`, on a thread of their own beside the solve of both dipoles
+/// where a core is free ([`crate::pair::busy`]; each solve then on one
+/// thread): the same numbers, as each solve is the same alone.
 pub fn run(spec: &SceneSpec, obs: &mut (dyn Observer + Send)) -> Outcome {
     if !spec.interaction {
         return run_with(spec, obs, &mut Direct);
@@ -543,13 +543,13 @@ pub fn run(spec: &SceneSpec, obs: &mut (dyn Observer + Send)) -> Outcome {
     run_interaction(spec, obs).0
 }
 
-/// [`run`] of an interaction scene; also whether the lone solves ran on
-/// the other thread.
+/// [`run`] of an interaction scene; also whether the lone solves ran on a
+/// thread of their own.
 fn run_interaction(spec: &SceneSpec, obs: &mut (dyn Observer + Send)) -> (Outcome, bool) {
     // Not while other work fills the cores (the service counts this job in
     // it too; a job on another worker, a sweep's threads): then the three
     // solves in turn.
-    let busy = crate::pair::busy() >= crate::pair::cores();
+    let busy = !crate::pair::enabled() || crate::pair::busy() >= crate::pair::cores();
     let (net, _, pairs) = build_network(spec);
     if pairs.len() != 2 || busy {
         let out = run_with(spec, obs, &mut LoneCache(crate::study::SolveCache::new()));
@@ -569,27 +569,33 @@ fn run_interaction(spec: &SceneSpec, obs: &mut (dyn Observer + Send)) -> (Outcom
         }
     };
     let (mut all, mut first) = (None, None);
-    let helped = crate::pair::join(
-        || {
-            all = Some(solve_dipoles(
-                spec,
-                &net,
-                &pairs,
-                &[0, 1],
-                &mut Shared(&shared),
-                0,
-                3,
-            ));
-            if !follows {
-                take_second(&mut LoneCache(crate::study::SolveCache::new()));
-            }
-        },
-        || {
+    // A thread of its own, not `pair`'s helper: that one serves solves'
+    // short halves, and would be taken for seconds.
+    std::thread::scope(|s| {
+        let lone = s.spawn(|| {
+            let _busy = crate::pair::Busy::enter();
             let mut cache = LoneCache(crate::study::SolveCache::new());
-            first = Some(cache.solve(spec, &net, &pairs, &[0], &mut Shared(&shared), 1, 3));
+            let first = cache.solve(spec, &net, &pairs, &[0], &mut Shared(&shared), 1, 3);
             take_second(&mut cache);
-        },
-    );
+            first
+        });
+        all = Some(solve_dipoles(
+            spec,
+            &net,
+            &pairs,
+            &[0, 1],
+            &mut Shared(&shared),
+            0,
+            3,
+        ));
+        if !follows {
+            take_second(&mut LoneCache(crate::study::SolveCache::new()));
+        }
+        first = Some(match lone.join() {
+            Ok(sub) => sub,
+            Err(panic) => std::panic::resume_unwind(panic),
+        });
+    });
     let mut made = Made {
         all,
         lone: [
@@ -598,7 +604,7 @@ fn run_interaction(spec: &SceneSpec, obs: &mut (dyn Observer + Send)) -> (Outcom
         ],
     };
     let obs = shared.into_inner().unwrap_or_else(|e| e.into_inner());
-    (run_with(spec, obs, &mut made), helped)
+    (run_with(spec, obs, &mut made), true)
 }
 
 /// Runs a validated scene, taking its sub-solves from `solver`.
@@ -789,7 +795,6 @@ mod tests {
     /// translated) and on a diluted one (three solves).
     #[test]
     fn lone_solves_beside_the_pair_give_the_result_in_turn() {
-        crate::pair::FORCE.with(|f| f.set(true));
         for p in [1.0, 0.85] {
             let spec = crate::spec::parse(
                 &serde_json::json!({
@@ -801,8 +806,7 @@ mod tests {
             )
             .unwrap();
             let mut helped = false;
-            // The helper, or the cores, may be busy with other tests: try
-            // again.
+            // The cores may be busy with other tests: try again.
             let mut par = None;
             for _ in 0..100 {
                 let (out, h) = run_interaction(&spec, &mut crate::observer::NoObserver);
@@ -836,6 +840,5 @@ mod tests {
             assert_eq!(timeless(&par), timeless(&seq), "p = {p}");
             assert_eq!(par.displacement, seq.displacement);
         }
-        crate::pair::FORCE.with(|f| f.set(false));
     }
 }
