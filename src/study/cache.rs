@@ -128,6 +128,12 @@ impl Store {
         self.changed.notify_all();
     }
 
+    /// [`Store::must_wait`] as things stand (for tests).
+    #[cfg(test)]
+    pub(crate) fn waits(&self, key: &str, point: usize) -> bool {
+        self.must_wait(&self.lock(), key, point)
+    }
+
     /// Whether point `point` must wait before solving `key` itself: while
     /// the key's owner, an earlier point, may still store it (or, for a key
     /// no point registered, while any earlier point runs).
@@ -443,6 +449,29 @@ impl SubSolver for SolveCache {
 mod tests {
     use super::*;
     use crate::lattice::Lattice;
+
+    /// A later point waits for a key's owner until the owner ends, for a
+    /// key nobody registered until every earlier point ends, and never once
+    /// the study stops; the owner itself and earlier points never wait.
+    #[test]
+    fn points_wait_only_for_an_earlier_owner_that_runs() {
+        let store = Store::default();
+        store.register(0, vec!["a".into()]);
+        store.register(1, vec!["a".into(), "b".into()]);
+        store.register(2, vec!["b".into()]);
+        assert!(!store.waits("a", 0));
+        assert!(store.waits("a", 1) && store.waits("a", 2));
+        assert!(!store.waits("b", 1) && store.waits("b", 2));
+        assert!(store.waits("c", 2));
+        store.ended(0);
+        assert!(!store.waits("a", 2) && store.waits("b", 2) && store.waits("c", 2));
+        store.ended(1);
+        assert!(!store.waits("b", 2) && !store.waits("c", 2));
+        let store = Store::default();
+        store.register(0, vec!["a".into()]);
+        store.stop();
+        assert!(!store.waits("a", 1));
+    }
 
     #[test]
     fn shift_is_a_lattice_translation() {

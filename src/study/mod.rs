@@ -744,6 +744,24 @@ impl Observer for Bridge<'_, '_> {
     }
 }
 
+/// Marks a point ended when dropped (see [`cache::Store::ended`]); in a
+/// panic, stops the study too.
+struct Ending<'a> {
+    store: &'a cache::Store,
+    point: usize,
+    complete: &'a AtomicBool,
+}
+
+impl Drop for Ending<'_> {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            self.complete.store(false, Ordering::SeqCst);
+            self.store.stop();
+        }
+        self.store.ended(self.point);
+    }
+}
+
 /// Points run at once: two where there are two cores (each solve then on
 /// one thread: a second point gains more than `pair`'s helper does).
 fn threads() -> usize {
@@ -802,8 +820,14 @@ fn run_on(
             return;
         };
         let _busy = helper.then(crate::pair::Busy::enter);
+        // The point ends however it ends: a panic stops the study, and no
+        // point waits for this one's solves any more.
+        let _ending = Ending {
+            store: &store,
+            point: point.index,
+            complete: &complete,
+        };
         if !complete.load(Ordering::SeqCst) {
-            store.ended(point.index);
             return;
         }
         // Each snapshot is taken under the observer's lock, so none is
@@ -836,7 +860,6 @@ fn run_on(
             stopped: false,
         };
         let out = scene::run_with(&point.spec, &mut bridge, &mut cache);
-        store.ended(point.index);
         if bridge.stopped {
             running.fetch_sub(1, Ordering::SeqCst);
             complete.store(false, Ordering::SeqCst);
@@ -1218,6 +1241,27 @@ mod tests {
         assert_eq!(second, 0);
         assert_eq!(r.rows.len(), 4);
         assert!(r.complete);
+    }
+
+    /// A point that panics stops the study and ends, so that no other
+    /// point waits for its solves.
+    #[test]
+    fn a_panicking_point_ends_and_stops_the_study() {
+        let store = cache::Store::default();
+        store.register(0, vec!["a".into()]);
+        let complete = AtomicBool::new(true);
+        let r = std::panic::catch_unwind(|| {
+            let _ending = Ending {
+                store: &store,
+                point: 0,
+                complete: &complete,
+            };
+            panic!("a point's solve");
+        });
+        assert!(r.is_err());
+        assert!(!complete.load(Ordering::SeqCst));
+        assert!(!store.waits("a", 1));
+        assert!(!store.waits("b", 1));
     }
 
     /// Every progress report, starts and ends alike.
