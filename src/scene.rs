@@ -550,21 +550,27 @@ fn run_interaction(spec: &SceneSpec, obs: &mut (dyn Observer + Send)) -> (Outcom
     // it too; a job on another worker, a sweep's threads): then the three
     // solves in turn.
     let busy = !crate::pair::enabled() || crate::pair::busy() >= crate::pair::cores();
-    let (net, _, pairs) = build_network(spec);
-    if pairs.len() != 2 || busy {
-        let out = run_with(spec, obs, &mut LoneCache(crate::study::SolveCache::new()));
+    let built = build_network(spec);
+    if built.2.len() != 2 || busy {
+        let out = run_built(
+            spec,
+            built,
+            obs,
+            &mut LoneCache(crate::study::SolveCache::new()),
+        );
         return (out, false);
     }
+    let (net, pairs) = (&built.0, &built.2);
     let shared = std::sync::Mutex::new(obs);
     // Dipole 2 alone is dipole 1 alone (translated, on a full lattice): then
     // it is served from that solve, after it, as in turn. Else it is solved
     // by whichever thread is free first (the same solve either way).
-    let follows = crate::study::cache::same_solve(spec, &net, &pairs, &[0], &[1]);
+    let follows = crate::study::cache::same_solve(spec, net, pairs, &[0], &[1]);
     let second = std::sync::Mutex::new(None);
     let taken = std::sync::atomic::AtomicBool::new(false);
     let take_second = |cache: &mut LoneCache| {
         if !taken.swap(true, std::sync::atomic::Ordering::SeqCst) {
-            let sub = cache.solve(spec, &net, &pairs, &[1], &mut Shared(&shared), 2, 3);
+            let sub = cache.solve(spec, net, pairs, &[1], &mut Shared(&shared), 2, 3);
             *second.lock().unwrap_or_else(|e| e.into_inner()) = Some(sub);
         }
     };
@@ -575,14 +581,14 @@ fn run_interaction(spec: &SceneSpec, obs: &mut (dyn Observer + Send)) -> (Outcom
         let lone = s.spawn(|| {
             let _busy = crate::pair::Busy::enter();
             let mut cache = LoneCache(crate::study::SolveCache::new());
-            let first = cache.solve(spec, &net, &pairs, &[0], &mut Shared(&shared), 1, 3);
+            let first = cache.solve(spec, net, pairs, &[0], &mut Shared(&shared), 1, 3);
             take_second(&mut cache);
             first
         });
         all = Some(solve_dipoles(
             spec,
-            &net,
-            &pairs,
+            net,
+            pairs,
             &[0, 1],
             &mut Shared(&shared),
             0,
@@ -604,12 +610,21 @@ fn run_interaction(spec: &SceneSpec, obs: &mut (dyn Observer + Send)) -> (Outcom
         ],
     };
     let obs = shared.into_inner().unwrap_or_else(|e| e.into_inner());
-    (run_with(spec, obs, &mut made), true)
+    (run_built(spec, built, obs, &mut made), true)
 }
 
 /// Runs a validated scene, taking its sub-solves from `solver`.
 pub fn run_with(spec: &SceneSpec, obs: &mut dyn Observer, solver: &mut dyn SubSolver) -> Outcome {
-    let (net, info, pairs) = build_network(spec);
+    run_built(spec, build_network(spec), obs, solver)
+}
+
+/// [`run_with`] on the scene's network as built ([`build_network`]).
+fn run_built(
+    spec: &SceneSpec,
+    (net, info, pairs): (Network, BuildInfo, Vec<[usize; 2]>),
+    obs: &mut dyn Observer,
+    solver: &mut dyn SubSolver,
+) -> Outcome {
     let all: Vec<usize> = (0..spec.dipoles.len()).collect();
     let solves = if spec.interaction { 3 } else { 1 };
     let main = solver.solve(spec, &net, &pairs, &all, obs, 0, solves);
