@@ -619,7 +619,7 @@ pub fn run_with(spec: &SceneSpec, obs: &mut dyn Observer, solver: &mut dyn SubSo
 }
 
 /// [`run_with`] on the scene's network as built ([`build_network`]).
-fn run_built(
+pub(crate) fn run_built(
     spec: &SceneSpec,
     (net, info, pairs): (Network, BuildInfo, Vec<[usize; 2]>),
     obs: &mut dyn Observer,

@@ -167,16 +167,15 @@ pub fn same_solve(
 /// and with `interaction` and two dipoles each lone one's, as
 /// [`crate::scene::run_with`] asks. A key missing here is still served
 /// right, only later ([`Store::must_wait`]).
-pub fn asks(spec: &SceneSpec) -> Vec<String> {
-    let (net, _, pairs) = crate::scene::build_network(spec);
-    let tag = network_tag(&net);
+pub fn asks(spec: &SceneSpec, net: &Network, pairs: &[[usize; 2]]) -> Vec<String> {
+    let tag = network_tag(net);
     let mut asks = vec![(0..spec.dipoles.len()).collect::<Vec<_>>()];
     if spec.interaction && pairs.len() == 2 {
         asks.push(vec![0]);
         asks.push(vec![1]);
     }
     asks.iter()
-        .map(|which| key(spec, &net, &tag, &pairs, which).0)
+        .map(|which| key(spec, net, &tag, pairs, which).0)
         .collect()
 }
 

@@ -810,13 +810,18 @@ fn run_on(
         }
         let taken = {
             let _one = claim.lock().unwrap_or_else(|e| e.into_inner());
-            let point = sweep.points.get(next.fetch_add(1, Ordering::SeqCst));
-            if let (Some(p), true) = (point, threads > 1) {
-                store.register(p.index, cache::asks(&p.spec));
-            }
-            point
+            sweep
+                .points
+                .get(next.fetch_add(1, Ordering::SeqCst))
+                .map(|p| {
+                    let built = scene::build_network(&p.spec);
+                    if threads > 1 {
+                        store.register(p.index, cache::asks(&p.spec, &built.0, &built.2));
+                    }
+                    (p, built)
+                })
         };
-        let Some(point) = taken else {
+        let Some((point, built)) = taken else {
             return;
         };
         let _busy = helper.then(crate::pair::Busy::enter);
@@ -859,7 +864,7 @@ fn run_on(
             inner: &obs,
             stopped: false,
         };
-        let out = scene::run_with(&point.spec, &mut bridge, &mut cache);
+        let out = scene::run_built(&point.spec, built, &mut bridge, &mut cache);
         if bridge.stopped {
             running.fetch_sub(1, Ordering::SeqCst);
             complete.store(false, Ordering::SeqCst);
