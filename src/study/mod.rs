@@ -815,9 +815,9 @@ fn run_on(
                 .get(next.fetch_add(1, Ordering::SeqCst))
                 .map(|p| {
                     let built = scene::build_network(&p.spec);
-                    if threads > 1 {
-                        store.register(p.index, cache::asks(&p.spec, &built.0, &built.2));
-                    }
+                    // (On one thread too: then no point waits, and the
+                    // lookup of a key's owner is one map lookup.)
+                    store.register(p.index, cache::asks(&p.spec, &built.0, &built.2));
                     (p, built)
                 })
         };
