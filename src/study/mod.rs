@@ -796,9 +796,10 @@ fn run_on(
     let complete = AtomicBool::new(true);
     let second = AtomicUsize::new(0);
     let obs = Mutex::new(obs);
-    // Takes points in index order until none is left or the study stops.
-    let work = |helper: bool| loop {
-        if helper && gate {
+    // Takes points in index order until none is left or the study stops
+    // (`extra`: on the second thread).
+    let work = |extra: bool| loop {
+        if extra && gate {
             while crate::pair::busy() >= crate::pair::cores() {
                 if next.load(Ordering::SeqCst) >= sweep.points.len()
                     || !complete.load(Ordering::SeqCst)
@@ -824,7 +825,7 @@ fn run_on(
         let Some((point, built)) = taken else {
             return;
         };
-        let _busy = helper.then(crate::pair::Busy::enter);
+        let _busy = extra.then(crate::pair::Busy::enter);
         // The point ends however it ends: a panic stops the study, and no
         // point waits for this one's solves any more.
         let _ending = Ending {
@@ -871,7 +872,7 @@ fn run_on(
             store.stop();
             return;
         }
-        if helper {
+        if extra {
             second.fetch_add(1, Ordering::SeqCst);
         }
         let r = &out.result;
