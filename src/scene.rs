@@ -568,9 +568,11 @@ fn run_interaction(spec: &SceneSpec, obs: &mut (dyn Observer + Send)) -> (Outcom
     let follows = crate::study::cache::same_solve(spec, net, pairs, &[0], &[1]);
     let second = std::sync::Mutex::new(None);
     let taken = std::sync::atomic::AtomicBool::new(false);
-    let take_second = |cache: &mut LoneCache| {
+    // Dipole 2 alone by the first thread free (a solve of its own: no cache
+    // could serve it).
+    let take_second = || {
         if !taken.swap(true, std::sync::atomic::Ordering::SeqCst) {
-            let sub = cache.solve(spec, net, pairs, &[1], &mut Shared(&shared), 2, 3);
+            let sub = solve_dipoles(spec, net, pairs, &[1], &mut Shared(&shared), 2, 3);
             *second.lock().unwrap_or_else(|e| e.into_inner()) = Some(sub);
         }
     };
@@ -580,9 +582,15 @@ fn run_interaction(spec: &SceneSpec, obs: &mut (dyn Observer + Send)) -> (Outcom
     std::thread::scope(|s| {
         let lone = s.spawn(|| {
             let _busy = crate::pair::Busy::enter();
+            if !follows {
+                let first = solve_dipoles(spec, net, pairs, &[0], &mut Shared(&shared), 1, 3);
+                take_second();
+                return first;
+            }
             let mut cache = LoneCache(crate::study::SolveCache::new());
             let first = cache.solve(spec, net, pairs, &[0], &mut Shared(&shared), 1, 3);
-            take_second(&mut cache);
+            let sub = cache.solve(spec, net, pairs, &[1], &mut Shared(&shared), 2, 3);
+            *second.lock().unwrap_or_else(|e| e.into_inner()) = Some(sub);
             first
         });
         all = Some(solve_dipoles(
@@ -595,7 +603,7 @@ fn run_interaction(spec: &SceneSpec, obs: &mut (dyn Observer + Send)) -> (Outcom
             3,
         ));
         if !follows {
-            take_second(&mut LoneCache(crate::study::SolveCache::new()));
+            take_second();
         }
         first = Some(match lone.join() {
             Ok(sub) => sub,

@@ -313,10 +313,6 @@ impl SolveCache {
         }
     }
 
-    pub fn stats(&self) -> CacheStats {
-        self.store.stats()
-    }
-
     /// Number of distinct solves held.
     pub fn len(&self) -> usize {
         self.store.lock().entries.len()

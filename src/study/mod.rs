@@ -791,7 +791,6 @@ fn run_on(
     // Points are taken, and their keys registered, one at a time, in order.
     let claim = Mutex::new(());
     let rows = Mutex::new(Vec::with_capacity(sweep.points.len()));
-    let done = AtomicUsize::new(0);
     let running = AtomicUsize::new(0);
     let complete = AtomicBool::new(true);
     let second = AtomicUsize::new(0);
@@ -846,7 +845,7 @@ fn run_on(
                 running.fetch_sub(1, Ordering::SeqCst) - 1
             };
             let progress = StudyProgress {
-                points_done: done.load(Ordering::SeqCst) + usize::from(!start),
+                points_done: rows.lock().unwrap_or_else(|e| e.into_inner()).len(),
                 points,
                 points_running: running,
                 cache: store.stats(),
@@ -854,7 +853,6 @@ fn run_on(
             if start {
                 o.point_started(&progress);
             } else {
-                done.fetch_add(1, Ordering::SeqCst);
                 o.point_done(&progress);
             }
         };
