@@ -49,7 +49,8 @@ function progressText(job) {
     const s = p.solves > 1 ? `solve ${p.solve + 1}/${p.solves} ` : "";
     return `${s}step ${p.step}/${p.steps} it ${p.iteration} |F| ${Number(p.max_force).toExponential(1)}`;
   }
-  return job.status === "succeeded" ? "done" : "";
+  if (job.status !== "succeeded") return "";
+  return job.reused_from ? "done (reused)" : "done";
 }
 
 function netSummary(spec) {
@@ -130,7 +131,8 @@ function renderJobs() {
 // ---- sweeps ----
 function sweepText(s) {
   if (s.status === "running" || s.status === "queued") return `${s.points_done}/${s.points} points`;
-  return s.status === "succeeded" ? "done" : "";
+  if (s.status !== "succeeded") return "";
+  return s.reused_from ? "done (reused)" : "done";
 }
 
 function renderSweeps() {
@@ -316,6 +318,11 @@ async function renderDetail(job) {
     el("tbody", {}, ...["tensile", "compressive"].filter((k) => c[k]).map((k) =>
       el("tr", {}, el("th", { text: k }), el("td", { text: `N ${fmt(c[k].n)}  Rg ${fmt(c[k].rg)}  shape ${fmt(c[k].shape)}` })))));
   const extra = [];
+  if (job.reused_from) {
+    extra.push(el("p", { class: "status-line", id: "reused-from" }, "served from the solve of job ",
+      el("a", { href: "#", text: job.reused_from, onclick: (ev) => { ev.preventDefault(); select(job.reused_from); } }),
+      " (same spec, same build: the same numbers)"));
+  }
   if (result.decay && result.decay.slope !== undefined) extra.push(el("p", { text: `decay slope ${fmt(result.decay.slope)} (theory −4)` }));
   if (result.interaction) extra.push(el("p", { text: `E_int ${fmt(result.interaction.energy)}` }));
   const pics = el("div", { class: "pictures" });

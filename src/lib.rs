@@ -42,4 +42,58 @@ pub const VERSION: &str = env!("CARGO_PKG_VERSION");
 /// every commit that changes numbers; this does.
 pub const COMMIT: Option<&str> = option_env!("FIBERNET_COMMIT");
 
+/// What fixes a result's numbers beyond its spec: the clean commit, the
+/// build profile, and the CPU features the kernels dispatch on (faer's and
+/// ours take other paths, with other roundings, without AVX2, FMA or
+/// AVX-512). None when the commit is unknown or dirty: then nothing says
+/// which code made a result, and none is served again (`service`'s reuse).
+pub fn build_key() -> Option<String> {
+    build_key_of(COMMIT)
+}
+
+fn build_key_of(commit: Option<&str>) -> Option<String> {
+    let commit = commit.filter(|c| !c.ends_with("-dirty"))?;
+    let profile = if cfg!(debug_assertions) {
+        "debug"
+    } else {
+        "release"
+    };
+    let mut cpu = std::env::consts::ARCH.to_string();
+    #[cfg(target_arch = "x86_64")]
+    for (name, has) in [
+        ("avx2", std::arch::is_x86_feature_detected!("avx2")),
+        ("fma", std::arch::is_x86_feature_detected!("fma")),
+        ("avx512f", std::arch::is_x86_feature_detected!("avx512f")),
+    ] {
+        if has {
+            cpu.push('+');
+            cpu.push_str(name);
+        }
+    }
+    Some(format!("{VERSION} {commit} {profile} {cpu}"))
+}
+
 include!("commit_inputs.rs");
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn only_a_clean_commit_names_a_build() {
+        assert_eq!(super::build_key_of(None), None);
+        assert_eq!(super::build_key_of(Some("0123456789ab-dirty")), None);
+        let key = super::build_key_of(Some("0123456789ab")).unwrap();
+        let profile = if cfg!(debug_assertions) {
+            "debug"
+        } else {
+            "release"
+        };
+        assert!(
+            key.starts_with(&format!("{} 0123456789ab {profile} ", super::VERSION)),
+            "{key}"
+        );
+        assert!(
+            key.ends_with(std::env::consts::ARCH) || key.contains('+'),
+            "{key}"
+        );
+    }
+}

@@ -738,3 +738,177 @@ async fn openapi_drift() {
         "served document equals the committed one"
     );
 }
+
+async fn submit_with(api: &Api, query: &str, spec: &Value) -> reqwest::Response {
+    api.client
+        .post(format!("{}/v1/jobs{query}", api.base))
+        .json(spec)
+        .send()
+        .await
+        .expect("request")
+}
+
+async fn documents(api: &Api, id: &str) -> [String; 3] {
+    let mut out = [String::new(), String::new(), String::new()];
+    for (doc, o) in ["result", "strains", "clusters"].iter().zip(out.iter_mut()) {
+        let r = api.get(&format!("/v1/jobs/{id}/{doc}")).await;
+        assert_eq!(r.status(), 200, "{doc} of {id}");
+        *o = r.text().await.unwrap();
+    }
+    out
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_spec_solved_before_is_served_from_that_solve() {
+    let app = spawn_app().await;
+    let api = Api::from(&app);
+    // An interaction scene: its interaction row must follow it too.
+    let spec = json!({"network": {"size": 16, "kappa_tilde": 1e-4},
+                      "dipoles": [{"nodes": [66, 68]}, {"nodes": [162, 164]}],
+                      "interaction": true});
+    let first = api.submit(&spec).await;
+    let a = api.wait_status(&first, "succeeded", SHORT).await;
+    assert!(a["reused_from"].is_null(), "{a}");
+    let docs = documents(&api, &first).await;
+
+    // The same scene, written otherwise (defaults spelled out, fields in
+    // another order): the same canonical spec, so served from `first`.
+    let same = json!({"interaction": true, "loading": {"steps": 10},
+                      "dipoles": [{"nodes": [66, 68], "force": 0.4}, {"nodes": [162, 164]}],
+                      "network": {"kappa_tilde": 1e-4, "size": 16, "p": 1.0}});
+    let r = submit_with(&api, "", &same).await;
+    assert_eq!(r.status(), 202);
+    let accepted: Value = r.json().await.unwrap();
+    assert_eq!(accepted["status"], "queued", "the contract's answer");
+    let second = accepted["id"].as_str().unwrap().to_string();
+    let b = api.wait_status(&second, "succeeded", SHORT).await;
+    assert_eq!(b["reused_from"], first.as_str(), "{b}");
+    assert_eq!(b["spec_hash"], a["spec_hash"]);
+    assert!(b["attempts"].as_i64().unwrap() <= 1, "{b}");
+    assert_eq!(documents(&api, &second).await, docs, "byte for byte");
+    let svg = api.get(&format!("/v1/jobs/{second}/strain.svg")).await;
+    assert_eq!(svg.status(), 200);
+
+    // `reuse=false` solves it again: the same numbers, its own timings.
+    let r = submit_with(&api, "?reuse=false", &spec).await;
+    assert_eq!(r.status(), 202);
+    let third = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let c = api.wait_status(&third, "succeeded", SHORT).await;
+    assert!(c["reused_from"].is_null(), "{c}");
+    assert_eq!(c["attempts"], 1);
+    let mut fresh: Value = serde_json::from_str(&documents(&api, &third).await[0]).unwrap();
+    let mut old: Value = serde_json::from_str(&docs[0]).unwrap();
+    strip_timing(&mut fresh);
+    strip_timing(&mut old);
+    assert_eq!(fresh, old, "same spec, same build: same numbers");
+
+    // Reuse names the newest job that was solved, never one served so.
+    let fourth = api.submit(&spec).await;
+    let d = api.wait_status(&fourth, "succeeded", SHORT).await;
+    assert_eq!(d["reused_from"], third.as_str(), "{d}");
+
+    // Another scene is solved.
+    let mut other = spec.clone();
+    other["network"]["kappa_tilde"] = json!(1e-2);
+    let fifth = api.submit(&other).await;
+    let e = api.wait_status(&fifth, "succeeded", SHORT).await;
+    assert!(e["reused_from"].is_null(), "{e}");
+
+    // Every job, reused or not, has its interaction row, with its numbers.
+    let rows: Value = api
+        .get("/v1/interactions?p=1&kappa_tilde=1e-4")
+        .await
+        .json()
+        .await
+        .unwrap();
+    let rows = rows["items"].as_array().unwrap();
+    let mut ids: Vec<&str> = rows.iter().map(|r| r["job_id"].as_str().unwrap()).collect();
+    ids.sort();
+    let mut want = vec![
+        first.as_str(),
+        second.as_str(),
+        third.as_str(),
+        fourth.as_str(),
+    ];
+    want.sort();
+    assert_eq!(ids, want);
+    assert!(
+        rows.iter().all(|r| r["e_int"] == rows[0]["e_int"]),
+        "{rows:?}"
+    );
+
+    let r = submit_with(&api, "?reuse=maybe", &spec).await;
+    let status = r.status().as_u16();
+    assert_error(
+        status,
+        &r.json().await.unwrap(),
+        422,
+        "validation_failed",
+        Some("reuse"),
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_job_queued_before_a_restart_is_served_by_its_worker() {
+    let app = spawn_app().await;
+    let api = Api::from(&app);
+    let first = api.submit(&small_spec()).await;
+    api.wait_status(&first, "succeeded", SHORT).await;
+    // A row as a process that crashed after accepting it would leave it:
+    // queued, with no try at submission. A worker claims it (`attempts` 1).
+    let pool = fibernet::service::db::connect(&format!("sqlite://{}", app.db_path.display()))
+        .await
+        .unwrap();
+    let spec = fibernet::spec::parse(&small_spec().to_string()).unwrap();
+    let id = uuid::Uuid::now_v7().hyphenated().to_string();
+    fibernet::service::db::insert_job(&pool, &id, &spec.canonical_json(), &spec.hash(), true)
+        .await
+        .unwrap();
+    let j = api.wait_status(&id, "succeeded", SHORT).await;
+    assert_eq!(j["reused_from"], first.as_str(), "{j}");
+    assert_eq!(j["attempts"], 1, "{j}");
+    assert_eq!(documents(&api, &id).await, documents(&api, &first).await);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn without_a_known_build_every_job_is_solved() {
+    for tweak in [
+        (|c: &mut fibernet::service::Config| c.build = None) as fn(&mut _),
+        |c: &mut fibernet::service::Config| c.reuse = false,
+    ] {
+        let app = spawn_app_with(tweak).await;
+        let api = Api::from(&app);
+        let first = api.submit(&small_spec()).await;
+        api.wait_status(&first, "succeeded", SHORT).await;
+        let second = api.submit(&small_spec()).await;
+        let j = api.wait_status(&second, "succeeded", SHORT).await;
+        assert!(j["reused_from"].is_null(), "{j}");
+        assert_eq!(j["attempts"], 1, "{j}");
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_twin_of_a_running_job_waits_and_is_served_by_it() {
+    let app = spawn_app().await;
+    let api = Api::from(&app);
+    // About a second of FIRE, so the twin arrives while it runs.
+    let spec = json!({"network": {"size": 48}, "dipoles": [{"nodes": [1174, 1178]}],
+                      "solver": {"method": "fire", "force_tol": 1e-10}});
+    let first = api.submit(&spec).await;
+    api.wait_status(&first, "running", SHORT).await;
+    let twin = api.submit(&spec).await;
+    // The other worker is not held by the twin: it takes the next job.
+    let other = api.submit(&small_spec()).await;
+    api.wait_status(&other, "succeeded", SHORT).await;
+    let t = api.job(&twin).await;
+    if api.job(&first).await["status"] == "running" {
+        assert_eq!(t["status"], "queued", "{t}");
+    }
+    let t = api.wait_status(&twin, "succeeded", SHORT).await;
+    assert_eq!(t["reused_from"], first.as_str(), "{t}");
+    assert_eq!(t["attempts"], 0, "never claimed: {t}");
+    assert_eq!(documents(&api, &twin).await, documents(&api, &first).await);
+}

@@ -548,6 +548,89 @@ async fn sweep_over_http_end_to_end() {
         .unwrap();
     assert_eq!(ens.lines().count(), 3);
 
+    // The same sweep again is served from this one, byte for byte; with
+    // `reuse=false` it runs again, to the same numbers.
+    let text = |id: String| {
+        let api = api.clone();
+        async move {
+            let r = api.get(&format!("/v1/sweeps/{id}/results")).await;
+            assert_eq!(r.status(), 200);
+            r.text().await.unwrap()
+        }
+    };
+    let wait = |id: String| {
+        let api = api.clone();
+        async move {
+            let deadline = Instant::now() + Duration::from_secs(60);
+            loop {
+                let s: Value = api
+                    .get(&format!("/v1/sweeps/{id}"))
+                    .await
+                    .json()
+                    .await
+                    .unwrap();
+                if s["status"] == "succeeded" {
+                    return s;
+                }
+                assert!(Instant::now() < deadline, "{s}");
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+        }
+    };
+    let r = post_sweep(&api, &spec).await;
+    assert_eq!(r.status(), 202);
+    let again: Value = r.json().await.unwrap();
+    assert_eq!(again["status"], "queued");
+    let again = again["id"].as_str().unwrap().to_string();
+    let s = wait(again.clone()).await;
+    assert_eq!(s["reused_from"], id.as_str(), "{s}");
+    assert_eq!(
+        (&s["counts"], &s["cache"]),
+        (&done["counts"], &done["cache"])
+    );
+    assert_eq!(text(again.clone()).await, text(id.clone()).await);
+    let pics = api
+        .get(&format!("/v1/sweeps/{again}/interaction.svg"))
+        .await;
+    assert_eq!(pics.status(), 200);
+    let r = api
+        .client
+        .post(format!("{}/v1/sweeps?reuse=false", api.base))
+        .json(&spec)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 202);
+    let own = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let s = wait(own.clone()).await;
+    assert!(s["reused_from"].is_null(), "{s}");
+    let rows = |t: String| {
+        let mut v: Value = serde_json::from_str(&t).unwrap();
+        for row in v["rows"].as_array_mut().unwrap() {
+            row.as_object_mut().unwrap().remove("wall_ms");
+        }
+        v["rows"].clone()
+    };
+    assert_eq!(rows(text(own).await), rows(text(id.clone()).await));
+    let r = api
+        .client
+        .post(format!("{}/v1/sweeps?reuse=yes", api.base))
+        .json(&spec)
+        .send()
+        .await
+        .unwrap();
+    let st = r.status().as_u16();
+    assert_error(
+        st,
+        &r.json().await.unwrap(),
+        422,
+        "validation_failed",
+        Some("reuse"),
+    );
+
     // Cancel a whole sweep.
     let big =
         json!({ "base": base(32, 0.9), "axes": { "seed": [1, 2, 3, 4], "d_x": [6, 8, 10, 12] } });
@@ -579,4 +662,61 @@ async fn sweep_over_http_end_to_end() {
             .status(),
         404
     );
+}
+
+async fn sweep_status(api: &Api, id: &str) -> Value {
+    api.get(&format!("/v1/sweeps/{id}"))
+        .await
+        .json()
+        .await
+        .unwrap()
+}
+
+async fn sweep_id(r: reqwest::Response) -> String {
+    assert_eq!(r.status(), 202);
+    r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string()
+}
+
+#[tokio::test]
+async fn a_twin_of_a_running_sweep_waits_and_is_served_by_it() {
+    let app = spawn_app().await;
+    let api = Api::from(&app);
+    let spec = json!({ "base": base(32, 0.9), "axes": { "seed": [1, 2, 3], "d_x": [6, 8, 10] } });
+    let first = sweep_id(post_sweep(&api, &spec).await).await;
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while sweep_status(&api, &first).await["status"] == "queued" {
+        assert!(Instant::now() < deadline);
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let twin = sweep_id(post_sweep(&api, &spec).await).await;
+    let t = loop {
+        let t = sweep_status(&api, &twin).await;
+        let f = sweep_status(&api, &first).await;
+        if f["status"] == "running" {
+            // Read before `f`: then `first` was running too.
+            assert_eq!(t["status"], "queued", "{t}");
+        }
+        if t["status"] == "succeeded" {
+            break t;
+        }
+        assert!(Instant::now() < deadline, "{t}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
+    assert_eq!(t["reused_from"], first.as_str(), "{t}");
+    assert_eq!(t["attempts"], 0, "never claimed: {t}");
+    assert_eq!(t["points_done"], 9);
+    let text = |id: String| {
+        let api = api.clone();
+        async move {
+            api.get(&format!("/v1/sweeps/{id}/results"))
+                .await
+                .text()
+                .await
+                .unwrap()
+        }
+    };
+    assert_eq!(text(twin).await, text(first).await);
 }

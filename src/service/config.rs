@@ -45,6 +45,11 @@ pub struct ServeArgs {
     /// Log format.
     #[arg(long, env = "FIBERNET_LOG_FORMAT", value_enum, default_value_t = LogFormat::Human)]
     pub log_format: LogFormat,
+    /// Serve a job whose spec this build has already solved from that solve
+    /// (`false`: solve every job; a client can also ask with `?reuse=false`).
+    /// Needs a binary built from a clean git checkout.
+    #[arg(long, env = "FIBERNET_REUSE", default_value_t = true, action = clap::ArgAction::Set)]
+    pub reuse: bool,
 }
 
 /// Resolved configuration.
@@ -62,6 +67,11 @@ pub struct Config {
     pub poll_interval: Duration,
     /// Least time between two progress writes of one job.
     pub progress_interval: Duration,
+    /// What made this build's numbers ([`crate::build_key`]), stored with
+    /// each result; None: unknown, and no result is reused.
+    pub build: Option<String>,
+    /// Serve jobs from earlier solves of their spec by this build.
+    pub reuse: bool,
 }
 
 impl Config {
@@ -77,6 +87,8 @@ impl Config {
             body_limit: 4 * 1024 * 1024,
             poll_interval: Duration::from_secs(2),
             progress_interval: Duration::from_millis(250),
+            build: crate::build_key(),
+            reuse: true,
         }
     }
 }
@@ -104,6 +116,7 @@ impl TryFrom<&ServeArgs> for Config {
         c.shutdown_grace = secs(a.shutdown_grace, "shutdown-grace")?;
         c.request_timeout = secs(a.request_timeout, "request-timeout")?;
         c.body_limit = a.body_limit;
+        c.reuse = a.reuse;
         Ok(c)
     }
 }

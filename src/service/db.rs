@@ -51,11 +51,13 @@ pub struct JobRow {
     pub finished_at: Option<String>,
     pub error: Option<String>,
     pub code_version: String,
+    /// The job whose documents this one serves (same spec, same build).
+    pub reused_from: Option<String>,
 }
 
 const JOB_COLUMNS: &str =
     "seq, id, spec, spec_hash, status, progress, cancel_requested, attempts, \
-     created_at, started_at, finished_at, error, code_version";
+     created_at, started_at, finished_at, error, code_version, reused_from";
 
 fn job_from_row(r: &sqlx::sqlite::SqliteRow) -> Result<JobRow, sqlx::Error> {
     Ok(JobRow {
@@ -72,18 +74,21 @@ fn job_from_row(r: &sqlx::sqlite::SqliteRow) -> Result<JobRow, sqlx::Error> {
         finished_at: r.try_get("finished_at")?,
         error: r.try_get("error")?,
         code_version: r.try_get("code_version")?,
+        reused_from: r.try_get("reused_from")?,
     })
 }
 
+/// `reuse`: the job may be served from an earlier solve ([`reuse`]).
 pub async fn insert_job(
     pool: &SqlitePool,
     id: &str,
     spec: &str,
     spec_hash: &str,
+    reuse: bool,
 ) -> Result<JobRow, sqlx::Error> {
     let sql = format!(
-        "INSERT INTO jobs (id, spec, spec_hash, status, created_at, code_version) \
-         VALUES (?, ?, ?, 'queued', ?, ?) RETURNING {JOB_COLUMNS}"
+        "INSERT INTO jobs (id, spec, spec_hash, status, created_at, code_version, reuse) \
+         VALUES (?, ?, ?, 'queued', ?, ?, ?) RETURNING {JOB_COLUMNS}"
     );
     let row = sqlx::query(&sql)
         .bind(id)
@@ -91,6 +96,7 @@ pub async fn insert_job(
         .bind(spec_hash)
         .bind(now())
         .bind(crate::VERSION)
+        .bind(reuse)
         .fetch_one(pool)
         .await?;
     job_from_row(&row)
@@ -136,14 +142,27 @@ pub async fn list_jobs(pool: &SqlitePool, f: &ListFilter) -> Result<Vec<JobRow>,
 
 /// Atomically takes the oldest queued job (FIFO). SQLite runs one writer at
 /// a time, so the guarded UPDATE cannot hand one job to two workers.
-pub async fn claim_next(pool: &SqlitePool) -> Result<Option<JobRow>, sqlx::Error> {
+/// `defer_twins` (reuse on): a job whose twin (same canonical spec) is
+/// running is passed over; the twin's success serves it
+/// ([`finish_succeeded`]), and its failure leaves it to be claimed.
+pub async fn claim_next(
+    pool: &SqlitePool,
+    defer_twins: bool,
+) -> Result<Option<JobRow>, sqlx::Error> {
     let sql = format!(
-        "UPDATE jobs SET status = 'running', started_at = ?, attempts = attempts + 1, progress = NULL \
-         WHERE seq = (SELECT seq FROM jobs WHERE status = 'queued' ORDER BY seq LIMIT 1) \
+        "UPDATE jobs SET status = 'running', started_at = ?1, attempts = attempts + 1, progress = NULL \
+         WHERE seq = (SELECT q.seq FROM jobs q WHERE q.status = 'queued' \
+                        AND NOT (?2 AND q.reuse = 1 AND EXISTS (SELECT 1 FROM jobs t \
+                          WHERE t.status = 'running' AND t.spec_hash = q.spec_hash AND t.spec = q.spec)) \
+                      ORDER BY q.seq LIMIT 1) \
            AND status = 'queued' \
          RETURNING {JOB_COLUMNS}"
     );
-    let row = sqlx::query(&sql).bind(now()).fetch_optional(pool).await?;
+    let row = sqlx::query(&sql)
+        .bind(now())
+        .bind(defer_twins)
+        .fetch_optional(pool)
+        .await?;
     row.as_ref().map(job_from_row).transpose()
 }
 
@@ -157,7 +176,11 @@ pub async fn set_progress(pool: &SqlitePool, id: &str, progress: &str) -> Result
 }
 
 /// Stores the documents and marks the job succeeded, in one transaction so
-/// a crash never leaves a succeeded job without its result.
+/// a crash never leaves a succeeded job without its result. `made_by`: the
+/// build that computed them ([`crate::build_key`]), if known. `serve_twins`
+/// (reuse on): queued jobs of the same canonical spec that allow reuse are
+/// served from this one in the same transaction (they were deferred while
+/// it ran, [`claim_next`]). Returns how many were.
 pub async fn finish_succeeded(
     pool: &SqlitePool,
     id: &str,
@@ -166,15 +189,19 @@ pub async fn finish_succeeded(
     clusters: &str,
     progress: Option<&str>,
     interaction: Option<&Interaction>,
-) -> Result<(), sqlx::Error> {
+    made_by: Option<&str>,
+    serve_twins: bool,
+) -> Result<u64, sqlx::Error> {
     let mut tx = pool.begin().await?;
     sqlx::query(
-        "INSERT OR REPLACE INTO results (job_id, result, strains, clusters) VALUES (?, ?, ?, ?)",
+        "INSERT OR REPLACE INTO results (job_id, result, strains, clusters, made_by) \
+         VALUES (?, ?, ?, ?, ?)",
     )
     .bind(id)
     .bind(result)
     .bind(strains)
     .bind(clusters)
+    .bind(made_by)
     .execute(&mut *tx)
     .await?;
     if let Some(i) = interaction {
@@ -200,16 +227,105 @@ pub async fn finish_succeeded(
         .execute(&mut *tx)
         .await?;
     }
+    let at = now();
     sqlx::query(
         "UPDATE jobs SET status = 'succeeded', finished_at = ?, progress = COALESCE(?, progress) \
          WHERE id = ? AND status = 'running'",
     )
-    .bind(now())
+    .bind(&at)
     .bind(progress)
     .bind(id)
     .execute(&mut *tx)
     .await?;
-    tx.commit().await
+    let mut served = 0;
+    if serve_twins {
+        served = sqlx::query(
+            "UPDATE jobs SET status = 'succeeded', reused_from = ?1, started_at = ?2, \
+                 finished_at = ?2, progress = NULL \
+             WHERE status = 'queued' AND reuse = 1 AND id != ?1 \
+               AND spec_hash = (SELECT spec_hash FROM jobs WHERE id = ?1) \
+               AND spec = (SELECT spec FROM jobs WHERE id = ?1)",
+        )
+        .bind(id)
+        .bind(&at)
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        if served > 0 && interaction.is_some() {
+            copy_interaction(&mut tx, id, &at).await?;
+        }
+    }
+    tx.commit().await?;
+    Ok(served)
+}
+
+/// Gives each job served from `source` that has no interaction row yet
+/// (those just served) a copy of `source`'s, if it has one.
+async fn copy_interaction(
+    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+    source: &str,
+    at: &str,
+) -> Result<(), sqlx::Error> {
+    sqlx::query(
+        "INSERT INTO interactions (job_id, size, p, kappa_tilde, seed, d_x, d_y, distance, \
+         orientation, e_int, dn_tensile, dn_compressive, dd, created_at) \
+         SELECT j.id, i.size, i.p, i.kappa_tilde, i.seed, i.d_x, i.d_y, i.distance, i.orientation, \
+                i.e_int, i.dn_tensile, i.dn_compressive, i.dd, ?2 \
+         FROM jobs j JOIN interactions i ON i.job_id = ?1 \
+         WHERE j.reused_from = ?1 \
+           AND NOT EXISTS (SELECT 1 FROM interactions k WHERE k.job_id = j.id)",
+    )
+    .bind(source)
+    .bind(at)
+    .execute(&mut **tx)
+    .await?;
+    Ok(())
+}
+
+/// Serves job `id`, if it is still in state `from` (`queued`, or `running`
+/// just claimed) and allows reuse, from the newest job solved (not itself
+/// served so) from the same canonical spec by the same build `made_by`: the
+/// job becomes `succeeded` with `reused_from` naming that job, whose
+/// documents it then serves, and gets a copy of its interaction row. Same
+/// spec, same build => same numbers, so nothing is solved twice. Returns
+/// the updated row, or None (no such job solved, or the job moved on).
+///
+/// The update comes first, so the transaction takes SQLite's write lock at
+/// once rather than upgrading a read (which can fail under concurrent writers).
+pub async fn reuse(
+    pool: &SqlitePool,
+    id: &str,
+    made_by: &str,
+    from: &str,
+) -> Result<Option<JobRow>, sqlx::Error> {
+    let mut tx = pool.begin().await?;
+    let at = now();
+    let sql = format!(
+        "UPDATE jobs SET status = 'succeeded', reused_from = src.source, \
+             started_at = COALESCE(jobs.started_at, ?4), finished_at = ?4, progress = NULL \
+         FROM (SELECT s.id AS source FROM jobs j \
+                 JOIN jobs s ON s.spec_hash = j.spec_hash AND s.spec = j.spec \
+                 JOIN results r ON r.job_id = s.id \
+               WHERE j.id = ?1 AND s.id != j.id AND s.status = 'succeeded' \
+                 AND s.reused_from IS NULL AND r.made_by = ?2 \
+               ORDER BY s.seq DESC LIMIT 1) AS src \
+         WHERE jobs.id = ?1 AND jobs.status = ?3 AND jobs.reuse = 1 \
+         RETURNING {JOB_COLUMNS}"
+    );
+    let row = sqlx::query(&sql)
+        .bind(id)
+        .bind(made_by)
+        .bind(from)
+        .bind(&at)
+        .fetch_optional(&mut *tx)
+        .await?;
+    let Some(row) = row.as_ref().map(job_from_row).transpose()? else {
+        return Ok(None);
+    };
+    let source = row.reused_from.as_deref().expect("set by the update");
+    copy_interaction(&mut tx, source, &at).await?;
+    tx.commit().await?;
+    Ok(Some(row))
 }
 
 /// Ends a running job as `failed` or `cancelled`.
@@ -316,7 +432,11 @@ pub async fn get_document(
         Document::Strains => "strains",
         Document::Clusters => "clusters",
     };
-    let sql = format!("SELECT {col} FROM results WHERE job_id = ?");
+    // A reused job's documents are those of the job it names.
+    let sql = format!(
+        "SELECT r.{col} FROM jobs j JOIN results r ON r.job_id = COALESCE(j.reused_from, j.id) \
+         WHERE j.id = ?"
+    );
     sqlx::query_scalar(&sql).bind(id).fetch_optional(pool).await
 }
 
@@ -387,4 +507,183 @@ pub async fn list_interactions(
             })
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    async fn pool() -> (tempfile::TempDir, SqlitePool) {
+        let dir = tempfile::tempdir().unwrap();
+        let url = format!("sqlite://{}", dir.path().join("t.db").display());
+        let pool = connect(&url).await.unwrap();
+        (dir, pool)
+    }
+
+    /// A job of spec `spec`, claimed and ended as `status` (with documents
+    /// made by `made_by` when it succeeded).
+    async fn job(pool: &SqlitePool, spec: &str, status: &str, made_by: Option<&str>) -> String {
+        let id = uuid::Uuid::now_v7().hyphenated().to_string();
+        insert_job(pool, &id, spec, &format!("hash of {spec}"), true)
+            .await
+            .unwrap();
+        // As a worker's claim would, whatever else is queued.
+        sqlx::query("UPDATE jobs SET status = 'running', attempts = 1 WHERE id = ?")
+            .bind(&id)
+            .execute(pool)
+            .await
+            .unwrap();
+        match status {
+            "succeeded" => {
+                finish_succeeded(pool, &id, "r", "s", "c", None, None, made_by, false)
+                    .await
+                    .unwrap();
+            }
+            s => finish_other(pool, &id, s, None).await.unwrap(),
+        }
+        id
+    }
+
+    async fn queued(pool: &SqlitePool, spec: &str, reuse: bool) -> String {
+        let id = uuid::Uuid::now_v7().hyphenated().to_string();
+        insert_job(pool, &id, spec, &format!("hash of {spec}"), reuse)
+            .await
+            .unwrap();
+        id
+    }
+
+    #[tokio::test]
+    async fn only_a_solve_of_the_same_spec_by_the_same_build_is_reused() {
+        let (_dir, pool) = pool().await;
+        job(&pool, "A", "failed", None).await;
+        job(&pool, "A", "cancelled", None).await;
+        job(&pool, "B", "succeeded", Some("build 1")).await;
+        job(&pool, "A", "succeeded", None).await;
+        job(&pool, "A", "succeeded", Some("build 2")).await;
+        let target = queued(&pool, "A", true).await;
+        // Failed, cancelled, another spec, an unknown build, another build.
+        assert!(reuse(&pool, &target, "build 1", "queued")
+            .await
+            .unwrap()
+            .is_none());
+        assert_eq!(
+            get_job(&pool, &target).await.unwrap().unwrap().status,
+            "queued"
+        );
+
+        let source = job(&pool, "A", "succeeded", Some("build 1")).await;
+        // Not from a state the job is not in.
+        assert!(reuse(&pool, &target, "build 1", "running")
+            .await
+            .unwrap()
+            .is_none());
+        let row = reuse(&pool, &target, "build 1", "queued")
+            .await
+            .unwrap()
+            .expect("served");
+        assert_eq!(row.status, "succeeded");
+        assert_eq!(row.reused_from.as_deref(), Some(source.as_str()));
+        assert_eq!(row.attempts, 0);
+        assert!(row.started_at.is_some() && row.finished_at.is_some());
+        assert_eq!(
+            get_document(&pool, &target, Document::Strains)
+                .await
+                .unwrap(),
+            Some("s".to_string())
+        );
+        // Once served, never again (it is no longer queued).
+        assert!(reuse(&pool, &target, "build 1", "queued")
+            .await
+            .unwrap()
+            .is_none());
+
+        // The newest solve is the source; a served job never is.
+        let newer = job(&pool, "A", "succeeded", Some("build 1")).await;
+        let next = queued(&pool, "A", true).await;
+        let row = reuse(&pool, &next, "build 1", "queued")
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!(row.reused_from.as_deref(), Some(newer.as_str()));
+
+        // A job that asked for a solve of its own is not served, queued or claimed.
+        let own = queued(&pool, "A", false).await;
+        assert!(reuse(&pool, &own, "build 1", "queued")
+            .await
+            .unwrap()
+            .is_none());
+        assert_eq!(claim_next(&pool, true).await.unwrap().unwrap().id, own);
+        assert!(reuse(&pool, &own, "build 1", "running")
+            .await
+            .unwrap()
+            .is_none());
+
+        // A claimed job is served as it runs (claimed beside its running
+        // twin `own` only without deferral).
+        let claimed = queued(&pool, "A", true).await;
+        assert!(claim_next(&pool, true).await.unwrap().is_none());
+        assert_eq!(claim_next(&pool, false).await.unwrap().unwrap().id, claimed);
+        let row = reuse(&pool, &claimed, "build 1", "running")
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!((row.status.as_str(), row.attempts), ("succeeded", 1));
+    }
+
+    #[tokio::test]
+    async fn a_twin_of_a_running_job_waits_for_it_and_is_served_by_it() {
+        let (_dir, pool) = pool().await;
+        let running = queued(&pool, "C", true).await;
+        assert_eq!(claim_next(&pool, true).await.unwrap().unwrap().id, running);
+        let twin = queued(&pool, "C", true).await;
+        let own = queued(&pool, "C", false).await;
+        let other = queued(&pool, "D", true).await;
+        // The twin is passed over, not the one that asked for its own solve.
+        assert_eq!(claim_next(&pool, true).await.unwrap().unwrap().id, own);
+        assert_eq!(claim_next(&pool, true).await.unwrap().unwrap().id, other);
+        assert!(claim_next(&pool, true).await.unwrap().is_none());
+        let interaction = Interaction {
+            job_id: running.clone(),
+            e_int: Some(-1.5),
+            ..Default::default()
+        };
+        let served = finish_succeeded(
+            &pool,
+            &running,
+            "r",
+            "s",
+            "c",
+            None,
+            Some(&interaction),
+            Some("b"),
+            true,
+        )
+        .await
+        .unwrap();
+        assert_eq!(served, 1);
+        let t = get_job(&pool, &twin).await.unwrap().unwrap();
+        assert_eq!((t.status.as_str(), t.attempts), ("succeeded", 0));
+        assert_eq!(t.reused_from.as_deref(), Some(running.as_str()));
+        assert_eq!(
+            get_document(&pool, &twin, Document::Result).await.unwrap(),
+            Some("r".to_string())
+        );
+        let rows = list_interactions(&pool, None, None, None, 10)
+            .await
+            .unwrap();
+        let mut ids: Vec<&str> = rows.iter().map(|r| r.job_id.as_str()).collect();
+        ids.sort();
+        let mut want = vec![running.as_str(), twin.as_str()];
+        want.sort();
+        assert_eq!(ids, want);
+        assert!(rows.iter().all(|r| r.e_int == Some(-1.5)));
+        assert_eq!(
+            get_job(&pool, &own).await.unwrap().unwrap().status,
+            "running"
+        );
+
+        // Without reuse nothing waits.
+        let again = queued(&pool, "D", true).await;
+        assert_eq!(claim_next(&pool, false).await.unwrap().unwrap().id, again);
+    }
 }

@@ -7,6 +7,9 @@
 //! `scene::run` on the blocking pool with an observer that persists progress
 //! and can stop the solve (cancel, time limit, shutdown), and stores the
 //! result documents in the same transaction that marks it `succeeded`.
+//! A job whose canonical spec this build has already solved is instead
+//! marked `succeeded` at once, serving that solve's documents (`db::reuse`:
+//! same spec, same build => same numbers; `?reuse=false` opts out).
 
 pub mod config;
 pub mod db;
@@ -52,6 +55,39 @@ pub struct Shared {
     /// Set after the shutdown grace period: every running solve stops and
     /// its job returns to the queue.
     pub abort: Arc<AtomicBool>,
+}
+
+impl Shared {
+    /// The build whose earlier results a job may be served from, if reuse
+    /// is on and the build is known.
+    pub fn reuse_key(&self) -> Option<&str> {
+        self.config.build.as_deref().filter(|_| self.config.reuse)
+    }
+}
+
+/// After a submission's row is stored: `serve` (a job's or a sweep's
+/// reuse, giving the source it was served from) runs off the request, so
+/// the answer says `queued`, as it was, and a poll then finds it
+/// succeeded; a worker is woken only when nothing served it.
+pub fn serve_or_wake(
+    st: &AppState,
+    what: &'static str,
+    id: String,
+    serve: impl Future<Output = Result<Option<String>, sqlx::Error>> + Send + 'static,
+) {
+    let st = st.clone();
+    tokio::spawn(async move {
+        match serve.await {
+            Ok(Some(from)) => {
+                tracing::info!(what, id = %id, from = %from, "served from an earlier solve")
+            }
+            Ok(None) => st.notify.notify_one(),
+            Err(e) => {
+                tracing::warn!(what, id = %id, error = %e, "cannot look for an earlier solve");
+                st.notify.notify_one();
+            }
+        }
+    });
 }
 
 /// The handlers' `State`.
@@ -143,6 +179,15 @@ impl App {
                 cancelled,
                 "recovered jobs left running by a previous process"
             );
+        }
+        match (&config.build, config.reuse) {
+            (Some(b), true) => {
+                tracing::info!(build = %b, "jobs already solved by this build are served from their results")
+            }
+            (None, true) => tracing::info!(
+                "result reuse is off: the binary's commit is unknown or has uncommitted changes"
+            ),
+            (_, false) => tracing::info!("result reuse is off (--reuse false)"),
         }
         let listener = TcpListener::bind(&config.addr).await?;
         let state = Arc::new(Shared {

@@ -84,7 +84,7 @@ pub async fn worker_loop(index: usize, st: Arc<Shared>, mut shutdown: watch::Rec
         if *shutdown.borrow() {
             break;
         }
-        match db::claim_next(&st.pool).await {
+        match db::claim_next(&st.pool, st.reuse_key().is_some()).await {
             Ok(Some(job)) => run_job(&st, job).await,
             Ok(None) => {
                 // No job queued: run a sweep, if one is (jobs go first).
@@ -112,6 +112,18 @@ pub async fn worker_loop(index: usize, st: Arc<Shared>, mut shutdown: watch::Rec
 async fn run_job(st: &Arc<Shared>, job: JobRow) {
     let id = job.id.clone();
     let span = tracing::info_span!("job", id = %id);
+    // Submission tries this first; a job queued before a crash or restart,
+    // or claimed before that try, is served here.
+    if let Some(key) = st.reuse_key() {
+        match db::reuse(&st.pool, &id, key, "running").await {
+            Ok(Some(row)) => {
+                tracing::info!(parent: &span, from = ?row.reused_from, "job served from an earlier solve");
+                return;
+            }
+            Ok(None) => {}
+            Err(e) => tracing::warn!(parent: &span, error = %e, "cannot look for an earlier solve"),
+        }
+    }
     let cancel = Arc::new(AtomicBool::new(false));
     st.running
         .lock()
@@ -230,7 +242,7 @@ async fn finish(
         None => {
             let interaction = documents::interaction_row(id, &done.spec, &done.result);
             let progress = serde_json::to_string(&done.latest).ok();
-            db::finish_succeeded(
+            let served = db::finish_succeeded(
                 pool,
                 id,
                 &done.result,
@@ -238,8 +250,13 @@ async fn finish(
                 &done.clusters,
                 progress.as_deref(),
                 interaction.as_ref(),
+                st.config.build.as_deref(),
+                st.reuse_key().is_some(),
             )
             .await?;
+            if served > 0 {
+                tracing::info!(job = %id, served, "queued twins served from this solve");
+            }
             Ok("succeeded")
         }
     }

@@ -114,8 +114,14 @@ pub struct Job {
     pub error: Option<String>,
     /// A cancel was asked for (a running job stops within an iteration).
     pub cancel_requested: bool,
-    /// How many times a worker started it (more than 1 after a restart).
+    /// How many times a worker started it (more than 1 after a restart; 0
+    /// for a job served from an earlier solve at submission).
     pub attempts: i64,
+    /// The job whose result, strains and clusters this one serves: the same
+    /// canonical spec, solved by the same build (commit, profile and CPU
+    /// features), so the same numbers, timings included. Absent when the job
+    /// was solved itself. Submit with `?reuse=false` to have it solved.
+    pub reused_from: Option<String>,
     /// The canonical spec, every default written out.
     #[schema(value_type = Object)]
     pub spec: Value,
@@ -148,6 +154,7 @@ impl From<JobRow> for Job {
             error: r.error,
             cancel_requested: r.cancel_requested,
             attempts: r.attempts,
+            reused_from: r.reused_from,
         }
     }
 }
@@ -238,8 +245,31 @@ async fn load(st: &AppState, raw: &str) -> Result<JobRow, ApiError> {
         .ok_or_else(|| ApiError::job_not_found(raw))
 }
 
-/// Submit a scene. The job is stored before the answer, so a `202` is never lost.
-#[utoipa::path(post, path = "/v1/jobs", tag = "jobs",
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct SubmitQuery {
+    /// `true` (default): if this build has already solved the same canonical
+    /// spec, it is served from that solve (`reused_from`) and succeeds
+    /// without a worker. `false`: solve it again.
+    pub reuse: Option<String>,
+}
+
+/// The `reuse` flag of a submission (jobs and sweeps).
+pub fn reuse_param(
+    q: Result<Query<SubmitQuery>, axum::extract::rejection::QueryRejection>,
+) -> Result<bool, ApiError> {
+    let Query(q) = q.map_err(|e| ApiError::BadRequest(e.body_text()))?;
+    match q.reuse.as_deref() {
+        None | Some("true") => Ok(true),
+        Some("false") => Ok(false),
+        Some(_) => Err(invalid("reuse", "must be `true` or `false`")),
+    }
+}
+
+/// Submit a scene. The job is stored before the answer, so a `202` is never
+/// lost. A spec this build has already solved is served from that solve
+/// right after (see `reuse`): poll as for any job.
+#[utoipa::path(post, path = "/v1/jobs", tag = "jobs", params(SubmitQuery),
     request_body(content = SceneSpecDoc, content_type = "application/json"),
     responses(
         (status = 202, description = "Accepted and queued", body = Job,
@@ -251,13 +281,24 @@ async fn load(st: &AppState, raw: &str) -> Result<JobRow, ApiError> {
     ))]
 pub async fn submit(
     State(st): State<AppState>,
+    q: Result<Query<SubmitQuery>, axum::extract::rejection::QueryRejection>,
     SpecBody(spec): SpecBody,
 ) -> Result<Response, ApiError> {
+    let reuse = reuse_param(q)?;
     // v7: time-ordered, so ids sort roughly like submissions.
     let id = uuid::Uuid::now_v7().hyphenated().to_string();
-    let row = db::insert_job(&st.pool, &id, &spec.canonical_json(), &spec.hash()).await?;
-    st.notify.notify_one();
+    let row = db::insert_job(&st.pool, &id, &spec.canonical_json(), &spec.hash(), reuse).await?;
     tracing::info!(job = %id, "job queued");
+    match st.reuse_key().filter(|_| reuse).map(str::to_owned) {
+        Some(key) => {
+            let (pool, job) = (st.pool.clone(), id.clone());
+            crate::service::serve_or_wake(&st, "job", id.clone(), async move {
+                let row = db::reuse(&pool, &job, &key, "queued").await?;
+                Ok(row.and_then(|r| r.reused_from))
+            });
+        }
+        None => st.notify.notify_one(),
+    }
     let location = format!("/v1/jobs/{id}");
     Ok((
         StatusCode::ACCEPTED,

@@ -88,6 +88,10 @@ pub struct SweepJob {
     pub error: Option<String>,
     pub cancel_requested: bool,
     pub attempts: i64,
+    /// The sweep whose result this one serves: the same sweep spec, run by
+    /// the same build, so the same rows, timings included. Absent when it
+    /// ran itself; submit with `?reuse=false` to have it run.
+    pub reused_from: Option<String>,
     pub links: SweepLinks,
 }
 
@@ -106,10 +110,12 @@ struct SweepRow {
     finished_at: Option<String>,
     error: Option<String>,
     code_version: String,
+    reused_from: Option<String>,
 }
 
 const COLUMNS: &str = "id, spec, spec_hash, status, points, points_done, progress, \
-    cancel_requested, attempts, created_at, started_at, finished_at, error, code_version";
+    cancel_requested, attempts, created_at, started_at, finished_at, error, code_version, \
+    reused_from";
 
 fn from_row(r: &sqlx::sqlite::SqliteRow) -> Result<SweepRow, sqlx::Error> {
     Ok(SweepRow {
@@ -127,6 +133,7 @@ fn from_row(r: &sqlx::sqlite::SqliteRow) -> Result<SweepRow, sqlx::Error> {
         finished_at: r.try_get("finished_at")?,
         error: r.try_get("error")?,
         code_version: r.try_get("code_version")?,
+        reused_from: r.try_get("reused_from")?,
     })
 }
 
@@ -186,6 +193,7 @@ impl From<SweepRow> for SweepJob {
             error: r.error,
             cancel_requested: r.cancel_requested,
             attempts: r.attempts,
+            reused_from: r.reused_from,
         }
     }
 }
@@ -211,6 +219,41 @@ async fn load(st: &AppState, raw: &str) -> Result<SweepRow, ApiError> {
     get_row(&st.pool, &id).await?.ok_or_else(|| not_found(raw))
 }
 
+/// A sweep's result: its own, or a reused sweep's source's.
+const RESULT: &str = "COALESCE(result, \
+    (SELECT s.result FROM sweeps s WHERE s.id = sweeps.reused_from))";
+
+/// Serves sweep `id`, if it is still in state `from` and allows reuse, from
+/// the newest sweep run (not itself served so) from the same spec by the
+/// same build, as `db::reuse` does for jobs: it becomes `succeeded`, all
+/// its points done, with the source's progress (its cache counts).
+/// Returns the source's id.
+async fn reuse(
+    pool: &SqlitePool,
+    id: &str,
+    made_by: &str,
+    from: &str,
+) -> Result<Option<String>, sqlx::Error> {
+    sqlx::query_scalar(
+        "UPDATE sweeps SET status = 'succeeded', reused_from = src.source, \
+             points_done = src.done, progress = src.made, \
+             started_at = COALESCE(sweeps.started_at, ?4), finished_at = ?4 \
+         FROM (SELECT s.id AS source, s.points_done AS done, s.progress AS made FROM sweeps j \
+                 JOIN sweeps s ON s.spec_hash = j.spec_hash AND s.spec = j.spec \
+               WHERE j.id = ?1 AND s.id != j.id AND s.status = 'succeeded' \
+                 AND s.reused_from IS NULL AND s.made_by = ?2 \
+               ORDER BY s.seq DESC LIMIT 1) AS src \
+         WHERE sweeps.id = ?1 AND sweeps.status = ?3 AND sweeps.reuse = 1 \
+         RETURNING reused_from",
+    )
+    .bind(id)
+    .bind(made_by)
+    .bind(from)
+    .bind(now())
+    .fetch_optional(pool)
+    .await
+}
+
 /// A sweep's stored spec and result (for its pictures).
 pub struct StoredSweep {
     pub id: String,
@@ -223,11 +266,13 @@ pub struct StoredSweep {
 /// The stored spec and result of a sweep (404 when unknown).
 pub async fn stored(pool: &SqlitePool, raw: &str) -> Result<StoredSweep, ApiError> {
     let id = sweep_id(raw)?;
-    let row = sqlx::query("SELECT id, status, spec, result FROM sweeps WHERE id = ?")
-        .bind(&id)
-        .fetch_optional(pool)
-        .await?
-        .ok_or_else(|| not_found(raw))?;
+    let row = sqlx::query(&format!(
+        "SELECT id, status, spec, {RESULT} AS result FROM sweeps WHERE id = ?"
+    ))
+    .bind(&id)
+    .fetch_optional(pool)
+    .await?
+    .ok_or_else(|| not_found(raw))?;
     Ok(StoredSweep {
         id: row.try_get("id")?,
         status: row.try_get("status")?,
@@ -287,7 +332,7 @@ pub struct SweepSpecDoc {
     map: Value,
 }
 
-#[utoipa::path(post, path = "/v1/sweeps", tag = "sweeps",
+#[utoipa::path(post, path = "/v1/sweeps", tag = "sweeps", params(super::jobs::SubmitQuery),
     request_body(content = SweepSpecDoc, content_type = "application/json"),
     responses(
         (status = 202, description = "Accepted and queued", body = SweepJob,
@@ -298,9 +343,11 @@ pub struct SweepSpecDoc {
     ))]
 pub async fn submit(
     State(st): State<AppState>,
+    q: Result<Query<super::jobs::SubmitQuery>, axum::extract::rejection::QueryRejection>,
     headers: HeaderMap,
     body: Bytes,
 ) -> Result<Response, ApiError> {
+    let reuse_asked = super::jobs::reuse_param(q)?;
     let ct = headers
         .get(header::CONTENT_TYPE)
         .and_then(|v| v.to_str().ok())
@@ -328,8 +375,8 @@ pub async fn submit(
     };
     let id = uuid::Uuid::now_v7().hyphenated().to_string();
     let sql = format!(
-        "INSERT INTO sweeps (id, spec, spec_hash, status, points, created_at, code_version) \
-         VALUES (?, ?, ?, 'queued', ?, ?, ?) RETURNING {COLUMNS}"
+        "INSERT INTO sweeps (id, spec, spec_hash, status, points, created_at, code_version, reuse) \
+         VALUES (?, ?, ?, 'queued', ?, ?, ?, ?) RETURNING {COLUMNS}"
     );
     let row = sqlx::query(&sql)
         .bind(&id)
@@ -338,11 +385,20 @@ pub async fn submit(
         .bind(points)
         .bind(now())
         .bind(crate::VERSION)
+        .bind(reuse_asked)
         .fetch_one(&st.pool)
         .await?;
     let row = from_row(&row)?;
-    st.notify.notify_one();
     tracing::info!(sweep = %id, points, "sweep queued");
+    match st.reuse_key().filter(|_| reuse_asked).map(str::to_owned) {
+        Some(key) => {
+            let (pool, sweep) = (st.pool.clone(), id.clone());
+            crate::service::serve_or_wake(&st, "sweep", id.clone(), async move {
+                reuse(&pool, &sweep, &key, "queued").await
+            });
+        }
+        None => st.notify.notify_one(),
+    }
     Ok((
         StatusCode::ACCEPTED,
         [(header::LOCATION, format!("/v1/sweeps/{id}"))],
@@ -397,10 +453,11 @@ pub async fn results(
         }
     };
     let row = load(&st, &raw).await?;
-    let text: Option<String> = sqlx::query_scalar("SELECT result FROM sweeps WHERE id = ?")
-        .bind(&row.id)
-        .fetch_one(&st.pool)
-        .await?;
+    let text: Option<String> =
+        sqlx::query_scalar(&format!("SELECT {RESULT} FROM sweeps WHERE id = ?"))
+            .bind(&row.id)
+            .fetch_one(&st.pool)
+            .await?;
     let Some(text) = text else {
         return Err(ApiError::Conflict(format!(
             "sweep {} is {} and has no results",
@@ -515,13 +572,23 @@ impl StudyObserver for SweepObserver {
 /// Claims the oldest queued sweep and runs it to the end. Returns whether
 /// there was one (the worker loop calls this when no job is queued).
 pub async fn run_next(st: &Arc<Shared>) -> bool {
+    // As for jobs (`db::claim_next`): with reuse on, a twin of a running
+    // sweep waits for it, and its success serves the twin.
     let sql = format!(
-        "UPDATE sweeps SET status = 'running', started_at = ?, attempts = attempts + 1, \
+        "UPDATE sweeps SET status = 'running', started_at = ?1, attempts = attempts + 1, \
          points_done = 0, progress = NULL \
-         WHERE seq = (SELECT seq FROM sweeps WHERE status = 'queued' ORDER BY seq LIMIT 1) \
+         WHERE seq = (SELECT q.seq FROM sweeps q WHERE q.status = 'queued' \
+                        AND NOT (?2 AND q.reuse = 1 AND EXISTS (SELECT 1 FROM sweeps t \
+                          WHERE t.status = 'running' AND t.spec_hash = q.spec_hash AND t.spec = q.spec)) \
+                      ORDER BY q.seq LIMIT 1) \
            AND status = 'queued' RETURNING {COLUMNS}"
     );
-    let row = match sqlx::query(&sql).bind(now()).fetch_optional(&st.pool).await {
+    let row = match sqlx::query(&sql)
+        .bind(now())
+        .bind(st.reuse_key().is_some())
+        .fetch_optional(&st.pool)
+        .await
+    {
         Ok(Some(r)) => match from_row(&r) {
             Ok(r) => r,
             Err(e) => {
@@ -536,6 +603,16 @@ pub async fn run_next(st: &Arc<Shared>) -> bool {
         }
     };
     let id = row.id.clone();
+    if let Some(key) = st.reuse_key() {
+        match reuse(&st.pool, &id, key, "running").await {
+            Ok(Some(from)) => {
+                tracing::info!(sweep = %id, from = %from, "sweep served from an earlier run");
+                return true;
+            }
+            Ok(None) => {}
+            Err(e) => tracing::warn!(sweep = %id, error = %e, "cannot look for an earlier run"),
+        }
+    }
     let cancel = Arc::new(AtomicBool::new(row.cancel_requested));
     st.running
         .lock()
@@ -576,6 +653,7 @@ async fn execute(
                 &id,
                 "failed",
                 Some(&format!("stored spec no longer valid: {e}")),
+                None,
                 None,
             )
             .await?;
@@ -626,13 +704,14 @@ async fn execute(
                 "failed",
                 Some("internal error: the study panicked"),
                 None,
+                None,
             )
             .await?;
             return Ok("failed");
         }
     };
     if cancel.load(Ordering::Relaxed) || stop == Some("cancelled") {
-        finish(&pool, &id, "cancelled", None, Some(&text)).await?;
+        finish(&pool, &id, "cancelled", None, Some(&text), None).await?;
         return Ok("cancelled");
     }
     if stop == Some("shutdown") || !complete {
@@ -645,7 +724,26 @@ async fn execute(
         .await?;
         return Ok("queued");
     }
-    finish(&pool, &id, "succeeded", None, Some(&text)).await?;
+    let made_by = st.config.build.as_deref();
+    finish(&pool, &id, "succeeded", None, Some(&text), made_by).await?;
+    if st.reuse_key().is_some() {
+        let served = sqlx::query(
+            "UPDATE sweeps SET status = 'succeeded', reused_from = ?1, started_at = ?2, finished_at = ?2, \
+                 points_done = (SELECT points_done FROM sweeps WHERE id = ?1), \
+                 progress = (SELECT progress FROM sweeps WHERE id = ?1) \
+             WHERE status = 'queued' AND reuse = 1 AND id != ?1 \
+               AND spec_hash = (SELECT spec_hash FROM sweeps WHERE id = ?1) \
+               AND spec = (SELECT spec FROM sweeps WHERE id = ?1)",
+        )
+        .bind(&id)
+        .bind(now())
+        .execute(&pool)
+        .await?
+        .rows_affected();
+        if served > 0 {
+            tracing::info!(sweep = %id, served, "queued twins served from this run");
+        }
+    }
     Ok("succeeded")
 }
 
@@ -655,6 +753,7 @@ async fn finish(
     status: &str,
     error: Option<&str>,
     result: Option<&str>,
+    made_by: Option<&str>,
 ) -> Result<(), sqlx::Error> {
     let done: Option<i64> = result
         .and_then(|t| serde_json::from_str::<Value>(t).ok())
@@ -663,13 +762,14 @@ async fn finish(
                 + v["maps"].as_array().map_or(0, |a| a.len()) as i64
         });
     sqlx::query(
-        "UPDATE sweeps SET status = ?, finished_at = ?, error = ?, result = ?, \
+        "UPDATE sweeps SET status = ?, finished_at = ?, error = ?, result = ?, made_by = ?, \
          points_done = COALESCE(?, points_done) WHERE id = ? AND status = 'running'",
     )
     .bind(status)
     .bind(now())
     .bind(error)
     .bind(result)
+    .bind(made_by)
     .bind(done)
     .bind(id)
     .execute(pool)
