@@ -55,8 +55,9 @@ pub struct Job {
 /// What one job measured.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
 pub struct Measure {
-    /// Solver wall time summed over the job's solves (ms); an interaction
-    /// job has three (both dipoles, each alone).
+    /// Solver wall time (ms); an interaction job's is its three solves'
+    /// (both dipoles, each alone) as a whole, since the lone ones may run
+    /// beside the pair.
     pub solve_ms: f64,
     /// Wall time of the whole job in the child (network build, solves,
     /// strain analysis), ms.
