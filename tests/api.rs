@@ -639,13 +639,18 @@ async fn cors_request_id_and_health() {
     assert_eq!(h["status"], "ok");
 }
 
+/// Two dipoles on L = 16, 6 rows apart, with the interaction analysis.
+fn interaction_spec() -> Value {
+    json!({"network": {"size": 16, "kappa_tilde": 1e-4},
+           "dipoles": [{"nodes": [66, 68]}, {"nodes": [162, 164]}],
+           "interaction": true})
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn interaction_energies_are_queryable_rows() {
     let app = spawn_app().await;
     let api = Api::from(&app);
-    let spec = json!({"network": {"size": 16, "kappa_tilde": 1e-4},
-                      "dipoles": [{"nodes": [66, 68]}, {"nodes": [162, 164]}],
-                      "interaction": true});
+    let spec = interaction_spec();
     let id = api.submit(&spec).await;
     api.wait_status(&id, "succeeded", SHORT).await;
     let result: Value = api
@@ -763,9 +768,7 @@ async fn a_spec_solved_before_is_served_from_that_solve() {
     let app = spawn_app().await;
     let api = Api::from(&app);
     // An interaction scene: its interaction row must follow it too.
-    let spec = json!({"network": {"size": 16, "kappa_tilde": 1e-4},
-                      "dipoles": [{"nodes": [66, 68]}, {"nodes": [162, 164]}],
-                      "interaction": true});
+    let spec = interaction_spec();
     let first = api.submit(&spec).await;
     let a = api.wait_status(&first, "succeeded", SHORT).await;
     assert!(a["reused_from"].is_null(), "{a}");

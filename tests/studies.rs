@@ -438,8 +438,12 @@ fn interaction_map_equals_linear_sweeps_on_both_axes() {
 }
 
 async fn post_sweep(api: &Api, body: &Value) -> reqwest::Response {
+    post_sweep_to(api, "", body).await
+}
+
+async fn post_sweep_to(api: &Api, query: &str, body: &Value) -> reqwest::Response {
     api.client
-        .post(format!("{}/v1/sweeps", api.base))
+        .post(format!("{}/v1/sweeps{query}", api.base))
         .header("content-type", "application/json")
         .body(body.to_string())
         .send()
@@ -488,12 +492,7 @@ async fn sweep_over_http_end_to_end() {
     assert_eq!(v["points"], 4);
     let deadline = Instant::now() + Duration::from_secs(60);
     let done = loop {
-        let s: Value = api
-            .get(&format!("/v1/sweeps/{id}"))
-            .await
-            .json()
-            .await
-            .unwrap();
+        let s = sweep_status(&api, &id).await;
         let c = &s["counts"];
         let sum: i64 = ["queued", "running", "succeeded", "failed", "cancelled"]
             .iter()
@@ -550,62 +549,28 @@ async fn sweep_over_http_end_to_end() {
 
     // The same sweep again is served from this one, byte for byte; with
     // `reuse=false` it runs again, to the same numbers.
-    let text = |id: String| {
-        let api = api.clone();
-        async move {
-            let r = api.get(&format!("/v1/sweeps/{id}/results")).await;
-            assert_eq!(r.status(), 200);
-            r.text().await.unwrap()
-        }
-    };
-    let wait = |id: String| {
-        let api = api.clone();
-        async move {
-            let deadline = Instant::now() + Duration::from_secs(60);
-            loop {
-                let s: Value = api
-                    .get(&format!("/v1/sweeps/{id}"))
-                    .await
-                    .json()
-                    .await
-                    .unwrap();
-                if s["status"] == "succeeded" {
-                    return s;
-                }
-                assert!(Instant::now() < deadline, "{s}");
-                tokio::time::sleep(Duration::from_millis(50)).await;
-            }
-        }
-    };
     let r = post_sweep(&api, &spec).await;
     assert_eq!(r.status(), 202);
     let again: Value = r.json().await.unwrap();
     assert_eq!(again["status"], "queued");
     let again = again["id"].as_str().unwrap().to_string();
-    let s = wait(again.clone()).await;
+    let s = wait_succeeded(&api, &again).await;
     assert_eq!(s["reused_from"], id.as_str(), "{s}");
     assert_eq!(
         (&s["counts"], &s["cache"]),
         (&done["counts"], &done["cache"])
     );
-    assert_eq!(text(again.clone()).await, text(id.clone()).await);
+    assert_eq!(
+        results_text(&api, &again).await,
+        results_text(&api, &id).await
+    );
     let pics = api
         .get(&format!("/v1/sweeps/{again}/interaction.svg"))
         .await;
     assert_eq!(pics.status(), 200);
-    let r = api
-        .client
-        .post(format!("{}/v1/sweeps?reuse=false", api.base))
-        .json(&spec)
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 202);
-    let own = r.json::<Value>().await.unwrap()["id"]
-        .as_str()
-        .unwrap()
-        .to_string();
-    let s = wait(own.clone()).await;
+    let r = post_sweep_to(&api, "?reuse=false", &spec).await;
+    let own = sweep_id(r).await;
+    let s = wait_succeeded(&api, &own).await;
     assert!(s["reused_from"].is_null(), "{s}");
     let rows = |t: String| {
         let mut v: Value = serde_json::from_str(&t).unwrap();
@@ -614,14 +579,11 @@ async fn sweep_over_http_end_to_end() {
         }
         v["rows"].clone()
     };
-    assert_eq!(rows(text(own).await), rows(text(id.clone()).await));
-    let r = api
-        .client
-        .post(format!("{}/v1/sweeps?reuse=yes", api.base))
-        .json(&spec)
-        .send()
-        .await
-        .unwrap();
+    assert_eq!(
+        rows(results_text(&api, &own).await),
+        rows(results_text(&api, &id).await)
+    );
+    let r = post_sweep_to(&api, "?reuse=yes", &spec).await;
     let st = r.status().as_u16();
     assert_error(
         st,
@@ -643,12 +605,7 @@ async fn sweep_over_http_end_to_end() {
     assert!(c.status() == 200 || c.status() == 202);
     let deadline = Instant::now() + Duration::from_secs(30);
     loop {
-        let s: Value = api
-            .get(&format!("/v1/sweeps/{id}"))
-            .await
-            .json()
-            .await
-            .unwrap();
+        let s = sweep_status(&api, &id).await;
         if s["status"] == "cancelled" {
             assert!(s["counts"]["cancelled"].as_i64().unwrap() > 0);
             break;
@@ -670,6 +627,24 @@ async fn sweep_status(api: &Api, id: &str) -> Value {
         .json()
         .await
         .unwrap()
+}
+
+async fn wait_succeeded(api: &Api, id: &str) -> Value {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        let s = sweep_status(api, id).await;
+        if s["status"] == "succeeded" {
+            return s;
+        }
+        assert!(Instant::now() < deadline, "{s}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+async fn results_text(api: &Api, id: &str) -> String {
+    let r = api.get(&format!("/v1/sweeps/{id}/results")).await;
+    assert_eq!(r.status(), 200);
+    r.text().await.unwrap()
 }
 
 async fn sweep_id(r: reqwest::Response) -> String {
@@ -708,15 +683,8 @@ async fn a_twin_of_a_running_sweep_waits_and_is_served_by_it() {
     assert_eq!(t["reused_from"], first.as_str(), "{t}");
     assert_eq!(t["attempts"], 0, "never claimed: {t}");
     assert_eq!(t["points_done"], 9);
-    let text = |id: String| {
-        let api = api.clone();
-        async move {
-            api.get(&format!("/v1/sweeps/{id}/results"))
-                .await
-                .text()
-                .await
-                .unwrap()
-        }
-    };
-    assert_eq!(text(twin).await, text(first).await);
+    assert_eq!(
+        results_text(&api, &twin).await,
+        results_text(&api, &first).await
+    );
 }
