@@ -42,22 +42,16 @@ pub const VERSION: &str = env!("CARGO_PKG_VERSION");
 /// every commit that changes numbers; this does.
 pub const COMMIT: Option<&str> = option_env!("FIBERNET_COMMIT");
 
-/// What fixes a result's numbers beyond its spec: the clean commit, the
-/// build profile, and the CPU features the kernels dispatch on (faer's and
-/// ours take other paths, with other roundings, without AVX2, FMA or
-/// AVX-512). None when the commit is unknown or dirty: then nothing says
-/// which code made a result, and none is served again (`service`'s reuse).
-pub fn build_key() -> Option<String> {
-    build_key_of(COMMIT)
-}
+/// What fixes a result's numbers exactly beyond its spec, git or not
+/// (`build.rs`): a hash of the sources' contents, the compiler, target and
+/// profile.
+pub const SOURCE: &str = env!("FIBERNET_SOURCE");
 
-fn build_key_of(commit: Option<&str>) -> Option<String> {
-    let commit = commit.filter(|c| !c.ends_with("-dirty"))?;
-    let profile = if cfg!(debug_assertions) {
-        "debug"
-    } else {
-        "release"
-    };
+/// [`SOURCE`] with the CPU features the kernels dispatch on (faer's and
+/// ours take other paths, with other roundings, without AVX2, FMA or
+/// AVX-512): the service serves a job from an earlier solve only when
+/// this is the same (same spec, same build => same numbers).
+pub fn build_key() -> String {
     let mut cpu = std::env::consts::ARCH.to_string();
     #[cfg(target_arch = "x86_64")]
     for (name, has) in [
@@ -70,7 +64,7 @@ fn build_key_of(commit: Option<&str>) -> Option<String> {
             cpu.push_str(name);
         }
     }
-    Some(format!("{VERSION} {commit} {profile} {cpu}"))
+    format!("{VERSION} {SOURCE} {cpu}")
 }
 
 include!("commit_inputs.rs");
@@ -78,22 +72,22 @@ include!("commit_inputs.rs");
 #[cfg(test)]
 mod tests {
     #[test]
-    fn only_a_clean_commit_names_a_build() {
-        assert_eq!(super::build_key_of(None), None);
-        assert_eq!(super::build_key_of(Some("0123456789ab-dirty")), None);
-        let key = super::build_key_of(Some("0123456789ab")).unwrap();
+    fn the_build_key_names_the_sources_profile_and_cpu() {
+        let key = super::build_key();
+        let digest = super::SOURCE.split(' ').next().unwrap();
+        assert_eq!(digest.len(), 16, "{key}");
+        assert!(digest.bytes().all(|b| b.is_ascii_hexdigit()), "{key}");
         let profile = if cfg!(debug_assertions) {
             "debug"
         } else {
             "release"
         };
+        assert!(super::SOURCE.contains("rustc "), "{key}");
+        assert!(super::SOURCE.ends_with(&format!(", {profile})")), "{key}");
         assert!(
-            key.starts_with(&format!("{} 0123456789ab {profile} ", super::VERSION)),
+            key.starts_with(&format!("{} {}", super::VERSION, super::SOURCE)),
             "{key}"
         );
-        assert!(
-            key.ends_with(std::env::consts::ARCH) || key.contains('+'),
-            "{key}"
-        );
+        assert!(key.contains(std::env::consts::ARCH), "{key}");
     }
 }

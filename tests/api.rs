@@ -877,7 +877,7 @@ async fn a_job_queued_before_a_restart_is_served_by_its_worker() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn without_a_known_build_every_job_is_solved() {
+async fn with_reuse_off_or_no_build_key_every_job_is_solved() {
     for tweak in [
         (|c: &mut fibernet::service::Config| c.build = None) as fn(&mut _),
         |c: &mut fibernet::service::Config| c.reuse = false,

@@ -47,7 +47,6 @@ pub struct ServeArgs {
     pub log_format: LogFormat,
     /// Serve a job whose spec this build has already solved from that solve
     /// (`false`: solve every job; a client can also ask with `?reuse=false`).
-    /// Needs a binary built from a clean git checkout.
     #[arg(long, env = "FIBERNET_REUSE", default_value_t = true, action = clap::ArgAction::Set)]
     pub reuse: bool,
 }
@@ -68,7 +67,7 @@ pub struct Config {
     /// Least time between two progress writes of one job.
     pub progress_interval: Duration,
     /// What made this build's numbers ([`crate::build_key`]), stored with
-    /// each result; None: unknown, and no result is reused.
+    /// each result; None: unknown, and no result is reused (tests).
     pub build: Option<String>,
     /// Serve jobs from earlier solves of their spec by this build.
     pub reuse: bool,
@@ -87,7 +86,7 @@ impl Config {
             body_limit: 4 * 1024 * 1024,
             poll_interval: Duration::from_secs(2),
             progress_interval: Duration::from_millis(250),
-            build: crate::build_key(),
+            build: Some(crate::build_key()),
             reuse: true,
         }
     }

@@ -184,9 +184,7 @@ impl App {
             (Some(b), true) => {
                 tracing::info!(build = %b, "jobs already solved by this build are served from their results")
             }
-            (None, true) => tracing::info!(
-                "result reuse is off: the binary's commit is unknown or has uncommitted changes"
-            ),
+            (None, true) => tracing::info!("result reuse is off: no build key"),
             (_, false) => tracing::info!("result reuse is off (--reuse false)"),
         }
         let listener = TcpListener::bind(&config.addr).await?;

@@ -94,9 +94,6 @@ pub async fn spawn_app_with(tweak: impl FnOnce(&mut Config)) -> TestApp {
     config.shutdown_grace = Duration::ZERO;
     config.poll_interval = Duration::from_millis(500);
     config.progress_interval = Duration::from_millis(50);
-    // The same build key whether or not the tree is clean (the binary's own
-    // is None while it is dirty), so reuse behaves alike in CI and here.
-    config.build = Some("tests".into());
     tweak(&mut config);
     let app = App::build(config).await.expect("app builds");
     let addr = app.local_addr();
