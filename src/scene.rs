@@ -17,12 +17,15 @@ use crate::observer::Observer;
 use crate::solver::{self, EnergyReport, Problem, Solution, SolveReport};
 use crate::spec::{DipoleKind, SceneSpec};
 
-/// Provenance recorded with every result: same spec + same commit => same numbers.
+/// Provenance recorded with every result: same spec + same build => same numbers.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct Provenance {
     pub version: &'static str,
     /// The commit the binary was built from, if known ([`crate::COMMIT`]).
     pub commit: Option<&'static str>,
+    /// What fixes the numbers exactly, git or not ([`crate::build_key`]):
+    /// the sources' hash, compiler, target, profile and CPU features.
+    pub build: String,
     /// SHA-256 of the canonical spec.
     pub spec_hash: String,
     pub rng: &'static str,
@@ -645,6 +648,7 @@ pub(crate) fn run_built(
         fibernet: Provenance {
             version: crate::VERSION,
             commit: crate::COMMIT,
+            build: crate::build_key(),
             spec_hash: spec.hash(),
             rng: RNG_NAME,
             seed: spec.network.seed,

@@ -66,6 +66,7 @@ async fn submit_poll_result_matches_cli() {
         "{}",
         served["fibernet"]
     );
+    assert_eq!(served["fibernet"]["build"], fibernet::build_key().as_str());
     let mut cli = solve_cli(&spec);
     strip_timing(&mut served);
     strip_timing(&mut cli);

@@ -118,7 +118,8 @@ pub struct Job {
     /// for a job served from an earlier solve at submission).
     pub attempts: i64,
     /// The job whose result, strains and clusters this one serves: the same
-    /// canonical spec, solved by the same build (commit, profile and CPU
+    /// canonical spec, solved by the same build (`fibernet.build` of the
+    /// result: the sources' hash, compiler, target, profile and CPU
     /// features), so the same numbers, timings included. Absent when the job
     /// was solved itself. Submit with `?reuse=false` to have it solved.
     pub reused_from: Option<String>,
