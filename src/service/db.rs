@@ -290,25 +290,36 @@ async fn copy_interaction(
 /// spec, same build => same numbers, so nothing is solved twice. Returns
 /// the updated row, or None (no such job solved, or the job moved on).
 ///
-/// The update comes first, so the transaction takes SQLite's write lock at
-/// once rather than upgrading a read (which can fail under concurrent writers).
+/// A read looks for the source first, so most submissions (new scenes) take
+/// no write lock. The update then comes first in its transaction, so that
+/// takes SQLite's write lock at once rather than upgrading a read (which
+/// can fail under concurrent writers), and it chooses the source again.
 pub async fn reuse(
     pool: &SqlitePool,
     id: &str,
     made_by: &str,
     from: &str,
 ) -> Result<Option<JobRow>, sqlx::Error> {
+    const SOURCE: &str = "SELECT s.id AS source FROM jobs j \
+           JOIN jobs s ON s.spec_hash = j.spec_hash AND s.spec = j.spec \
+           JOIN results r ON r.job_id = s.id \
+         WHERE j.id = ?1 AND s.id != j.id AND s.status = 'succeeded' \
+           AND s.reused_from IS NULL AND r.made_by = ?2 \
+         ORDER BY s.seq DESC LIMIT 1";
+    let any: Option<String> = sqlx::query_scalar(SOURCE)
+        .bind(id)
+        .bind(made_by)
+        .fetch_optional(pool)
+        .await?;
+    if any.is_none() {
+        return Ok(None);
+    }
     let mut tx = pool.begin().await?;
     let at = now();
     let sql = format!(
         "UPDATE jobs SET status = 'succeeded', reused_from = src.source, \
              started_at = COALESCE(jobs.started_at, ?4), finished_at = ?4, progress = NULL \
-         FROM (SELECT s.id AS source FROM jobs j \
-                 JOIN jobs s ON s.spec_hash = j.spec_hash AND s.spec = j.spec \
-                 JOIN results r ON r.job_id = s.id \
-               WHERE j.id = ?1 AND s.id != j.id AND s.status = 'succeeded' \
-                 AND s.reused_from IS NULL AND r.made_by = ?2 \
-               ORDER BY s.seq DESC LIMIT 1) AS src \
+         FROM ({SOURCE}) AS src \
          WHERE jobs.id = ?1 AND jobs.status = ?3 AND jobs.reuse = 1 \
          RETURNING {JOB_COLUMNS}"
     );

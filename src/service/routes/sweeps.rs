@@ -227,25 +227,36 @@ const RESULT: &str = "COALESCE(result, \
 /// the newest sweep run (not itself served so) from the same spec by the
 /// same build, as `db::reuse` does for jobs: it becomes `succeeded`, all
 /// its points done, with the source's progress (its cache counts).
-/// Returns the source's id.
+/// Returns the source's id. A read looks first, so a new sweep takes no
+/// write lock.
 async fn reuse(
     pool: &SqlitePool,
     id: &str,
     made_by: &str,
     from: &str,
 ) -> Result<Option<String>, sqlx::Error> {
-    sqlx::query_scalar(
+    const SOURCE: &str =
+        "SELECT s.id AS source, s.points_done AS done, s.progress AS made FROM sweeps j \
+           JOIN sweeps s ON s.spec_hash = j.spec_hash AND s.spec = j.spec \
+         WHERE j.id = ?1 AND s.id != j.id AND s.status = 'succeeded' \
+           AND s.reused_from IS NULL AND s.made_by = ?2 \
+         ORDER BY s.seq DESC LIMIT 1";
+    let any: Option<String> = sqlx::query_scalar(SOURCE)
+        .bind(id)
+        .bind(made_by)
+        .fetch_optional(pool)
+        .await?;
+    if any.is_none() {
+        return Ok(None);
+    }
+    sqlx::query_scalar(&format!(
         "UPDATE sweeps SET status = 'succeeded', reused_from = src.source, \
              points_done = src.done, progress = src.made, \
              started_at = COALESCE(sweeps.started_at, ?4), finished_at = ?4 \
-         FROM (SELECT s.id AS source, s.points_done AS done, s.progress AS made FROM sweeps j \
-                 JOIN sweeps s ON s.spec_hash = j.spec_hash AND s.spec = j.spec \
-               WHERE j.id = ?1 AND s.id != j.id AND s.status = 'succeeded' \
-                 AND s.reused_from IS NULL AND s.made_by = ?2 \
-               ORDER BY s.seq DESC LIMIT 1) AS src \
+         FROM ({SOURCE}) AS src \
          WHERE sweeps.id = ?1 AND sweeps.status = ?3 AND sweeps.reuse = 1 \
-         RETURNING reused_from",
-    )
+         RETURNING reused_from"
+    ))
     .bind(id)
     .bind(made_by)
     .bind(from)
