@@ -472,6 +472,7 @@ async fn list_is_newest_first_filtered_and_paginated() {
         ("limit=0", "limit"),
         ("cursor=abc", "cursor"),
         ("created_after=yesterday", "created_after"),
+        ("spec_hash=abc", "spec_hash"),
     ] {
         let r = api.get(&format!("/v1/jobs?{q}")).await;
         let status = r.status().as_u16();
@@ -483,6 +484,24 @@ async fn list_is_newest_first_filtered_and_paginated() {
             Some(field),
         );
     }
+
+    // By scene: the third seed's job alone, and then also its copy.
+    let hash = third["spec_hash"].as_str().unwrap().to_string();
+    let again = api.submit(&third["spec"]).await;
+    api.wait_status(&again, "succeeded", SHORT).await;
+    let page: Value = api
+        .get(&format!("/v1/jobs?spec_hash={}", hash.to_uppercase()))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let by_hash: Vec<&str> = page["items"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|j| j["id"].as_str().unwrap())
+        .collect();
+    assert_eq!(by_hash, [again.as_str(), ids[2].as_str()]);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

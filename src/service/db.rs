@@ -116,6 +116,8 @@ pub struct ListFilter {
     pub created_before: Option<String>,
     /// Only jobs older (smaller seq) than this.
     pub before_seq: Option<i64>,
+    /// Only jobs of this canonical spec.
+    pub spec_hash: Option<String>,
     pub limit: i64,
 }
 
@@ -127,6 +129,7 @@ pub async fn list_jobs(pool: &SqlitePool, f: &ListFilter) -> Result<Vec<JobRow>,
            AND (?2 IS NULL OR created_at > ?2) \
            AND (?3 IS NULL OR created_at < ?3) \
            AND (?4 IS NULL OR seq < ?4) \
+           AND (?6 IS NULL OR spec_hash = ?6) \
          ORDER BY seq DESC LIMIT ?5"
     );
     let rows = sqlx::query(&sql)
@@ -135,6 +138,7 @@ pub async fn list_jobs(pool: &SqlitePool, f: &ListFilter) -> Result<Vec<JobRow>,
         .bind(&f.created_before)
         .bind(f.before_seq)
         .bind(f.limit)
+        .bind(&f.spec_hash)
         .fetch_all(pool)
         .await?;
     rows.iter().map(job_from_row).collect()

@@ -436,6 +436,9 @@ pub struct ListQuery {
     pub limit: Option<String>,
     /// `next_cursor` of the previous page.
     pub cursor: Option<String>,
+    /// Only jobs of this canonical spec (`spec_hash` of a job or of a
+    /// result's `fibernet` object: 64 hex digits).
+    pub spec_hash: Option<String>,
 }
 
 fn invalid(field: &str, message: impl Into<String>) -> ApiError {
@@ -498,8 +501,16 @@ pub async fn list(
                 .ok_or_else(|| invalid("cursor", "not a cursor from `next_cursor`"))?,
         ),
     };
+    let spec_hash = match q.spec_hash {
+        None => None,
+        Some(h) if h.len() == 64 && h.bytes().all(|b| b.is_ascii_hexdigit()) => {
+            Some(h.to_ascii_lowercase())
+        }
+        Some(_) => return Err(invalid("spec_hash", "must be 64 hex digits (SHA-256)")),
+    };
     let filter = ListFilter {
         status,
+        spec_hash,
         created_after: instant("created_after", &q.created_after)?,
         created_before: instant("created_before", &q.created_before)?,
         before_seq,
