@@ -286,6 +286,23 @@ async fn copy_interaction(
     Ok(())
 }
 
+/// Whether the query `source` (binding `?1` = the job or sweep to serve and
+/// `?2` = the build) finds a source: a read, so that only a job or sweep
+/// that will be served takes the write lock.
+pub async fn has_source(
+    pool: &SqlitePool,
+    source: &str,
+    id: &str,
+    made_by: &str,
+) -> Result<bool, sqlx::Error> {
+    let any: Option<String> = sqlx::query_scalar(source)
+        .bind(id)
+        .bind(made_by)
+        .fetch_optional(pool)
+        .await?;
+    Ok(any.is_some())
+}
+
 /// Serves job `id`, if it is still in state `from` (`queued`, or `running`
 /// just claimed) and allows reuse, from the newest job solved (not itself
 /// served so) from the same canonical spec by the same build `made_by`: the
@@ -310,12 +327,7 @@ pub async fn reuse(
          WHERE j.id = ?1 AND s.id != j.id AND s.status = 'succeeded' \
            AND s.reused_from IS NULL AND r.made_by = ?2 \
          ORDER BY s.seq DESC LIMIT 1";
-    let any: Option<String> = sqlx::query_scalar(SOURCE)
-        .bind(id)
-        .bind(made_by)
-        .fetch_optional(pool)
-        .await?;
-    if any.is_none() {
+    if !has_source(pool, SOURCE, id, made_by).await? {
         return Ok(None);
     }
     let mut tx = pool.begin().await?;

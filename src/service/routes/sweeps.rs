@@ -241,12 +241,7 @@ async fn reuse(
          WHERE j.id = ?1 AND s.id != j.id AND s.status = 'succeeded' \
            AND s.reused_from IS NULL AND s.made_by = ?2 \
          ORDER BY s.seq DESC LIMIT 1";
-    let any: Option<String> = sqlx::query_scalar(SOURCE)
-        .bind(id)
-        .bind(made_by)
-        .fetch_optional(pool)
-        .await?;
-    if any.is_none() {
+    if !crate::service::db::has_source(pool, SOURCE, id, made_by).await? {
         return Ok(None);
     }
     sqlx::query_scalar(&format!(
