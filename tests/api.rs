@@ -389,6 +389,17 @@ async fn job_over_its_time_limit_fails() {
     api.wait_status(&small, "succeeded", SHORT).await;
 }
 
+/// The ids of a page of `GET /v1/jobs`, in order.
+async fn listed_ids(api: &Api, path: &str) -> Vec<String> {
+    let page: Value = api.get(path).await.json().await.unwrap();
+    page["items"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|j| j["id"].as_str().unwrap().to_string())
+        .collect()
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn list_is_newest_first_filtered_and_paginated() {
     let app = spawn_app().await;
@@ -446,19 +457,8 @@ async fn list_is_newest_first_filtered_and_paginated() {
     );
     let third = api.job(&ids[2]).await;
     let t = third["created_at"].as_str().unwrap();
-    let older: Value = api
-        .get(&format!("/v1/jobs?created_before={t}"))
-        .await
-        .json()
-        .await
-        .unwrap();
-    let older: Vec<&str> = older["items"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|j| j["id"].as_str().unwrap())
-        .collect();
-    assert_eq!(older, vec![ids[1].as_str(), ids[0].as_str()]);
+    let older = listed_ids(&api, &format!("/v1/jobs?created_before={t}")).await;
+    assert_eq!(older, [ids[1].as_str(), ids[0].as_str()]);
     let newer: Value = api
         .get(&format!("/v1/jobs?created_after={t}"))
         .await
@@ -489,19 +489,11 @@ async fn list_is_newest_first_filtered_and_paginated() {
     let hash = third["spec_hash"].as_str().unwrap().to_string();
     let again = api.submit(&third["spec"]).await;
     api.wait_status(&again, "succeeded", SHORT).await;
-    let page: Value = api
-        .get(&format!("/v1/jobs?spec_hash={}", hash.to_uppercase()))
-        .await
-        .json()
-        .await
-        .unwrap();
-    let by_hash: Vec<&str> = page["items"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|j| j["id"].as_str().unwrap())
-        .collect();
-    assert_eq!(by_hash, [again.as_str(), ids[2].as_str()]);
+    let path = format!("/v1/jobs?spec_hash={}", hash.to_uppercase());
+    assert_eq!(
+        listed_ids(&api, &path).await,
+        [again.as_str(), ids[2].as_str()]
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
