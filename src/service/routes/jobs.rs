@@ -251,7 +251,7 @@ async fn load(st: &AppState, raw: &str) -> Result<JobRow, ApiError> {
 pub struct SubmitQuery {
     /// `true` (default): if this build has already solved the same canonical
     /// spec, it is served from that solve (`reused_from`) and succeeds
-    /// without a worker. `false`: solve it again.
+    /// without being solved. `false`: solve it again.
     pub reuse: Option<String>,
 }
 
