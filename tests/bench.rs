@@ -474,6 +474,18 @@ fn markdown_tables_have_consistent_columns() {
         md.contains("| A | 10.000 | 2.000 (20 %) | 1.000 (10 %) | 4.000 (40 %) (2) | 2.000 (20 %) (0) | 0.500 (5 %) | 0 (0 %) | 0.500 (5 %) |"),
         "{md}"
     );
+    // Newton at its looser tolerances (rows 10 and 11: 110 and 120 ms),
+    // loosest first, against its default row (10 ms); 1 + 1e-13 is not
+    // exact in binary, hence 9.99e-14.
+    assert!(
+        md.contains("| A | 10.000 ms, 0.010, 0 it | 110 ms (11.000x), 1.00e-12, 0 it | 120 ms (12.000x), 9.99e-14, 0 it |"),
+        "{md}"
+    );
+    let without: Vec<Row> = fake_rows()
+        .into_iter()
+        .filter(|r| r.family != bench::NEWTON_FORCE_TOL)
+        .collect();
+    assert!(!report::markdown(&fake_report(without)).contains("## Newton at looser tolerances"));
     // Every table line has as many unescaped cell separators as its header.
     let mut header: Option<usize> = None;
     for line in md.lines() {
@@ -851,6 +863,59 @@ fn svg_has_one_path_per_series() {
     assert!(empty.starts_with("<svg") && !empty.contains("<path"));
 }
 
+/// Newton is benched at each of the plan's tolerances looser than its
+/// default, plotted in its own series as one curve per scene, and the
+/// targets stay judged on its default row.
+#[test]
+fn newton_runs_at_each_looser_tolerance_in_its_own_series() {
+    let cases = bench::solver_cases(&[1e-6, 1e-8, 1e-10], true);
+    let loose: Vec<_> = cases
+        .iter()
+        .filter(|c| c.family == bench::NEWTON_FORCE_TOL)
+        .collect();
+    let labels: Vec<&str> = loose.iter().map(|c| c.label.as_str()).collect();
+    assert_eq!(labels, ["newton f<=1e-6", "newton f<=1e-8"]);
+    for c in &loose {
+        assert_eq!(c.solver["method"], "newton");
+        assert_eq!(c.solver["force_tol"], json!(c.force_tol.unwrap()));
+    }
+    // The default row is still the one `newton` row.
+    assert_eq!(cases.iter().filter(|c| c.label == "newton").count(), 1);
+
+    let rows = fake_rows();
+    let series = report::series(&rows);
+    assert!(series.iter().all(|(f, _)| f != bench::NEWTON_FORCE_TOL));
+    let (_, newton) = series.iter().find(|(f, _)| f == "newton").unwrap();
+    // Scenes A and B, each at 1e-10 (the default row), 1e-6 and 1e-8.
+    assert_eq!(newton.len(), 6, "{newton:?}");
+    let on_a: Vec<_> = newton.iter().filter(|p| p.0 == "A").collect();
+    let tols: Vec<f64> = on_a.iter().map(|p| p.1.unwrap()).collect();
+    assert_eq!(tols, [1e-10, 1e-6, 1e-8]);
+    // Its path joins each scene's three points: one move, two lines (each
+    // point's cross is two moves of one line each).
+    let svg = report::svg(&rows);
+    let path = svg
+        .lines()
+        .find(|l| l.contains("data-series=\"newton\""))
+        .unwrap();
+    let d = path.split(" d=\"").nth(1).unwrap();
+    let joined = d.split('M').filter(|seg| seg.matches('L').count() == 2);
+    assert_eq!(joined.count(), 2, "{d}");
+
+    // A faster looser row changes no verdict: the targets are newton's.
+    use fibernet::bench::targets;
+    let all = targets::judge(&fake_report(rows.clone()));
+    let mut faster = rows;
+    for r in faster
+        .iter_mut()
+        .filter(|r| r.family == bench::NEWTON_FORCE_TOL)
+    {
+        r.time_ms = stats::spread(&[0.001]);
+        r.factor_ratio = Some(0.001);
+    }
+    assert_eq!(targets::judge(&fake_report(faster)), all);
+}
+
 /// The bench runs cg and fire under their own default iteration caps, as
 /// a user gets them (the wall budget bounds each run).
 #[test]
@@ -966,7 +1031,11 @@ fn quick_bench_writes_its_three_outputs() {
         let plotted = r["converged"] == json!(true)
             && r["errors"]["rel_energy"].is_f64()
             && r["time_ms"]["median"].as_f64().unwrap_or(0.0) > 0.0;
-        let f = r["family"].as_str().unwrap();
+        // Newton's looser tolerances are drawn in its series.
+        let f = match r["family"].as_str().unwrap() {
+            bench::NEWTON_FORCE_TOL => "newton",
+            f => f,
+        };
         if plotted && !families.contains(&f) {
             families.push(f);
         }

@@ -75,7 +75,8 @@ pub struct SolverCase {
     /// Row label, e.g. `cg f<=1e-8`.
     pub label: String,
     /// Series of the plot: `newton`, `cg paper (|l|)`, `cg paper (|l|-l0)`,
-    /// `cg force_tol`, `fire force_tol`, `linear`.
+    /// `cg force_tol`, `fire force_tol`, `linear` (`newton force_tol` is
+    /// drawn in `newton`'s).
     pub family: String,
     pub force_tol: Option<f64>,
     /// The `solver` object of the spec.
@@ -97,19 +98,32 @@ pub const NEWTON_ONE_THREAD: &str = "newton 1 thread";
 /// same scene in the same process ([`Job::warm`]).
 pub const NEWTON_WARM: &str = "newton warm";
 
+/// Newton's default force tolerance (`solver.force_tol`), at which its
+/// `newton` rows run.
+pub const NEWTON_TOL: f64 = 1e-10;
+/// Family of Newton's rows at the plan's tolerances looser than
+/// [`NEWTON_TOL`] (plotted in the `newton` series).
+pub const NEWTON_FORCE_TOL: &str = "newton force_tol";
+
 /// The solver set: newton (default 1e-10) with and without the helper
 /// thread ([`crate::pair`]) and after a first solve in its process
 /// ([`NEWTON_WARM`]), cg with the paper's rule under
-/// both energy zeros, cg and fire to each force tolerance, linear.
+/// both energy zeros, cg and fire to each force tolerance, linear, and
+/// newton to each force tolerance looser than its default.
 pub fn solver_cases(tols: &[f64], paper_rest: bool) -> Vec<SolverCase> {
     let mut v = vec![
-        case("newton", "newton", Some(1e-10), json!({"method": "newton"})),
+        case(
+            "newton",
+            "newton",
+            Some(NEWTON_TOL),
+            json!({"method": "newton"}),
+        ),
         // The same on one thread: what the helper thread buys (cg and fire
         // run on one).
         case(
             NEWTON_ONE_THREAD,
             NEWTON_ONE_THREAD,
-            Some(1e-10),
+            Some(NEWTON_TOL),
             json!({"method": "newton"}),
         ),
         // The same after a first solve in its process: every run here is a
@@ -117,7 +131,7 @@ pub fn solver_cases(tols: &[f64], paper_rest: bool) -> Vec<SolverCase> {
         case(
             NEWTON_WARM,
             NEWTON_WARM,
-            Some(1e-10),
+            Some(NEWTON_TOL),
             json!({"method": "newton"}),
         ),
     ];
@@ -146,6 +160,17 @@ pub fn solver_cases(tols: &[f64], paper_rest: bool) -> Vec<SolverCase> {
         }
     }
     v.push(case("linear", "linear", None, json!({"method": "linear"})));
+    // Newton to the looser tolerances too: what each buys it (the targets
+    // are judged on `newton`, at its default 1e-10). Last, so that the
+    // other rows keep their places.
+    for &t in tols.iter().filter(|&&t| t > NEWTON_TOL) {
+        v.push(case(
+            &format!("newton f<={t:e}"),
+            NEWTON_FORCE_TOL,
+            Some(t),
+            json!({"method": "newton", "force_tol": t}),
+        ));
+    }
     v
 }
 
@@ -311,7 +336,12 @@ pub fn seed_scenes(quick: bool) -> Vec<Scene> {
 /// Solvers tried on the hard cases.
 pub fn hard_solvers() -> Vec<SolverCase> {
     vec![
-        case("newton", "newton", Some(1e-10), json!({"method": "newton"})),
+        case(
+            "newton",
+            "newton",
+            Some(NEWTON_TOL),
+            json!({"method": "newton"}),
+        ),
         case(
             "cg 2e-6 |l|",
             "cg paper (|l|)",
@@ -1194,7 +1224,12 @@ pub fn run(plan: &Plan, command: String, log: &mut dyn FnMut(&str)) -> Report {
     };
     let hard = once(hard_scenes(plan.quick), &hard_solvers(), "hard case", log);
     calibrate_into(&mut calibration, "hard cases", start, plan, log);
-    let newton = case("newton", "newton", Some(1e-10), json!({"method": "newton"}));
+    let newton = case(
+        "newton",
+        "newton",
+        Some(NEWTON_TOL),
+        json!({"method": "newton"}),
+    );
     let seeds = once(seed_scenes(plan.quick), &[newton], "seed", log);
     calibrate_into(&mut calibration, "seeds", start, plan, log);
     let (scaling, scaling_fits) = if only.is_none() {

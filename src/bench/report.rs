@@ -122,6 +122,78 @@ fn speedup(newton: &Row, other: Option<&Row>) -> String {
     }
 }
 
+/// Newton at each looser tolerance of the plan against its default row,
+/// per standard scene: what a looser `force_tol` buys in time, and what
+/// it costs in accuracy. Absent from reports without such rows.
+fn loose_newton_section(o: &mut String, rep: &Report) {
+    let loose = |x: &&Row| x.family == super::NEWTON_FORCE_TOL;
+    let mut tols: Vec<f64> = rep
+        .rows
+        .iter()
+        .filter(loose)
+        .filter_map(|x| x.force_tol)
+        .collect();
+    tols.sort_by(|a, b| b.total_cmp(a));
+    tols.dedup();
+    if tols.is_empty() {
+        return;
+    }
+    o.push_str(
+        "## Newton at looser tolerances
+
+",
+    );
+    let _ = write!(
+        o,
+        "Newton to each looser `force_tol` against its default ({d:e}): median ms (its time over the default's), relative E_el error, iterations. Near rigidity the load path decides which minimum a solve ends in, so a looser run's error there can be the distance to another minimum.\n\n| scene | newton ({d:e}) |",
+        d = super::NEWTON_TOL
+    );
+    for t in &tols {
+        let _ = write!(o, " f<={t:e} |");
+    }
+    o.push_str("\n|---|---|");
+    o.push_str(&"---|".repeat(tols.len()));
+    o.push('\n');
+    let at = |x: &Row, tn: Option<f64>| -> String {
+        match (x.ran, x.converged, median(x)) {
+            (true, true, Some(t)) => format!(
+                "{} ms{}, {}, {} it",
+                num(t),
+                tn.map(|tn| format!(" ({}x)", num(t / tn)))
+                    .unwrap_or_default(),
+                opt(x.errors.rel_energy),
+                x.iterations
+            ),
+            (true, false, _) => format!(
+                "fails ({})",
+                super::stats::failure_class(x.reason.as_deref().unwrap_or(""))
+            ),
+            _ => "not run".into(),
+        }
+    };
+    for r in &rep.references {
+        let rows: Vec<&Row> = rep.rows.iter().filter(|x| x.scene == r.scene).collect();
+        let Some(nt) = rows.iter().copied().find(|x| x.solver == "newton") else {
+            continue;
+        };
+        let _ = write!(o, "| {} | {} |", cell(&r.scene), at(nt, None));
+        for t in &tols {
+            let x = rows
+                .iter()
+                .copied()
+                .filter(loose)
+                .find(|x| x.force_tol == Some(*t));
+            let _ = write!(
+                o,
+                " {} |",
+                x.map(|x| at(x, median(nt))).unwrap_or_else(|| "–".into())
+            );
+        }
+        o.push('\n');
+    }
+    o.push('\n');
+}
+
 /// The headline cell of a cg or fire family (its rows at a scene): its
 /// tightest tolerance against newton ([`speedup`]), or, where that was not
 /// run because a looser one failed (wall budget or iteration cap), the
@@ -394,6 +466,7 @@ pub fn markdown(rep: &Report) -> String {
         );
     }
     o.push('\n');
+    loose_newton_section(&mut o, rep);
     split_section(&mut o, rep);
     calibration_section(
         &mut o,
@@ -595,7 +668,8 @@ const COLORS: [&str; 8] = [
 pub const ERROR_FLOOR: f64 = 1e-16;
 
 /// The plot's series: family name and its points `(scene, force_tol,
-/// rel energy error, time ms)`, converged rows only, in first-seen order.
+/// rel energy error, time ms)`, converged rows only, in first-seen order
+/// (`newton force_tol` rows in `newton`'s).
 pub type Series = Vec<(String, Vec<(String, Option<f64>, f64, f64)>)>;
 
 pub fn series(rows: &[Row]) -> Series {
@@ -608,9 +682,15 @@ pub fn series(rows: &[Row]) -> Series {
             continue;
         }
         let pt = (r.scene.clone(), r.force_tol, e.max(ERROR_FLOOR), t);
-        match out.iter_mut().find(|(f, _)| *f == r.family) {
+        // Newton's looser tolerances join its default in one series: one
+        // curve of time against error per scene, as cg's and fire's.
+        let family = match r.family.as_str() {
+            super::NEWTON_FORCE_TOL => "newton",
+            f => f,
+        };
+        match out.iter_mut().find(|(f, _)| f == family) {
             Some((_, v)) => v.push(pt),
-            None => out.push((r.family.clone(), vec![pt])),
+            None => out.push((family.to_string(), vec![pt])),
         }
     }
     out
