@@ -387,6 +387,10 @@ async fn job_over_its_time_limit_fails() {
     assert_eq!(j["error"], "time limit exceeded");
     let small = api.submit(&small_spec()).await;
     api.wait_status(&small, "succeeded", SHORT).await;
+    // A failed job can be deleted like any finished one.
+    let (s, body) = api.delete(&format!("/v1/jobs/{id}")).await;
+    assert_eq!(s, 200, "{body}");
+    assert_eq!(api.get(&format!("/v1/jobs/{id}")).await.status(), 404);
 }
 
 /// The ids of a page of `GET /v1/jobs`, in order.
@@ -926,4 +930,110 @@ async fn a_twin_of_a_running_job_waits_and_is_served_by_it() {
     assert_eq!(t["reused_from"], first.as_str(), "{t}");
     assert_eq!(t["attempts"], 0, "never claimed: {t}");
     assert_eq!(documents(&api, &twin).await, documents(&api, &first).await);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn deleting_a_job_keeps_the_documents_of_the_jobs_served_from_it() {
+    let app = spawn_app().await;
+    let api = Api::from(&app);
+    let spec = interaction_spec();
+    let source = api.submit(&spec).await;
+    api.wait_status(&source, "succeeded", SHORT).await;
+    let docs = documents(&api, &source).await;
+    let mut served = Vec::new();
+    for _ in 0..2 {
+        let id = api.submit(&spec).await;
+        let j = api.wait_status(&id, "succeeded", SHORT).await;
+        assert_eq!(j["reused_from"], source.as_str(), "{j}");
+        served.push(id);
+    }
+    let (heir, other) = (served[0].clone(), served[1].clone());
+
+    // The source goes; the first job served from it now holds its documents
+    // and serves the other.
+    let (s, body) = api.delete(&format!("/v1/jobs/{source}")).await;
+    assert_eq!(s, 200, "{body}");
+    assert_eq!(body, json!({"id": source, "deleted": true, "heir": heir}));
+    for path in ["", "/result", "/strains", "/clusters", "/strain.svg"] {
+        let r = api.get(&format!("/v1/jobs/{source}{path}")).await;
+        assert_eq!(r.status(), 404, "{path}");
+    }
+    let h = api.job(&heir).await;
+    assert!(h["reused_from"].is_null(), "{h}");
+    assert_eq!(api.job(&other).await["reused_from"], heir.as_str());
+    assert_eq!(documents(&api, &heir).await, docs, "byte for byte");
+    assert_eq!(documents(&api, &other).await, docs, "byte for byte");
+    // The heir is a source like any solved job.
+    let next = api.submit(&spec).await;
+    let n = api.wait_status(&next, "succeeded", SHORT).await;
+    assert_eq!(n["reused_from"], heir.as_str(), "{n}");
+
+    // Each remaining job keeps its interaction row; the deleted one's is gone.
+    let interactions = || async {
+        let rows: Value = api.get("/v1/interactions").await.json().await.unwrap();
+        let mut ids: Vec<String> = rows["items"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| r["job_id"].as_str().unwrap().to_string())
+            .collect();
+        ids.sort();
+        ids
+    };
+    let mut want = vec![heir.clone(), other.clone(), next.clone()];
+    want.sort();
+    assert_eq!(interactions().await, want);
+
+    // Served jobs go alone; the last job takes the documents with it.
+    for id in [&other, &next, &heir] {
+        let (s, body) = api.delete(&format!("/v1/jobs/{id}")).await;
+        assert_eq!(s, 200, "{body}");
+        assert_eq!(body, json!({"id": id, "deleted": true}));
+    }
+    assert!(interactions().await.is_empty());
+    let pool = fibernet::service::db::connect(&format!("sqlite://{}", app.db_path.display()))
+        .await
+        .unwrap();
+    for table in ["jobs", "results", "interactions"] {
+        let n: i64 = sqlx::query_scalar(&format!("SELECT COUNT(*) FROM {table}"))
+            .fetch_one(&pool)
+            .await
+            .unwrap();
+        assert_eq!(n, 0, "{table}");
+    }
+    // Gone is gone: a second delete, like any unknown id, is a 404.
+    for id in [
+        source.as_str(),
+        "not-a-uuid",
+        "0190c7d2-0000-7000-8000-000000000000",
+    ] {
+        let (s, body) = api.delete(&format!("/v1/jobs/{id}")).await;
+        assert_error(s, &body, 404, "not_found", None);
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_queued_or_running_job_is_not_deleted_until_cancelled() {
+    let app = spawn_app_with(|c| c.workers = 1).await;
+    let api = Api::from(&app);
+    let busy = api.submit(&slow_spec()).await;
+    api.wait_status(&busy, "running", SHORT).await;
+    let queued = api.submit(&small_spec()).await;
+    for (id, status) in [(&busy, "running"), (&queued, "queued")] {
+        let (s, body) = api.delete(&format!("/v1/jobs/{id}")).await;
+        assert_error(s, &body, 409, "conflict", None);
+        let message = body["error"]["message"].as_str().unwrap();
+        assert!(
+            message.contains(status) && message.contains("cancel"),
+            "{message}"
+        );
+        assert_eq!(api.job(id).await["status"], status, "untouched");
+    }
+    for id in [&queued, &busy] {
+        api.post(&format!("/v1/jobs/{id}/cancel")).await;
+        api.wait_status(id, "cancelled", SHORT).await;
+        let (s, body) = api.delete(&format!("/v1/jobs/{id}")).await;
+        assert_eq!(s, 200, "{body}");
+        assert_eq!(api.get(&format!("/v1/jobs/{id}")).await.status(), 404);
+    }
 }

@@ -593,7 +593,43 @@ async fn sweep_over_http_end_to_end() {
         Some("reuse"),
     );
 
-    // Cancel a whole sweep.
+    // Deleting a source hands its result to the first sweep served from
+    // it, which then serves the others; a served sweep goes alone.
+    let mut served = Vec::new();
+    for _ in 0..2 {
+        let s = sweep_id(post_sweep(&api, &spec).await).await;
+        let t = wait_succeeded(&api, &s).await;
+        assert_eq!(t["reused_from"], own.as_str(), "the newest solve: {t}");
+        served.push(s);
+    }
+    let text = results_text(&api, &own).await;
+    let id_text = results_text(&api, &id).await;
+    let (s, body) = api.delete(&format!("/v1/sweeps/{own}")).await;
+    assert_eq!(s, 200, "{body}");
+    assert_eq!(body, json!({"id": own, "deleted": true, "heir": served[0]}));
+    for path in ["", "/results", "/interaction.svg"] {
+        let r = api.get(&format!("/v1/sweeps/{own}{path}")).await;
+        assert_eq!(r.status(), 404, "{path}");
+    }
+    assert!(sweep_status(&api, &served[0]).await["reused_from"].is_null());
+    assert_eq!(
+        sweep_status(&api, &served[1]).await["reused_from"],
+        served[0].as_str()
+    );
+    for s in &served {
+        assert_eq!(results_text(&api, s).await, text, "byte for byte");
+        let pics = api.get(&format!("/v1/sweeps/{s}/interaction.svg")).await;
+        assert_eq!(pics.status(), 200);
+    }
+    let (s, body) = api.delete(&format!("/v1/sweeps/{again}")).await;
+    assert_eq!((s, body), (200, json!({"id": again, "deleted": true})));
+    assert_eq!(
+        results_text(&api, &id).await,
+        id_text,
+        "its source keeps it"
+    );
+
+    // Cancel a whole sweep; it can be deleted only once it has stopped.
     let big =
         json!({ "base": base(32, 0.9), "axes": { "seed": [1, 2, 3, 4], "d_x": [6, 8, 10, 12] } });
     let r = post_sweep(&api, &big).await;
@@ -601,6 +637,8 @@ async fn sweep_over_http_end_to_end() {
         .as_str()
         .unwrap()
         .into();
+    let (s, body) = api.delete(&format!("/v1/sweeps/{id}")).await;
+    assert_error(s, &body, 409, "conflict", None);
     let c = api.post(&format!("/v1/sweeps/{id}/cancel")).await;
     assert!(c.status() == 200 || c.status() == 202);
     let deadline = Instant::now() + Duration::from_secs(30);
@@ -613,6 +651,10 @@ async fn sweep_over_http_end_to_end() {
         assert!(Instant::now() < deadline, "{s}");
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
+    let (s, body) = api.delete(&format!("/v1/sweeps/{id}")).await;
+    assert_eq!(s, 200, "{body}");
+    let (s, body) = api.delete(&format!("/v1/sweeps/{id}")).await;
+    assert_error(s, &body, 404, "not_found", None);
     assert_eq!(
         api.get("/v1/sweeps/00000000-0000-0000-0000-000000000000")
             .await

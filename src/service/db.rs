@@ -441,6 +441,113 @@ pub async fn cancel_requested(pool: &SqlitePool, id: &str) -> Result<bool, sqlx:
     Ok(v.unwrap_or(0) != 0)
 }
 
+/// What [`delete_job`] or [`delete_sweep`] found.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Deleted {
+    /// No such job or sweep.
+    NotFound,
+    /// Still queued or running (its status): nothing was deleted.
+    Unfinished(String),
+    /// Deleted. `heir`: the first job or sweep that was served from it,
+    /// which now holds its documents (and serves the others).
+    Done { heir: Option<String> },
+}
+
+/// The first statement of a deletion: a no-op write, so the transaction
+/// holds SQLite's write lock from here on (reading first and writing later
+/// can fail under concurrent writers); then the row's status and, if it
+/// is finished, the first row served from it.
+async fn begin_delete(
+    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+    table: &str,
+    id: &str,
+) -> Result<Result<Option<String>, Deleted>, sqlx::Error> {
+    let status: Option<String> = sqlx::query_scalar(&format!(
+        "UPDATE {table} SET status = status WHERE id = ? RETURNING status"
+    ))
+    .bind(id)
+    .fetch_optional(&mut **tx)
+    .await?;
+    match status.as_deref() {
+        None => return Ok(Err(Deleted::NotFound)),
+        Some(s @ ("queued" | "running")) => return Ok(Err(Deleted::Unfinished(s.to_string()))),
+        Some(_) => {}
+    }
+    let heir: Option<String> = sqlx::query_scalar(&format!(
+        "SELECT id FROM {table} WHERE reused_from = ? ORDER BY seq LIMIT 1"
+    ))
+    .bind(id)
+    .fetch_optional(&mut **tx)
+    .await?;
+    if let Some(h) = &heir {
+        // The others are served from the heir now; the heir from itself.
+        sqlx::query(&format!(
+            "UPDATE {table} SET reused_from = CASE WHEN id = ?2 THEN NULL ELSE ?2 END \
+             WHERE reused_from = ?1"
+        ))
+        .bind(id)
+        .bind(h)
+        .execute(&mut **tx)
+        .await?;
+    }
+    Ok(Ok(heir))
+}
+
+/// Deletes a finished job with its documents and interaction row, in one
+/// transaction. Jobs served from it lose nothing: the first of them is
+/// handed its documents (`results` row) and serves the rest, as if it had
+/// been solved itself (it stays a source for reuse: same spec, same build).
+pub async fn delete_job(pool: &SqlitePool, id: &str) -> Result<Deleted, sqlx::Error> {
+    let mut tx = pool.begin().await?;
+    let heir = match begin_delete(&mut tx, "jobs", id).await? {
+        Ok(heir) => heir,
+        Err(found) => return Ok(found),
+    };
+    match &heir {
+        Some(h) => sqlx::query("UPDATE results SET job_id = ? WHERE job_id = ?").bind(h),
+        None => sqlx::query("DELETE FROM results WHERE job_id = ?"),
+    }
+    .bind(id)
+    .execute(&mut *tx)
+    .await?;
+    for sql in [
+        "DELETE FROM interactions WHERE job_id = ?",
+        "DELETE FROM jobs WHERE id = ?",
+    ] {
+        sqlx::query(sql).bind(id).execute(&mut *tx).await?;
+    }
+    tx.commit().await?;
+    Ok(Deleted::Done { heir })
+}
+
+/// Deletes a finished sweep, in one transaction. As for a job
+/// ([`delete_job`]), the first sweep served from it is handed its result
+/// (and the build that made it) and serves the rest.
+pub async fn delete_sweep(pool: &SqlitePool, id: &str) -> Result<Deleted, sqlx::Error> {
+    let mut tx = pool.begin().await?;
+    let heir = match begin_delete(&mut tx, "sweeps", id).await? {
+        Ok(heir) => heir,
+        Err(found) => return Ok(found),
+    };
+    if let Some(h) = &heir {
+        sqlx::query(
+            "UPDATE sweeps SET (result, made_by) = \
+                 (SELECT s.result, s.made_by FROM sweeps s WHERE s.id = ?1) \
+             WHERE id = ?2",
+        )
+        .bind(id)
+        .bind(h)
+        .execute(&mut *tx)
+        .await?;
+    }
+    sqlx::query("DELETE FROM sweeps WHERE id = ?")
+        .bind(id)
+        .execute(&mut *tx)
+        .await?;
+    tx.commit().await?;
+    Ok(Deleted::Done { heir })
+}
+
 /// Which stored document of a result.
 #[derive(Debug, Clone, Copy)]
 pub enum Document {

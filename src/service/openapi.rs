@@ -12,6 +12,7 @@ use super::routes::meta::Health;
 use super::routes::sweeps::{
     PointCounts, SweepCache, SweepJob, SweepLinks, SweepList, SweepSpecDoc,
 };
+use super::routes::Deletion;
 
 #[derive(OpenApi)]
 #[openapi(
@@ -27,12 +28,14 @@ use super::routes::sweeps::{
         super::routes::jobs::strains,
         super::routes::jobs::clusters,
         super::routes::jobs::cancel,
+        super::routes::jobs::delete,
         super::routes::interactions::list,
         super::routes::sweeps::submit,
         super::routes::sweeps::list,
         super::routes::sweeps::status,
         super::routes::sweeps::results,
         super::routes::sweeps::cancel,
+        super::routes::sweeps::delete,
         super::pictures::list,
         super::pictures::job_svg_doc,
         super::pictures::job_png_doc,
@@ -46,7 +49,7 @@ use super::routes::sweeps::{
         Job, JobLinks, JobList, JobProgress, JobStatus, SceneSpecDoc,
         ErrorBody, ErrorDetail, Interaction, InteractionList, Health,
         SweepJob, SweepLinks, SweepCache, PointCounts, SweepSpecDoc, SweepList,
-        PictureList, PictureLink, JobPicture, SweepPicture
+        PictureList, PictureLink, JobPicture, SweepPicture, Deletion
     )),
     tags(
         (name = "jobs", description = "Scene jobs"),

@@ -186,6 +186,18 @@ impl Api {
             .expect("request")
     }
 
+    /// `DELETE path`: the status and the JSON answer.
+    pub async fn delete(&self, path: &str) -> (u16, Value) {
+        let r = self
+            .client
+            .delete(format!("{}{}", self.base, path))
+            .send()
+            .await
+            .expect("request");
+        let status = r.status().as_u16();
+        (status, r.json().await.expect("json"))
+    }
+
     pub async fn job(&self, id: &str) -> Value {
         let r = self.get(&format!("/v1/jobs/{id}")).await;
         assert_eq!(r.status(), 200);

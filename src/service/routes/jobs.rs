@@ -19,7 +19,7 @@ use crate::spec::SceneSpec;
 pub fn router() -> Router<AppState> {
     Router::new()
         .route("/v1/jobs", post(submit).get(list))
-        .route("/v1/jobs/{id}", get(status))
+        .route("/v1/jobs/{id}", get(status).delete(delete))
         .route("/v1/jobs/{id}/result", get(result))
         .route("/v1/jobs/{id}/strains", get(strains))
         .route("/v1/jobs/{id}/clusters", get(clusters))
@@ -385,6 +385,28 @@ pub async fn clusters(
     Path(id): Path<String>,
 ) -> Result<Response, ApiError> {
     document(&st, &id, Document::Clusters).await
+}
+
+/// Delete a finished job (succeeded, failed or cancelled) with its result,
+/// strains, clusters and interaction row. Jobs served from it
+/// (`reused_from`) keep their documents: the first of them is handed them
+/// (`heir`) and serves the others. A queued or running job must be
+/// cancelled first. SQLite reuses the freed pages for later results; the
+/// file itself shrinks only by `VACUUM`, with the service stopped.
+#[utoipa::path(delete, path = "/v1/jobs/{id}", tag = "jobs",
+    params(("id" = String, Path, description = "Job id (uuid)")),
+    responses(
+        (status = 200, description = "Deleted", body = super::Deletion),
+        (status = 404, description = "No such job", body = ErrorBody),
+        (status = 409, description = "Queued or running: cancel it first", body = ErrorBody),
+    ))]
+pub async fn delete(
+    State(st): State<AppState>,
+    Path(raw): Path<String>,
+) -> Result<Json<super::Deletion>, ApiError> {
+    let id = job_id(&raw)?;
+    let d = db::delete_job(&st.pool, &id).await?;
+    super::deletion("job", id, d).map(Json)
 }
 
 /// Cancel a job: a queued one at once (`200`, `cancelled`); a running one

@@ -31,7 +31,7 @@ use crate::study::{StudyObserver, StudyProgress};
 pub fn router() -> Router<AppState> {
     Router::new()
         .route("/v1/sweeps", post(submit).get(list))
-        .route("/v1/sweeps/{id}", get(status))
+        .route("/v1/sweeps/{id}", get(status).delete(delete))
         .route("/v1/sweeps/{id}/results", get(results))
         .route("/v1/sweeps/{id}/cancel", post(cancel))
 }
@@ -486,6 +486,26 @@ pub async fn results(
         }
     };
     Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], body).into_response())
+}
+
+/// Delete a finished sweep (succeeded, failed or cancelled) with its
+/// result. Sweeps served from it (`reused_from`) keep theirs: the first of
+/// them is handed the result (`heir`) and serves the others. A queued or
+/// running sweep must be cancelled first.
+#[utoipa::path(delete, path = "/v1/sweeps/{id}", tag = "sweeps",
+    params(("id" = String, Path, description = "Sweep id (uuid)")),
+    responses(
+        (status = 200, description = "Deleted", body = super::Deletion),
+        (status = 404, description = "No such sweep", body = ErrorBody),
+        (status = 409, description = "Queued or running: cancel it first", body = ErrorBody),
+    ))]
+pub async fn delete(
+    State(st): State<AppState>,
+    Path(raw): Path<String>,
+) -> Result<Json<super::Deletion>, ApiError> {
+    let id = sweep_id(&raw)?;
+    let d = crate::service::db::delete_sweep(&st.pool, &id).await?;
+    super::deletion("sweep", id, d).map(Json)
 }
 
 #[utoipa::path(post, path = "/v1/sweeps/{id}/cancel", tag = "sweeps",
