@@ -204,7 +204,7 @@ async function renderSweep(s) {
     d.replaceChildren(...kids);
     return;
   }
-  if (s.status === "failed") { d.replaceChildren(...kids); return; }
+  if (s.status === "failed") { d.replaceChildren(...kids, deleteButton("sweep", s.id)); return; }
   kids.push(links);
   const pics = el("div", { class: "pictures", id: "sweep-pictures" });
   try {
@@ -227,7 +227,7 @@ async function renderSweep(s) {
     }
   } catch (e) { /* no pictures */ }
   if (state.sweep !== s.id) return;
-  d.replaceChildren(...kids, pics);
+  d.replaceChildren(...kids, pics, deleteButton("sweep", s.id));
 }
 
 async function cancelSweep(id) {
@@ -296,6 +296,7 @@ async function renderDetail(job) {
       kids.push(el("button", { class: "secondary", type: "button", text: "Cancel", onclick: () => cancel(job.id) }));
       waitFor(job.id);
     }
+    if (job.status === "failed" || job.status === "cancelled") kids.push(deleteButton("job", job.id));
     kids.push(el("pre", { text: JSON.stringify(job.spec, null, 1) }));
     d.replaceChildren(...kids);
     return;
@@ -341,10 +342,34 @@ async function renderDetail(job) {
         el("a", { href: `/v1/jobs/${job.id}/${name}.png`, target: "_blank", text: "PNG" }))));
   }
   if (state.selected !== job.id) return;
-  d.replaceChildren(head, energy, solver, clusters, ...extra, pics);
+  d.replaceChildren(head, energy, solver, clusters, ...extra, pics, deleteButton("job", job.id));
 }
 
 // ---- actions ----
+// A finished job's or sweep's Delete button (`DELETE /v1/jobs/{id}`,
+// `/v1/sweeps/{id}`), asked once more before it acts: results are the
+// lab's, and a deletion cannot be undone.
+function deleteButton(what, id) {
+  return el("button", {
+    class: "secondary delete", type: "button", id: `delete-${what}`, text: `Delete this ${what}`,
+    onclick: async () => {
+      if (!confirm(`Delete ${what} ${id} and its results? This cannot be undone.`)) return;
+      const r = await fetch(`/v1/${what}s/${id}`, { method: "DELETE" });
+      if (!r.ok) { alert(`delete: ${r.status} ${await r.text()}`); return; }
+      state.selected = null;
+      state.sweep = null;
+      detailKey = sweepKey = null;
+      state.lastText = state.sweepText = null;
+      delete state.results[id];
+      $("#detail").replaceChildren(el("p", { class: "status-line", id: "deleted", text: `${what} ${id} deleted` }));
+      const u = new URL(location.href);
+      u.searchParams.delete("job");
+      u.searchParams.delete("sweep");
+      history.replaceState(null, "", u);
+    },
+  });
+}
+
 async function cancel(id) {
   const r = await fetch(`/v1/jobs/${id}/cancel`, { method: "POST" });
   if (!r.ok) alert(`cancel: ${r.status} ${await r.text()}`);

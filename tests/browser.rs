@@ -368,6 +368,12 @@ fn dashboard_submits_a_scene_and_shows_its_strain_map() {
     assert!(dom.contains(r#"id="energies""#) && dom.contains(r#"id="solver""#));
     let row = format!(r#"id="job-{id}""#);
     assert!(dom.contains(&row), "the job is listed");
+    // A finished job can be deleted from its page (`DELETE /v1/jobs/{id}`,
+    // tested in tests/api.rs); the button asks first.
+    assert!(
+        dom.contains(r#"id="delete-job""#),
+        "no Delete button on the finished job's page:\n{dom}"
+    );
 
     // 2. A screenshot of the finished job's page, kept as an artifact.
     let dir = std::env::var_os("FIBERNET_ARTIFACTS")
@@ -457,6 +463,10 @@ fn dashboard_shows_a_sweeps_plots() {
     assert!(
         dom.contains(&format!(r#"href="/v1/sweeps/{id}/interaction.png""#)),
         "PNG link"
+    );
+    assert!(
+        dom.contains(r#"id="delete-sweep""#),
+        "no Delete button on the finished sweep's page:\n{dom}"
     );
     let dir = std::env::var_os("FIBERNET_ARTIFACTS")
         .map(PathBuf::from)
