@@ -105,6 +105,16 @@ pub const NEWTON_TOL: f64 = 1e-10;
 /// [`NEWTON_TOL`] (plotted in the `newton` series).
 pub const NEWTON_FORCE_TOL: &str = "newton force_tol";
 
+/// Newton at its defaults: the row every target is judged on.
+fn newton_case() -> SolverCase {
+    case(
+        "newton",
+        "newton",
+        Some(NEWTON_TOL),
+        json!({"method": "newton"}),
+    )
+}
+
 /// The solver set: newton (default 1e-10) with and without the helper
 /// thread ([`crate::pair`]) and after a first solve in its process
 /// ([`NEWTON_WARM`]), cg with the paper's rule under
@@ -112,12 +122,7 @@ pub const NEWTON_FORCE_TOL: &str = "newton force_tol";
 /// newton to each force tolerance looser than its default.
 pub fn solver_cases(tols: &[f64], paper_rest: bool) -> Vec<SolverCase> {
     let mut v = vec![
-        case(
-            "newton",
-            "newton",
-            Some(NEWTON_TOL),
-            json!({"method": "newton"}),
-        ),
+        newton_case(),
         // The same on one thread: what the helper thread buys (cg and fire
         // run on one).
         case(
@@ -336,12 +341,7 @@ pub fn seed_scenes(quick: bool) -> Vec<Scene> {
 /// Solvers tried on the hard cases.
 pub fn hard_solvers() -> Vec<SolverCase> {
     vec![
-        case(
-            "newton",
-            "newton",
-            Some(NEWTON_TOL),
-            json!({"method": "newton"}),
-        ),
+        newton_case(),
         case(
             "cg 2e-6 |l|",
             "cg paper (|l|)",
@@ -1224,13 +1224,7 @@ pub fn run(plan: &Plan, command: String, log: &mut dyn FnMut(&str)) -> Report {
     };
     let hard = once(hard_scenes(plan.quick), &hard_solvers(), "hard case", log);
     calibrate_into(&mut calibration, "hard cases", start, plan, log);
-    let newton = case(
-        "newton",
-        "newton",
-        Some(NEWTON_TOL),
-        json!({"method": "newton"}),
-    );
-    let seeds = once(seed_scenes(plan.quick), &[newton], "seed", log);
+    let seeds = once(seed_scenes(plan.quick), &[newton_case()], "seed", log);
     calibrate_into(&mut calibration, "seeds", start, plan, log);
     let (scaling, scaling_fits) = if only.is_none() {
         log("scaling");

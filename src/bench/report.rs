@@ -138,11 +138,7 @@ fn loose_newton_section(o: &mut String, rep: &Report) {
     if tols.is_empty() {
         return;
     }
-    o.push_str(
-        "## Newton at looser tolerances
-
-",
-    );
+    o.push_str("## Newton at looser tolerances\n\n");
     let _ = write!(
         o,
         "Newton to each looser `force_tol` against its default ({d:e}): median ms (its time over the default's), relative E_el error, iterations. Near rigidity the load path decides which minimum a solve ends in, so a looser run's error there can be the distance to another minimum.\n\n| scene | newton ({d:e}) |",
