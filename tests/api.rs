@@ -637,6 +637,24 @@ async fn cors_request_id_and_health() {
         .unwrap();
     assert!(r.status().is_success());
     assert_eq!(r.headers()["access-control-allow-origin"], "*");
+    // Another origin's page may read and submit, never delete.
+    let r = app
+        .client
+        .request(reqwest::Method::OPTIONS, app.url("/v1/jobs/x"))
+        .header("origin", "http://dashboard.example")
+        .header("access-control-request-method", "DELETE")
+        .send()
+        .await
+        .unwrap();
+    let allowed = r
+        .headers()
+        .get("access-control-allow-methods")
+        .map(|v| v.to_str().unwrap().to_string())
+        .unwrap_or_default();
+    assert!(
+        allowed.contains("POST") && !allowed.contains("DELETE"),
+        "{allowed}"
+    );
 
     let r = app
         .client
