@@ -227,7 +227,7 @@ async function renderSweep(s) {
     }
   } catch (e) { /* no pictures */ }
   if (state.sweep !== s.id) return;
-  d.replaceChildren(...kids, pics, deleteButton("sweep", s.id));
+  d.replaceChildren(kids[0], el("p", {}, deleteButton("sweep", s.id)), ...kids.slice(1), pics);
 }
 
 async function cancelSweep(id) {
@@ -342,7 +342,7 @@ async function renderDetail(job) {
         el("a", { href: `/v1/jobs/${job.id}/${name}.png`, target: "_blank", text: "PNG" }))));
   }
   if (state.selected !== job.id) return;
-  d.replaceChildren(head, energy, solver, clusters, ...extra, pics, deleteButton("job", job.id));
+  d.replaceChildren(head, el("p", {}, deleteButton("job", job.id)), energy, solver, clusters, ...extra, pics);
 }
 
 // ---- actions ----
