@@ -797,6 +797,19 @@ async fn documents(api: &Api, id: &str) -> [String; 3] {
     out
 }
 
+/// Waits until job `id` has succeeded, served from `source`: it names
+/// `source` and serves its documents byte for byte.
+async fn wait_served(api: &Api, id: &str, source: &str) -> Value {
+    let j = api.wait_status(id, "succeeded", SHORT).await;
+    assert_eq!(j["reused_from"], source, "{j}");
+    assert_eq!(
+        documents(api, id).await,
+        documents(api, source).await,
+        "byte for byte"
+    );
+    j
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_spec_solved_before_is_served_from_that_solve() {
     let app = spawn_app().await;
@@ -818,11 +831,9 @@ async fn a_spec_solved_before_is_served_from_that_solve() {
     let accepted: Value = r.json().await.unwrap();
     assert_eq!(accepted["status"], "queued", "the contract's answer");
     let second = accepted["id"].as_str().unwrap().to_string();
-    let b = api.wait_status(&second, "succeeded", SHORT).await;
-    assert_eq!(b["reused_from"], first.as_str(), "{b}");
+    let b = wait_served(&api, &second, &first).await;
     assert_eq!(b["spec_hash"], a["spec_hash"]);
     assert!(b["attempts"].as_i64().unwrap() <= 1, "{b}");
-    assert_eq!(documents(&api, &second).await, docs, "byte for byte");
     let svg = api.get(&format!("/v1/jobs/{second}/strain.svg")).await;
     assert_eq!(svg.status(), 200);
 
@@ -844,8 +855,7 @@ async fn a_spec_solved_before_is_served_from_that_solve() {
 
     // Reuse names the newest job that was solved, never one served so.
     let fourth = api.submit(&spec).await;
-    let d = api.wait_status(&fourth, "succeeded", SHORT).await;
-    assert_eq!(d["reused_from"], third.as_str(), "{d}");
+    wait_served(&api, &fourth, &third).await;
 
     // Another scene is solved.
     let mut other = spec.clone();
@@ -904,10 +914,8 @@ async fn a_job_queued_before_a_restart_is_served_by_its_worker() {
     fibernet::service::db::insert_job(&pool, &id, &spec.canonical_json(), &spec.hash(), true)
         .await
         .unwrap();
-    let j = api.wait_status(&id, "succeeded", SHORT).await;
-    assert_eq!(j["reused_from"], first.as_str(), "{j}");
+    let j = wait_served(&api, &id, &first).await;
     assert_eq!(j["attempts"], 1, "{j}");
-    assert_eq!(documents(&api, &id).await, documents(&api, &first).await);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -944,10 +952,8 @@ async fn a_twin_of_a_running_job_waits_and_is_served_by_it() {
     if api.job(&first).await["status"] == "running" {
         assert_eq!(t["status"], "queued", "{t}");
     }
-    let t = api.wait_status(&twin, "succeeded", SHORT).await;
-    assert_eq!(t["reused_from"], first.as_str(), "{t}");
+    let t = wait_served(&api, &twin, &first).await;
     assert_eq!(t["attempts"], 0, "never claimed: {t}");
-    assert_eq!(documents(&api, &twin).await, documents(&api, &first).await);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -961,8 +967,7 @@ async fn deleting_a_job_keeps_the_documents_of_the_jobs_served_from_it() {
     let mut served = Vec::new();
     for _ in 0..2 {
         let id = api.submit(&spec).await;
-        let j = api.wait_status(&id, "succeeded", SHORT).await;
-        assert_eq!(j["reused_from"], source.as_str(), "{j}");
+        wait_served(&api, &id, &source).await;
         served.push(id);
     }
     let (heir, other) = (served[0].clone(), served[1].clone());
@@ -983,8 +988,7 @@ async fn deleting_a_job_keeps_the_documents_of_the_jobs_served_from_it() {
     assert_eq!(documents(&api, &other).await, docs, "byte for byte");
     // The heir is a source like any solved job.
     let next = api.submit(&spec).await;
-    let n = api.wait_status(&next, "succeeded", SHORT).await;
-    assert_eq!(n["reused_from"], heir.as_str(), "{n}");
+    wait_served(&api, &next, &heir).await;
 
     // Each remaining job keeps its interaction row; the deleted one's is gone.
     let interactions = || async {
