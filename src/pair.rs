@@ -67,9 +67,9 @@ pub fn enabled() -> bool {
 /// thread while it takes points.
 static BUSY: AtomicUsize = AtomicUsize::new(0);
 
-/// Threads of work running now ([`Busy`]). A study takes a second thread
-/// only while this is below the cores: unlike the count of solves running,
-/// it does not drop between one job's solves.
+/// Threads of work running now ([`Busy`]). A study takes another thread
+/// only while this is below its thread count: unlike the count of solves
+/// running, it does not drop between one job's solves.
 pub fn busy() -> usize {
     BUSY.load(Ordering::SeqCst)
 }

@@ -10,7 +10,7 @@
 //! energies are the very same numbers, the displacement field is permuted by
 //! the lattice shift. This is what makes "dipole 2 alone" free on `p = 1`.
 //!
-//! A study's points share one [`Store`] and may run two at a time. Each
+//! A study's points share one [`Store`] and may run several at a time. Each
 //! point registers the keys it will ask for before it runs; a solve is made
 //! by the first point to register it, and a later point asking waits for
 //! that one, so the numbers do not depend on scheduling.
@@ -69,7 +69,7 @@ struct Entry {
 }
 
 /// What the points of a study share: the solves, the counts, and which
-/// point solves what. Points may run on two threads at once; a solve is
+/// point solves what. Points may run on several threads at once; a solve is
 /// always made by the first point (in index order) that asks for it, in that
 /// point's frame, so a study's numbers and provenance do not depend on how
 /// its points were scheduled.

@@ -762,22 +762,29 @@ impl Drop for Ending<'_> {
     }
 }
 
-/// Points run at once: two where there are two cores (each solve then on
-/// one thread: a second point gains more than `pair`'s helper does).
-fn threads() -> usize {
-    crate::pair::cores().min(2)
-}
-
 /// Runs a sweep: every point through one shared [`cache::Store`], then the
-/// maps.
+/// maps; its points on up to [`crate::pair::cores`] threads at once
+/// ([`run_with`]).
 pub fn run(sweep: &Sweep, obs: &mut (dyn StudyObserver + Send)) -> SweepResult {
-    run_on(sweep, obs, threads(), true).0
+    run_with(sweep, obs, crate::pair::cores())
 }
 
-/// [`run`] on up to `threads` threads; with `gate`, the second takes a point
-/// only while fewer threads of work run in the process than there are cores
-/// ([`crate::pair::busy`]: in the service another worker may be running a
-/// job). Also returns the points the second thread ran.
+/// [`run`] with up to `threads` points at once. A thread beyond the first
+/// takes a point only while fewer than `threads` threads of work run in the
+/// process ([`crate::pair::busy`]: in the service other workers may be
+/// running jobs), so a sweep fills idle workers' cores and yields them,
+/// point by point, to the jobs that come. Each solve then runs on one
+/// thread: a point more gains more than `pair`'s helper does.
+pub fn run_with(
+    sweep: &Sweep,
+    obs: &mut (dyn StudyObserver + Send),
+    threads: usize,
+) -> SweepResult {
+    run_on(sweep, obs, threads, true).0
+}
+
+/// [`run_with`], the gate optional (`gate`); also returns the points the
+/// threads beyond the first ran.
 fn run_on(
     sweep: &Sweep,
     obs: &mut (dyn StudyObserver + Send),
@@ -793,13 +800,13 @@ fn run_on(
     let rows = Mutex::new(Vec::with_capacity(sweep.points.len()));
     let running = AtomicUsize::new(0);
     let complete = AtomicBool::new(true);
-    let second = AtomicUsize::new(0);
+    let extra_points = AtomicUsize::new(0);
     let obs = Mutex::new(obs);
     // Takes points in index order until none is left or the study stops
-    // (`extra`: on the second thread).
+    // (`extra`: on a thread beyond the first).
     let work = |extra: bool| loop {
         if extra && gate {
-            while crate::pair::busy() >= crate::pair::cores() {
+            while crate::pair::busy() >= threads {
                 if next.load(Ordering::SeqCst) >= sweep.points.len()
                     || !complete.load(Ordering::SeqCst)
                 {
@@ -871,7 +878,7 @@ fn run_on(
             return;
         }
         if extra {
-            second.fetch_add(1, Ordering::SeqCst);
+            extra_points.fetch_add(1, Ordering::SeqCst);
         }
         let r = &out.result;
         let converged = r.solver.converged && r.interaction.as_ref().is_none_or(|i| i.converged);
@@ -892,7 +899,7 @@ fn run_on(
     };
     std::thread::scope(|s| {
         let _busy = crate::pair::Busy::enter();
-        if threads > 1 {
+        for _ in 1..threads.min(sweep.points.len()) {
             s.spawn(|| work(true));
         }
         work(false);
@@ -936,7 +943,7 @@ fn run_on(
         complete,
         wall_ms: t0.elapsed().as_secs_f64() * 1e3,
     };
-    (result, second.into_inner())
+    (result, extra_points.into_inner())
 }
 
 /// Groups rows by every axis but `seed` (only when a seed axis is given).
@@ -1195,12 +1202,13 @@ mod tests {
         v
     }
 
-    /// Points run on two threads give the very result of one thread: the
-    /// same numbers, and every shared solve made by the same point (the
-    /// first to ask), on diluted networks (one "dipole 1 alone" per seed)
-    /// and on a full lattice (translated lone solves).
+    /// Points run on two or four threads give the very result of one
+    /// thread: the same numbers, and every shared solve made by the same
+    /// point (the first to ask), on diluted networks (one "dipole 1 alone"
+    /// per seed) and on a full lattice (translated lone solves). Four
+    /// threads on a two-core machine still interleave their points.
     #[test]
-    fn points_on_two_threads_give_one_threads_result() {
+    fn points_on_more_threads_give_one_threads_result() {
         let base = |p: f64| {
             json!({ "network": { "size": 16, "p": p, "kappa_tilde": 1e-4 },
                     "dipoles": [ { "center": 134 } ] })
@@ -1210,41 +1218,49 @@ mod tests {
             (1.0, json!({ "force": [0.2, 0.4], "d_x": [4, 5, 6] })),
         ] {
             let sweep = from_value(json!({ "base": base(p), "axes": axes })).unwrap();
-            let mut log = [Log::default(), Log::default()];
-            let (one, _) = run_on(&sweep, &mut log[0], 1, false);
-            let (two, second) = run_on(&sweep, &mut log[1], 2, false);
-            assert!(second > 0, "p = {p}: the second thread ran no point");
+            let (one, _) = run_on(&sweep, &mut Log::default(), 1, false);
             assert!(one.cache.cache_hits > 0, "p = {p}: nothing shared");
-            assert_eq!(timeless(&one), timeless(&two), "p = {p}");
+            let mut logs = vec![];
+            for threads in [2, 4] {
+                let mut log = Log::default();
+                let (more, extra) = run_on(&sweep, &mut log, threads, false);
+                assert!(extra > 0, "p = {p}: no thread but the first ran a point");
+                assert_eq!(
+                    timeless(&one),
+                    timeless(&more),
+                    "p = {p}, {threads} threads"
+                );
+                logs.push((threads, log));
+            }
             // Progress: points done never falls and ends at all of them;
             // points running says how many threads were solving.
-            for (threads, log) in [1, 2].into_iter().zip(&log) {
+            for (threads, log) in &logs {
                 let done: Vec<usize> = log.0.iter().map(|p| p.points_done).collect();
                 assert!(done.windows(2).all(|w| w[0] <= w[1]), "{done:?}");
                 assert_eq!(done.last(), Some(&sweep.points.len()));
-                let most = log.0.iter().map(|p| p.points_running).max();
-                assert_eq!(most, Some(threads), "p = {p}");
+                let most = log.0.iter().map(|p| p.points_running).max().unwrap();
+                assert!((2..=*threads).contains(&most), "p = {p}: {most} running");
             }
         }
     }
 
-    /// While other work fills the other cores (a job on another worker), a
-    /// sweep takes no second thread.
+    /// While other work fills the threads a sweep may use (jobs on other
+    /// workers), it takes no thread beyond its first.
     #[test]
-    fn a_second_thread_waits_while_the_cores_are_busy() {
+    fn more_threads_wait_while_the_workers_are_busy() {
         let sweep = from_value(json!({
             "base": { "network": { "size": 16 }, "dipoles": [ { "center": 134 } ] },
             "axes": { "force": [0.1, 0.2, 0.3, 0.4] }
         }))
         .unwrap();
-        let jobs: Vec<_> = (1..crate::pair::cores())
-            .map(|_| crate::pair::Busy::enter())
-            .collect();
-        let (r, second) = run_on(&sweep, &mut Quiet, 2, true);
-        drop(jobs);
-        assert_eq!(second, 0);
-        assert_eq!(r.rows.len(), 4);
-        assert!(r.complete);
+        for threads in [2, 4] {
+            let jobs: Vec<_> = (1..threads).map(|_| crate::pair::Busy::enter()).collect();
+            let (r, extra) = run_on(&sweep, &mut Quiet, threads, true);
+            drop(jobs);
+            assert_eq!(extra, 0, "{threads} threads");
+            assert_eq!(r.rows.len(), 4);
+            assert!(r.complete);
+        }
     }
 
     /// A point that panics stops the study and ends, so that no other

@@ -151,7 +151,7 @@ impl From<SweepRow> for SweepJob {
             .and_then(|p| serde_json::from_str::<Value>(p).ok());
         match r.status.as_str() {
             "running" if rest > 0 => {
-                // Up to two points run at once (`study::run`).
+                // Several points may run at once (`sweep_threads`).
                 let running = progress
                     .as_ref()
                     .and_then(|p| p["points_running"].as_i64())
@@ -714,9 +714,10 @@ async fn execute(
         tx,
         stop: None,
     };
+    let threads = sweep_threads(st.config.workers, crate::pair::cores());
     let joined = tokio::task::spawn_blocking(move || {
         let mut obs = obs;
-        let out = crate::study::run(&sweep, &mut obs);
+        let out = crate::study::run_with(&sweep, &mut obs, threads);
         (crate::study::to_json(&out), obs.stop, out.complete)
     })
     .await;
@@ -773,6 +774,15 @@ async fn execute(
     Ok("succeeded")
 }
 
+/// Points a sweep runs at once: one per worker while the other workers are
+/// idle ([`crate::study::run_with`] yields them to jobs), so the service
+/// keeps to the cores its `--workers` allow; but two on a two-core host
+/// even with one worker, since one job's solve uses both cores there too
+/// (`pair`), and never more than the cores.
+pub fn sweep_threads(workers: usize, cores: usize) -> usize {
+    workers.max(2).min(cores).max(1)
+}
+
 async fn finish(
     pool: &SqlitePool,
     id: &str,
@@ -801,4 +811,26 @@ async fn finish(
     .execute(pool)
     .await?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::sweep_threads;
+
+    #[test]
+    fn a_sweep_takes_a_thread_per_worker_within_the_cores() {
+        // (workers, cores) -> points at once
+        for (w, c, t) in [
+            (1, 1, 1),
+            (1, 2, 2),
+            (2, 2, 2),
+            (4, 2, 2),
+            (8, 32, 8),
+            (32, 32, 32),
+            (64, 16, 16),
+            (1, 16, 2),
+        ] {
+            assert_eq!(sweep_threads(w, c), t, "{w} workers, {c} cores");
+        }
+    }
 }
