@@ -10,9 +10,12 @@
 //! it. A screenshot of the finished job's page is saved and its path
 //! printed (`screenshot: PATH`); set `FIBERNET_ARTIFACTS` to choose the
 //! directory. A second test loads `/?sweep=ID` for a finished sweep and finds
-//! its E_int plot and PNG link (screenshot `dashboard_sweep.png`). Without
-//! a Chromium binary the browser tests print why and skip, unless
-//! `FIBERNET_REQUIRE_BROWSER=1` (set by `.ci/run`).
+//! its E_int plot and PNG link (screenshot `dashboard_sweep.png`). A third
+//! drives Chromium through ChromeDriver (W3C WebDriver, plain HTTP) to type
+//! into the form and click: Submit, Cancel, and Delete with its
+//! confirmation dismissed and then accepted. Without a Chromium binary (or
+//! ChromeDriver, for the third) the browser tests print why and skip,
+//! unless `FIBERNET_REQUIRE_BROWSER=1` (set by `.ci/run`).
 
 use std::io::{Read, Write};
 use std::net::TcpStream;
@@ -91,8 +94,27 @@ fn http(
         "{method} {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
         body.len()
     )?;
+    // To the end of the body: its Content-Length where given (ChromeDriver
+    // keeps the connection open despite `Connection: close`), else EOF.
     let mut raw = Vec::new();
-    s.read_to_end(&mut raw)?;
+    let mut buf = [0u8; 16384];
+    loop {
+        let n = s.read(&mut buf)?;
+        if n == 0 {
+            break;
+        }
+        raw.extend_from_slice(&buf[..n]);
+        if let Some(end) = raw.windows(4).position(|w| w == b"\r\n\r\n") {
+            let head = String::from_utf8_lossy(&raw[..end]).to_ascii_lowercase();
+            let len = head
+                .lines()
+                .find_map(|l| l.strip_prefix("content-length:"))
+                .and_then(|v| v.trim().parse::<usize>().ok());
+            if len.is_some_and(|len| raw.len() >= end + 4 + len) {
+                break;
+            }
+        }
+    }
     let text = String::from_utf8_lossy(&raw).to_string();
     let (head, rest) = text.split_once("\r\n\r\n").unwrap_or((&text, ""));
     let status = head
@@ -489,4 +511,308 @@ fn dashboard_shows_a_sweeps_plots() {
         std::fs::read(&shot).unwrap_or_else(|e| panic!("no screenshot at {}: {e}", shot.display()));
     assert!(png.starts_with(b"\x89PNG\r\n\x1a\n"), "screenshot is a PNG");
     say(&format!("screenshot: {}", shot.display()));
+}
+
+/// Skips (returns `None`) or, under `FIBERNET_REQUIRE_BROWSER=1`, fails
+/// when a browser tool is missing.
+fn required<T>(found: Option<T>, what: &str) -> Option<T> {
+    if found.is_none() {
+        let msg = format!("SKIPPED browser test: no {what}");
+        if std::env::var("FIBERNET_REQUIRE_BROWSER").as_deref() == Ok("1") {
+            panic!("{msg}, but FIBERNET_REQUIRE_BROWSER=1");
+        }
+        say(&msg);
+    }
+    found
+}
+
+fn on_path(names: &[&str]) -> Option<PathBuf> {
+    let path = std::env::var_os("PATH")?;
+    std::env::split_paths(&path)
+        .flat_map(|d| names.iter().map(move |n| d.join(n)))
+        .find(|p| p.is_file())
+}
+
+/// One ChromeDriver process and one headless Chromium session of it,
+/// both ended on drop.
+struct Driver {
+    child: Child,
+    port: u16,
+    session: String,
+    _profile: tempfile::TempDir,
+}
+
+impl Driver {
+    fn start(chromium: &Path, chromedriver: &Path) -> Driver {
+        let port = free_port();
+        let child = Command::new(chromedriver)
+            .arg(format!("--port={port}"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start chromedriver");
+        let profile = tempfile::tempdir().unwrap();
+        let mut d = Driver {
+            child,
+            port,
+            session: String::new(),
+            _profile: profile,
+        };
+        let t = Instant::now();
+        while !matches!(http(port, "GET", "/status", None), Ok((200, _, _))) {
+            assert!(
+                t.elapsed() < Duration::from_secs(30),
+                "chromedriver did not start"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let caps = serde_json::json!({"capabilities": {"alwaysMatch": {"goog:chromeOptions": {
+            "binary": chromium,
+            "args": ["--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+                     "--disable-quic", "--disable-background-networking",
+                     "--disable-component-update", "--disable-sync", "--no-first-run",
+                     "--no-default-browser-check", "--window-size=1400,1000",
+                     format!("--user-data-dir={}", d._profile.path().display())]
+        }}}});
+        let v = d.call("POST", "/session", Some(caps));
+        d.session = v["sessionId"]
+            .as_str()
+            .unwrap_or_else(|| panic!("no WebDriver session: {v}"))
+            .to_string();
+        d
+    }
+
+    /// One WebDriver command; its `value`, or a panic with the driver's error.
+    fn call(&self, method: &str, path: &str, body: Option<serde_json::Value>) -> serde_json::Value {
+        let body = body.map(|b| b.to_string());
+        let (st, _, b) = http(self.port, method, path, body.as_deref())
+            .unwrap_or_else(|e| panic!("WebDriver {method} {path}: {e}"));
+        let v = json(&b);
+        assert_eq!(st, 200, "WebDriver {method} {path}: {v}");
+        v["value"].clone()
+    }
+
+    fn cmd(&self, method: &str, what: &str, body: serde_json::Value) -> serde_json::Value {
+        let path = format!("/session/{}/{what}", self.session);
+        self.call(method, &path, Some(body))
+    }
+
+    fn goto(&self, url: &str) {
+        self.cmd("POST", "url", serde_json::json!({ "url": url }));
+    }
+
+    /// The element matching `css`, waited for (the page renders from its
+    /// polls).
+    fn find(&self, css: &str) -> String {
+        let t = Instant::now();
+        loop {
+            let path = format!("/session/{}/element", self.session);
+            let body = serde_json::json!({"using": "css selector", "value": css}).to_string();
+            let (st, _, b) = http(self.port, "POST", &path, Some(&body)).unwrap();
+            if st == 200 {
+                let v = json(&b);
+                if let Some((_, id)) = v["value"].as_object().and_then(|o| o.iter().next()) {
+                    return id.as_str().unwrap().to_string();
+                }
+            }
+            assert!(
+                t.elapsed() < Duration::from_secs(60),
+                "no element {css} on {}: {}",
+                self.url(),
+                self.cmd("GET", "source", serde_json::Value::Null)
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+
+    fn click(&self, css: &str) {
+        let e = self.find(css);
+        self.cmd("POST", &format!("element/{e}/click"), serde_json::json!({}));
+    }
+
+    fn type_into(&self, css: &str, text: &str) {
+        let e = self.find(css);
+        self.cmd("POST", &format!("element/{e}/clear"), serde_json::json!({}));
+        self.cmd(
+            "POST",
+            &format!("element/{e}/value"),
+            serde_json::json!({ "text": text }),
+        );
+    }
+
+    /// The text of the element matching `css`, once it contains `needle`.
+    fn text(&self, css: &str, needle: &str) -> String {
+        let t = Instant::now();
+        loop {
+            let e = self.find(css);
+            let path = format!("/session/{}/element/{e}/text", self.session);
+            if let Ok((200, _, b)) = http(self.port, "GET", &path, None) {
+                let text = json(&b)["value"].as_str().unwrap_or_default().to_string();
+                if text.contains(needle) {
+                    return text;
+                }
+                assert!(
+                    t.elapsed() < Duration::from_secs(60),
+                    "{css} says {text:?}, not {needle:?}"
+                );
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+
+    /// The open `confirm()`'s message, answered yes or no.
+    fn answer(&self, yes: bool) -> String {
+        let t = Instant::now();
+        let text = loop {
+            let path = format!("/session/{}/alert/text", self.session);
+            let (st, _, b) = http(self.port, "GET", &path, None).unwrap();
+            if st == 200 {
+                break json(&b)["value"].as_str().unwrap_or_default().to_string();
+            }
+            assert!(t.elapsed() < Duration::from_secs(10), "no dialog opened");
+            std::thread::sleep(Duration::from_millis(50));
+        };
+        let what = if yes { "alert/accept" } else { "alert/dismiss" };
+        self.cmd("POST", what, serde_json::json!({}));
+        text
+    }
+
+    fn url(&self) -> String {
+        let path = format!("/session/{}/url", self.session);
+        let (_, _, b) = http(self.port, "GET", &path, None).unwrap();
+        json(&b)["value"].as_str().unwrap_or_default().to_string()
+    }
+}
+
+impl Drop for Driver {
+    fn drop(&mut self) {
+        if !self.session.is_empty() {
+            let _ = http(
+                self.port,
+                "DELETE",
+                &format!("/session/{}", self.session),
+                None,
+            );
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn status_of(port: u16, path: &str) -> u16 {
+    http(port, "GET", path, None).unwrap().0
+}
+
+/// Waits until `what` of `path`'s JSON holds (a job's or sweep's status).
+fn wait_for(port: u16, path: &str, want: &str) -> serde_json::Value {
+    let t = Instant::now();
+    loop {
+        let (_, _, b) = http(port, "GET", path, None).unwrap();
+        let v = json(&b);
+        if v["status"] == want {
+            return v;
+        }
+        assert!(
+            t.elapsed() < Duration::from_secs(120),
+            "{path} never {want}: {v}"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// The dashboard's buttons do what they say when a user clicks them:
+/// the form, typed into and submitted; Cancel on a running job; Delete on
+/// a finished job and sweep, nothing deleted while its confirmation is
+/// dismissed.
+#[test]
+fn dashboard_buttons_act_when_clicked() {
+    let Some(chromium) = required(find_chromium(), "chromium binary on PATH") else {
+        return;
+    };
+    let driver = std::env::var_os("FIBERNET_CHROMEDRIVER")
+        .map(PathBuf::from)
+        .or_else(|| on_path(&["chromedriver"]));
+    let Some(chromedriver) = required(driver, "chromedriver on PATH (Debian's `chromium-driver`)")
+    else {
+        return;
+    };
+    let srv = start_server();
+    let port = srv.port;
+    let base = format!("http://127.0.0.1:{port}");
+    let d = Driver::start(&chromium, &chromedriver);
+
+    // 1. Type a scene into the form and click Submit.
+    d.goto(&format!("{base}/"));
+    d.type_into("input[name=size]", "16");
+    d.type_into("input[name=nodes]", "134, 138");
+    d.type_into("input[name=steps]", "2");
+    d.click("#submit-button");
+    let line = d.text("#submit-status", "submitted job ");
+    let id: String = line
+        .split("submitted job ")
+        .nth(1)
+        .unwrap_or_else(|| panic!("the form did not submit: {line:?}"))
+        .chars()
+        .take_while(|c| c.is_ascii_hexdigit() || *c == '-')
+        .collect();
+    let job = wait_for(port, &format!("/v1/jobs/{id}"), "succeeded");
+    assert_eq!(job["spec"]["network"]["size"], 16, "{job}");
+    assert_eq!(
+        job["spec"]["dipoles"][0]["nodes"],
+        serde_json::json!([134, 138])
+    );
+    assert_eq!(job["spec"]["loading"]["steps"], 2);
+
+    // 2. Delete it from its page: dismissed, nothing happens; accepted, it
+    //    is gone from the server and the page says so.
+    d.goto(&format!("{base}/?job={id}"));
+    d.click("#delete-job");
+    let asked = d.answer(false);
+    assert!(
+        asked.contains(&id),
+        "the confirmation names the job: {asked:?}"
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(
+        status_of(port, &format!("/v1/jobs/{id}")),
+        200,
+        "deleted though dismissed"
+    );
+    d.click("#delete-job");
+    d.answer(true);
+    d.text("#deleted", &id);
+    assert_eq!(status_of(port, &format!("/v1/jobs/{id}")), 404);
+    assert!(
+        !d.url().contains("job="),
+        "the page still names the job: {}",
+        d.url()
+    );
+
+    // 3. Cancel a running job from the list; its page then offers Delete.
+    let slow = r#"{"network": {"size": 256, "p": 0.67}, "dipoles": [{"nodes": [32896, 32900]}]}"#;
+    let (st, _, b) = http(port, "POST", "/v1/jobs", Some(slow)).unwrap();
+    assert_eq!(st, 202, "{b}");
+    let slow_id = json(&b)["id"].as_str().unwrap().to_string();
+    d.goto(&format!("{base}/"));
+    d.click(&format!("button.cancel[data-job=\"{slow_id}\"]"));
+    wait_for(port, &format!("/v1/jobs/{slow_id}"), "cancelled");
+    d.goto(&format!("{base}/?job={slow_id}"));
+    d.click("#delete-job");
+    d.answer(true);
+    d.text("#deleted", &slow_id);
+    assert_eq!(status_of(port, &format!("/v1/jobs/{slow_id}")), 404);
+
+    // 4. Delete a finished sweep from its page.
+    let spec = r#"{"base": {"network": {"size": 16}, "dipoles": [{"center": 134}]},
+                   "axes": {"force": [0.2, 0.4]}}"#;
+    let (st, _, b) = http(port, "POST", "/v1/sweeps", Some(spec)).unwrap();
+    assert_eq!(st, 202, "{b}");
+    let sweep = json(&b)["id"].as_str().unwrap().to_string();
+    wait_for(port, &format!("/v1/sweeps/{sweep}"), "succeeded");
+    d.goto(&format!("{base}/?sweep={sweep}"));
+    d.click("#delete-sweep");
+    let asked = d.answer(true);
+    assert!(asked.contains(&sweep), "{asked:?}");
+    d.text("#deleted", &sweep);
+    assert_eq!(status_of(port, &format!("/v1/sweeps/{sweep}")), 404);
 }
