@@ -43,8 +43,15 @@ function fraction(job) {
   return Math.min(1, Math.max(0, ((p.solve || 0) + Math.max((p.step || 1) - 1, 0) / steps) / solves));
 }
 
+// A queued job's or sweep's place in the queue (`queued_ahead`).
+function aheadText(x) {
+  if (x.status !== "queued" || x.queued_ahead == null) return "";
+  return x.queued_ahead === 0 ? "next" : `${x.queued_ahead} ahead`;
+}
+
 function progressText(job) {
   const p = job.progress;
+  if (job.status === "queued") return aheadText(job);
   if (job.status === "running" && p) {
     const s = p.solves > 1 ? `solve ${p.solve + 1}/${p.solves} ` : "";
     return `${s}step ${p.step}/${p.steps} it ${p.iteration} |F| ${Number(p.max_force).toExponential(1)}`;
@@ -84,6 +91,24 @@ async function poll() {
     $("#conn").classList.add("bad");
   } finally {
     setTimeout(poll, POLL_MS);
+  }
+}
+
+// The service's load in the header (`GET /v1/status`), less often than
+// the lists: it counts every job.
+const STATUS_MS = 5000;
+async function pollStatus() {
+  try {
+    const r = await fetch("/v1/status", { cache: "no-store" });
+    if (!r.ok) throw new Error(`GET /v1/status: ${r.status}`);
+    const s = await r.json();
+    const w = `${s.workers} worker${s.workers === 1 ? "" : "s"}`;
+    const sw = s.sweeps.running + s.sweeps.queued ? `, sweeps ${s.sweeps.running} running ${s.sweeps.queued} queued` : "";
+    $("#load").textContent = `${w}: ${s.jobs.running} running, ${s.jobs.queued} queued${sw}`;
+  } catch (e) {
+    $("#load").textContent = "";
+  } finally {
+    setTimeout(pollStatus, STATUS_MS);
   }
 }
 
@@ -130,7 +155,8 @@ function renderJobs() {
 
 // ---- sweeps ----
 function sweepText(s) {
-  if (s.status === "running" || s.status === "queued") return `${s.points_done}/${s.points} points`;
+  if (s.status === "queued") return `${s.points} points, ${aheadText(s)}`;
+  if (s.status === "running") return `${s.points_done}/${s.points} points`;
   if (s.status !== "succeeded") return "";
   return s.reused_from ? "done (reused)" : "done";
 }
@@ -439,6 +465,7 @@ function init() {
   if (q.get("job")) select(q.get("job"));
   else if (q.get("sweep")) selectSweep(q.get("sweep"));
   poll();
+  pollStatus();
   if (q.get("autosubmit") === "1") form.requestSubmit($("#submit-button"));
 }
 

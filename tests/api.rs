@@ -1059,3 +1059,88 @@ async fn a_queued_or_running_job_is_not_deleted_until_cancelled() {
         assert_eq!(api.get(&format!("/v1/jobs/{id}")).await.status(), 404);
     }
 }
+
+/// A queued job or sweep says how many go before it, and `/v1/status`
+/// counts the jobs and sweeps in each state. No workers here, so nothing
+/// leaves the queue but by cancel.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn queued_work_knows_its_place_and_the_status_counts_it() {
+    let app = spawn_app_with(|c| c.workers = 0).await;
+    let api = Api::from(&app);
+    let mut ids = vec![];
+    for seed in 1..=4 {
+        let mut spec = small_spec();
+        spec["network"]["seed"] = json!(seed);
+        ids.push(api.submit(&spec).await);
+    }
+    let ahead = |v: &Value| v["queued_ahead"].as_i64();
+    for (k, id) in ids.iter().enumerate() {
+        assert_eq!(ahead(&api.job(id).await), Some(k as i64), "job {k}");
+    }
+    // The list says the same, newest first.
+    let list: Value = api.get("/v1/jobs").await.json().await.unwrap();
+    let listed: Vec<_> = list["items"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(ahead)
+        .collect();
+    assert_eq!(listed, [Some(3), Some(2), Some(1), Some(0)]);
+    // A sweep waits behind every queued job, even one submitted after it.
+    let sweep = json!({"base": {"network": {"size": 16}, "dipoles": [{"center": 134}]},
+                       "axes": {"force": [0.2, 0.4]}});
+    let r = api
+        .client
+        .post(app.url("/v1/sweeps"))
+        .header("content-type", "application/json")
+        .body(sweep.to_string())
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 202);
+    let sweep: Value = r.json().await.unwrap();
+    assert_eq!(ahead(&sweep), Some(4));
+    let sweep_id = sweep["id"].as_str().unwrap().to_string();
+    let mut later = small_spec();
+    later["network"]["seed"] = json!(9);
+    let later = api.submit(&later).await;
+    assert_eq!(ahead(&api.job(&later).await), Some(4));
+    let sweep_ahead = || async {
+        let v: Value = api
+            .get(&format!("/v1/sweeps/{sweep_id}"))
+            .await
+            .json()
+            .await
+            .unwrap();
+        ahead(&v)
+    };
+    assert_eq!(sweep_ahead().await, Some(5));
+    // Cancelled, a job leaves the queue: those after it move up.
+    let r = api.post(&format!("/v1/jobs/{}/cancel", ids[1])).await;
+    assert_eq!(r.status(), 200);
+    assert_eq!(ahead(&api.job(&ids[1]).await), None);
+    assert_eq!(ahead(&api.job(&ids[0]).await), Some(0));
+    assert_eq!(ahead(&api.job(&ids[2]).await), Some(1));
+    assert_eq!(ahead(&api.job(&later).await), Some(3));
+    assert_eq!(sweep_ahead().await, Some(4));
+
+    let s: Value = api.get("/v1/status").await.json().await.unwrap();
+    assert_eq!(
+        s["jobs"],
+        json!({"queued": 4, "running": 0, "succeeded": 0, "failed": 0, "cancelled": 1})
+    );
+    assert_eq!(
+        s["sweeps"],
+        json!({"queued": 1, "running": 0, "succeeded": 0, "failed": 0, "cancelled": 0})
+    );
+    assert_eq!(s["workers"], 0);
+    assert_eq!(s["version"], env!("CARGO_PKG_VERSION"));
+    let cores = std::thread::available_parallelism().unwrap().get();
+    assert_eq!(s["cores"], cores);
+    assert!(s["sweep_threads"].as_u64().unwrap() <= cores as u64);
+    let started = s["started_at"].as_str().unwrap();
+    assert!(
+        started.len() > 20 && started.ends_with('Z') && started.as_bytes()[10] == b'T',
+        "{started}"
+    );
+}

@@ -723,7 +723,7 @@ fn wait_for(port: u16, path: &str, want: &str) -> serde_json::Value {
 /// The dashboard's buttons do what they say when a user clicks them:
 /// the form, typed into and submitted; Cancel on a running job; Delete on
 /// a finished job and sweep, nothing deleted while its confirmation is
-/// dismissed.
+/// dismissed. The header shows the service's load.
 #[test]
 fn dashboard_buttons_act_when_clicked() {
     let Some(chromium) = required(find_chromium(), "chromium binary on PATH") else {
@@ -794,6 +794,8 @@ fn dashboard_buttons_act_when_clicked() {
     assert_eq!(st, 202, "{b}");
     let slow_id = json(&b)["id"].as_str().unwrap().to_string();
     d.goto(&format!("{base}/"));
+    // The header shows the service's load (`GET /v1/status`).
+    d.text("#load", "1 running, 0 queued");
     d.click(&format!("button.cancel[data-job=\"{slow_id}\"]"));
     wait_for(port, &format!("/v1/jobs/{slow_id}"), "cancelled");
     d.goto(&format!("{base}/?job={slow_id}"));

@@ -53,11 +53,25 @@ pub struct JobRow {
     pub code_version: String,
     /// The job whose documents this one serves (same spec, same build).
     pub reused_from: Option<String>,
+    /// While queued: the queued jobs before it in claiming order.
+    pub queued_ahead: Option<i64>,
 }
 
-const JOB_COLUMNS: &str =
-    "seq, id, spec, spec_hash, status, progress, cancel_requested, attempts, \
-     created_at, started_at, finished_at, error, code_version, reused_from";
+macro_rules! job_columns {
+    () => {
+        "seq, id, spec, spec_hash, status, progress, cancel_requested, attempts, \
+         created_at, started_at, finished_at, error, code_version, reused_from"
+    };
+}
+
+/// A job's columns for statements on one row. They read `jobs` unaliased,
+/// so `queued_ahead` counts against the row at hand (after an UPDATE, its
+/// new status): a range of the `(status, seq)` index.
+const JOB_COLUMNS: &str = concat!(
+    job_columns!(),
+    ", CASE WHEN status = 'queued' THEN (SELECT COUNT(*) FROM jobs q \
+       WHERE q.status = 'queued' AND q.seq < jobs.seq) END AS queued_ahead"
+);
 
 fn job_from_row(r: &sqlx::sqlite::SqliteRow) -> Result<JobRow, sqlx::Error> {
     Ok(JobRow {
@@ -75,6 +89,7 @@ fn job_from_row(r: &sqlx::sqlite::SqliteRow) -> Result<JobRow, sqlx::Error> {
         error: r.try_get("error")?,
         code_version: r.try_get("code_version")?,
         reused_from: r.try_get("reused_from")?,
+        queued_ahead: r.try_get("queued_ahead")?,
     })
 }
 
@@ -123,14 +138,20 @@ pub struct ListFilter {
 
 /// Newest first.
 pub async fn list_jobs(pool: &SqlitePool, f: &ListFilter) -> Result<Vec<JobRow>, sqlx::Error> {
+    // The queue ranked once, not counted per row: with 2000 jobs queued, a
+    // page of 500 took 56 ms with a count per row, 14 ms so and 10 ms
+    // without `queued_ahead` (fastest of 5-7 over HTTP).
     let sql = format!(
-        "SELECT {JOB_COLUMNS} FROM jobs \
+        "WITH ahead AS (SELECT seq AS qseq, ROW_NUMBER() OVER (ORDER BY seq) - 1 AS n \
+                        FROM jobs WHERE status = 'queued') \
+         SELECT {}, ahead.n AS queued_ahead FROM jobs LEFT JOIN ahead ON ahead.qseq = jobs.seq \
          WHERE (?1 IS NULL OR status = ?1) \
            AND (?2 IS NULL OR created_at > ?2) \
            AND (?3 IS NULL OR created_at < ?3) \
            AND (?4 IS NULL OR seq < ?4) \
            AND (?6 IS NULL OR spec_hash = ?6) \
-         ORDER BY seq DESC LIMIT ?5"
+         ORDER BY seq DESC LIMIT ?5",
+        job_columns!()
     );
     let rows = sqlx::query(&sql)
         .bind(&f.status)

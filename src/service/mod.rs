@@ -55,6 +55,8 @@ pub struct Shared {
     /// Set after the shutdown grace period: every running solve stops and
     /// its job returns to the queue.
     pub abort: Arc<AtomicBool>,
+    /// When this process started serving (RFC 3339, UTC).
+    pub started_at: String,
 }
 
 impl Shared {
@@ -194,6 +196,7 @@ impl App {
             notify: Notify::new(),
             running: Mutex::new(HashMap::new()),
             abort: Arc::new(AtomicBool::new(false)),
+            started_at: db::now(),
         });
         Ok(App { listener, state })
     }

@@ -8,7 +8,7 @@ use super::error::{ErrorBody, ErrorDetail};
 use super::pictures::{JobPicture, PictureLink, PictureList, SweepPicture};
 use super::routes::interactions::InteractionList;
 use super::routes::jobs::{Job, JobLinks, JobList, JobProgress, JobStatus, SceneSpecDoc};
-use super::routes::meta::Health;
+use super::routes::meta::{Health, ServiceStatus, StateCounts};
 use super::routes::sweeps::{
     PointCounts, SweepCache, SweepJob, SweepLinks, SweepList, SweepSpecDoc,
 };
@@ -43,20 +43,22 @@ use super::routes::Deletion;
         super::pictures::sweep_svg_doc,
         super::pictures::sweep_png_doc,
         super::routes::meta::healthz,
+        super::routes::meta::status,
         super::routes::meta::openapi_json,
     ),
     components(schemas(
         Job, JobLinks, JobList, JobProgress, JobStatus, SceneSpecDoc,
         ErrorBody, ErrorDetail, Interaction, InteractionList, Health,
         SweepJob, SweepLinks, SweepCache, PointCounts, SweepSpecDoc, SweepList,
-        PictureList, PictureLink, JobPicture, SweepPicture, Deletion
+        PictureList, PictureLink, JobPicture, SweepPicture, Deletion,
+        ServiceStatus, StateCounts
     )),
     tags(
         (name = "jobs", description = "Scene jobs"),
         (name = "interactions", description = "Two-dipole interaction energies"),
         (name = "sweeps", description = "Parameter sweeps and studies (one worker runs a sweep whole, sharing sub-solves)"),
         (name = "pictures", description = "Pictures of jobs and plots of sweeps, SVG or PNG (`NAME.svg`, `NAME.png`)"),
-        (name = "meta", description = "Liveness and API description"),
+        (name = "meta", description = "Liveness, the service's state and load, and the API description"),
     )
 )]
 pub struct ApiDoc;

@@ -123,6 +123,11 @@ pub struct Job {
     /// features), so the same numbers, timings included. Absent when the job
     /// was solved itself. Submit with `?reuse=false` to have it solved.
     pub reused_from: Option<String>,
+    /// While queued: how many queued jobs workers take before this one
+    /// (first in, first out), so 0 is next. A job whose twin (the same
+    /// spec) is running waits for the twin's result instead, and is passed
+    /// over meanwhile. Null once it runs.
+    pub queued_ahead: Option<i64>,
     /// The canonical spec, every default written out.
     #[schema(value_type = Object)]
     pub spec: Value,
@@ -156,6 +161,7 @@ impl From<JobRow> for Job {
             cancel_requested: r.cancel_requested,
             attempts: r.attempts,
             reused_from: r.reused_from,
+            queued_ahead: r.queued_ahead,
         }
     }
 }

@@ -1,4 +1,4 @@
-//! Liveness and the API description.
+//! Liveness, the service's state, and the API description.
 
 use std::sync::OnceLock;
 
@@ -16,6 +16,7 @@ use crate::service::AppState;
 pub fn router() -> Router<AppState> {
     Router::new()
         .route("/healthz", get(healthz))
+        .route("/v1/status", get(status))
         .route("/openapi.json", get(openapi_json))
 }
 
@@ -34,6 +35,75 @@ pub async fn healthz(State(st): State<AppState>) -> Result<Json<Health>, ApiErro
     Ok(Json(Health {
         status: "ok".into(),
         version: crate::VERSION.into(),
+    }))
+}
+
+/// How many jobs or sweeps are in each state.
+#[derive(Debug, Default, Serialize, ToSchema)]
+pub struct StateCounts {
+    pub queued: i64,
+    pub running: i64,
+    pub succeeded: i64,
+    pub failed: i64,
+    pub cancelled: i64,
+}
+
+/// What the service is and how busy it is.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct ServiceStatus {
+    pub version: String,
+    /// The commit the binary was built from (`-dirty` if its sources
+    /// differed), if built in a git checkout.
+    pub commit: Option<String>,
+    /// What fixes its numbers beyond a spec (`fibernet.build` of results).
+    pub build: String,
+    /// When this process started serving (RFC 3339, UTC).
+    pub started_at: String,
+    /// Jobs solved at once (`--workers`).
+    pub workers: usize,
+    /// Points a sweep runs at once while the other workers are idle.
+    pub sweep_threads: usize,
+    /// CPU cores this process may use.
+    pub cores: usize,
+    /// Wall-time limit per job, seconds.
+    pub job_time_limit_s: f64,
+    pub jobs: StateCounts,
+    pub sweeps: StateCounts,
+}
+
+async fn counts(pool: &sqlx::SqlitePool, table: &str) -> Result<StateCounts, sqlx::Error> {
+    let sql = format!("SELECT status, COUNT(*) FROM {table} GROUP BY status");
+    let rows: Vec<(String, i64)> = sqlx::query_as(&sql).fetch_all(pool).await?;
+    let mut c = StateCounts::default();
+    for (status, n) in rows {
+        match status.as_str() {
+            "queued" => c.queued = n,
+            "running" => c.running = n,
+            "succeeded" => c.succeeded = n,
+            "failed" => c.failed = n,
+            "cancelled" => c.cancelled = n,
+            _ => {}
+        }
+    }
+    Ok(c)
+}
+
+/// The service's build, configuration and load: jobs and sweeps by state.
+#[utoipa::path(get, path = "/v1/status", tag = "meta",
+    responses((status = 200, description = "The service's state", body = ServiceStatus)))]
+pub async fn status(State(st): State<AppState>) -> Result<Json<ServiceStatus>, ApiError> {
+    let cores = crate::pair::cores();
+    Ok(Json(ServiceStatus {
+        version: crate::VERSION.into(),
+        commit: crate::COMMIT.map(str::to_owned),
+        build: crate::build_key(),
+        started_at: st.started_at.clone(),
+        workers: st.config.workers,
+        sweep_threads: super::sweeps::sweep_threads(st.config.workers, cores),
+        cores,
+        job_time_limit_s: st.config.job_time_limit.as_secs_f64(),
+        jobs: counts(&st.pool, "jobs").await?,
+        sweeps: counts(&st.pool, "sweeps").await?,
     }))
 }
 

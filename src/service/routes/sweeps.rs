@@ -92,6 +92,10 @@ pub struct SweepJob {
     /// the same build, so the same rows, timings included. Absent when it
     /// ran itself; submit with `?reuse=false` to have it run.
     pub reused_from: Option<String>,
+    /// While queued: the queued jobs and earlier queued sweeps that workers
+    /// take before this one (every queued job goes before any sweep), so 0
+    /// is next. Null once it runs.
+    pub queued_ahead: Option<i64>,
     pub links: SweepLinks,
 }
 
@@ -111,11 +115,16 @@ struct SweepRow {
     error: Option<String>,
     code_version: String,
     reused_from: Option<String>,
+    queued_ahead: Option<i64>,
 }
 
+/// Read from `sweeps` unaliased (as `db`'s job columns are).
 const COLUMNS: &str = "id, spec, spec_hash, status, points, points_done, progress, \
     cancel_requested, attempts, created_at, started_at, finished_at, error, code_version, \
-    reused_from";
+    reused_from, CASE WHEN status = 'queued' THEN \
+      (SELECT COUNT(*) FROM jobs q WHERE q.status = 'queued') \
+      + (SELECT COUNT(*) FROM sweeps q WHERE q.status = 'queued' AND q.seq < sweeps.seq) \
+    END AS queued_ahead";
 
 fn from_row(r: &sqlx::sqlite::SqliteRow) -> Result<SweepRow, sqlx::Error> {
     Ok(SweepRow {
@@ -134,6 +143,7 @@ fn from_row(r: &sqlx::sqlite::SqliteRow) -> Result<SweepRow, sqlx::Error> {
         error: r.try_get("error")?,
         code_version: r.try_get("code_version")?,
         reused_from: r.try_get("reused_from")?,
+        queued_ahead: r.try_get("queued_ahead")?,
     })
 }
 
@@ -194,6 +204,7 @@ impl From<SweepRow> for SweepJob {
             cancel_requested: r.cancel_requested,
             attempts: r.attempts,
             reused_from: r.reused_from,
+            queued_ahead: r.queued_ahead,
         }
     }
 }
