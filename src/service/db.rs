@@ -138,9 +138,9 @@ pub struct ListFilter {
 
 /// Newest first.
 pub async fn list_jobs(pool: &SqlitePool, f: &ListFilter) -> Result<Vec<JobRow>, sqlx::Error> {
-    // The queue ranked once, not counted per row: with 2000 jobs queued, a
-    // page of 500 took 56 ms with a count per row, 14 ms so and 10 ms
-    // without `queued_ahead` (fastest of 5-7 over HTTP).
+    // The queue is ranked once, not counted per row. With 2000 jobs queued
+    // a page of 500 took 56 ms counted per row, 14 ms ranked once, and
+    // 10 ms without `queued_ahead` (fastest of 5-7 over HTTP).
     let sql = format!(
         "WITH ahead AS (SELECT seq AS qseq, ROW_NUMBER() OVER (ORDER BY seq) - 1 AS n \
                         FROM jobs WHERE status = 'queued') \
