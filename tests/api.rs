@@ -1144,3 +1144,85 @@ async fn queued_work_knows_its_place_and_the_status_counts_it() {
         "{started}"
     );
 }
+
+/// `examples/client.py` (Python's standard library alone), run against the
+/// service: it prints a job's result and a sweep's CSV byte for byte as
+/// the service serves them, and exits 2 naming the field of a bad spec.
+/// Skipped without `python3` unless `FIBERNET_REQUIRE_PYTHON=1` (`.ci/run`).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_python_client_prints_what_the_service_serves() {
+    let python = std::env::var_os("PATH").and_then(|p| {
+        std::env::split_paths(&p)
+            .map(|d| d.join("python3"))
+            .find(|p| p.is_file())
+    });
+    let Some(python) = python else {
+        assert_ne!(
+            std::env::var("FIBERNET_REQUIRE_PYTHON").as_deref(),
+            Ok("1"),
+            "no python3 on PATH, but FIBERNET_REQUIRE_PYTHON=1"
+        );
+        eprintln!("SKIPPED: no python3 on PATH");
+        return;
+    };
+    let app = spawn_app().await;
+    let api = Api::from(&app);
+    let dir = tempfile::tempdir().unwrap();
+    let run = |args: Vec<String>| {
+        let python = python.clone();
+        let base = app.base.clone();
+        async move {
+            tokio::task::spawn_blocking(move || {
+                std::process::Command::new(python)
+                    .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/client.py"))
+                    .args(["--server", &base])
+                    .args(args)
+                    .output()
+                    .unwrap()
+            })
+            .await
+            .unwrap()
+        }
+    };
+    let write = |name: &str, v: &Value| {
+        let p = dir.path().join(name);
+        std::fs::write(&p, v.to_string()).unwrap();
+        p.display().to_string()
+    };
+
+    let out = run(vec![write("scene.json", &small_spec())]).await;
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    assert!(stderr.contains("succeeded"), "{stderr}");
+    let list: Value = api.get("/v1/jobs").await.json().await.unwrap();
+    let id = list["items"][0]["id"].as_str().unwrap().to_string();
+    let served = api
+        .get(&format!("/v1/jobs/{id}/result"))
+        .await
+        .bytes()
+        .await;
+    assert_eq!(out.stdout, served.unwrap().to_vec());
+
+    let bad = json!({"network": {"size": 17}, "dipoles": [{"nodes": [1, 2]}]});
+    let out = run(vec![write("bad.json", &bad)]).await;
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("network.size"), "{stderr}");
+    assert!(out.stdout.is_empty());
+
+    let sweep = json!({"base": {"network": {"size": 16}, "dipoles": [{"center": 134}]},
+                       "axes": {"force": [0.2, 0.4]}});
+    let file = write("sweep.json", &sweep);
+    let out = run(vec!["--sweep".into(), "--csv".into(), file]).await;
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    let list: Value = api.get("/v1/sweeps").await.json().await.unwrap();
+    let id = list["items"][0]["id"].as_str().unwrap().to_string();
+    let csv = api
+        .get(&format!("/v1/sweeps/{id}/results?format=csv"))
+        .await
+        .bytes()
+        .await;
+    assert_eq!(out.stdout, csv.unwrap().to_vec());
+    assert_eq!(String::from_utf8_lossy(&out.stdout).lines().count(), 3);
+}

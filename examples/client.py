@@ -1,0 +1,174 @@
+#!/usr/bin/env python3
+"""A fibernet client from Python's standard library alone.
+
+From the shell (the service at $FIBERNET_URL, default http://127.0.0.1:8080):
+
+    python3 examples/client.py examples/single.json > result.json
+    python3 examples/client.py --sweep examples/fig3_sweep.json --csv > rows.csv
+
+The result is printed byte for byte as the service stores it (the document
+`fibernet solve` prints); progress goes to stderr. Exit status: 0 when the
+job or sweep succeeded, 1 when it failed or was cancelled, 2 when the
+service refused the spec (the message names the field).
+
+From Python:
+
+    import sys; sys.path.insert(0, "examples")
+    from client import Fibernet
+    fn = Fibernet()
+    job = fn.submit({"network": {"size": 16}, "dipoles": [{"nodes": [136, 140]}]})
+    job = fn.wait(job["id"])
+    result = fn.result(job["id"])         # a dict; fn.get_text(...) for bytes
+    print(result["energy"]["elastic"], result["solver"]["max_force"])
+"""
+
+import argparse
+import json
+import os
+import sys
+import time
+import urllib.error
+import urllib.request
+
+FINISHED = ("succeeded", "failed", "cancelled")
+
+
+class FibernetError(Exception):
+    """An error answer: `status` (HTTP), `code`, `message`, `field`."""
+
+    def __init__(self, status, code, message, field=None):
+        super().__init__(f"{status} {code}: {message}" + (f" (field `{field}`)" if field else ""))
+        self.status, self.code, self.message, self.field = status, code, message, field
+
+
+class Fibernet:
+    def __init__(self, url=None, timeout=60.0):
+        self.url = (url or os.environ.get("FIBERNET_URL") or "http://127.0.0.1:8080").rstrip("/")
+        self.timeout = timeout
+
+    def request(self, method, path, body=None):
+        """The answer's body as bytes; raises FibernetError on an error answer."""
+        data = None if body is None else json.dumps(body).encode()
+        req = urllib.request.Request(self.url + path, data=data, method=method)
+        if data is not None:
+            req.add_header("Content-Type", "application/json")
+        try:
+            with urllib.request.urlopen(req, timeout=self.timeout) as r:
+                return r.read()
+        except urllib.error.HTTPError as e:
+            text = e.read().decode(errors="replace")
+            try:
+                err = json.loads(text)["error"]
+            except (ValueError, KeyError, TypeError):
+                raise FibernetError(e.code, "http_error", text) from None
+            raise FibernetError(e.code, err.get("code"), err.get("message"), err.get("field")) from None
+
+    def get(self, path):
+        return json.loads(self.request("GET", path))
+
+    def get_text(self, path):
+        return self.request("GET", path).decode()
+
+    # ---- jobs ----
+    def submit(self, spec, reuse=True):
+        """Submits a scene spec (a dict); returns the queued job."""
+        return json.loads(self.request("POST", "/v1/jobs" + ("" if reuse else "?reuse=false"), spec))
+
+    def job(self, job_id):
+        return self.get(f"/v1/jobs/{job_id}")
+
+    def wait(self, job_id, poll=0.5, report=None):
+        """Polls until the job has finished; returns it. `report(job)` is
+        called on every poll (for progress)."""
+        while True:
+            job = self.job(job_id)
+            if report:
+                report(job)
+            if job["status"] in FINISHED:
+                return job
+            time.sleep(poll)
+
+    def result(self, job_id):
+        return self.get(f"/v1/jobs/{job_id}/result")
+
+    def strains(self, job_id):
+        return self.get(f"/v1/jobs/{job_id}/strains")
+
+    def clusters(self, job_id):
+        return self.get(f"/v1/jobs/{job_id}/clusters")
+
+    def cancel(self, job_id):
+        return json.loads(self.request("POST", f"/v1/jobs/{job_id}/cancel"))
+
+    # ---- sweeps ----
+    def submit_sweep(self, spec, reuse=True):
+        return json.loads(self.request("POST", "/v1/sweeps" + ("" if reuse else "?reuse=false"), spec))
+
+    def sweep(self, sweep_id):
+        return self.get(f"/v1/sweeps/{sweep_id}")
+
+    def wait_sweep(self, sweep_id, poll=1.0, report=None):
+        while True:
+            s = self.sweep(sweep_id)
+            if report:
+                report(s)
+            if s["status"] in FINISHED:
+                return s
+            time.sleep(poll)
+
+    def sweep_results(self, sweep_id, csv=False, table=None):
+        """The rows as a dict, or with `csv` as CSV text (`table="ensembles"`
+        for the ensemble table)."""
+        q = "?format=csv" + (f"&table={table}" if table else "") if csv else ""
+        path = f"/v1/sweeps/{sweep_id}/results{q}"
+        return self.get_text(path) if csv else self.get(path)
+
+
+def _progress(x):
+    """One line on stderr per change of state or progress."""
+    if x["status"] == "queued":
+        line = f"queued, {x.get('queued_ahead')} ahead"
+    elif x["status"] == "running" and "points" in x:
+        line = f"running, {x['points_done']}/{x['points']} points"
+    elif x["status"] == "running" and x.get("progress"):
+        p = x["progress"]
+        line = f"running, step {p['step']}/{p['steps']}, iteration {p['iteration']}, |F| {p['max_force']:.1e}"
+    else:
+        line = x["status"]
+    if line != getattr(_progress, "last", None):
+        print(f"{x['id']}: {line}", file=sys.stderr)
+        _progress.last = line
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description="Submit a scene (or a sweep) to fibernet, wait, print its result.")
+    ap.add_argument("spec", help="the spec file (JSON), or - for stdin")
+    ap.add_argument("--server", help="the service's URL (default $FIBERNET_URL or http://127.0.0.1:8080)")
+    ap.add_argument("--sweep", action="store_true", help="the spec is a sweep")
+    ap.add_argument("--csv", action="store_true", help="sweep: print the rows as CSV")
+    ap.add_argument("--no-reuse", action="store_true", help="solve even if this build solved the spec before")
+    a = ap.parse_args(argv)
+    spec = json.load(sys.stdin if a.spec == "-" else open(a.spec))
+    fn = Fibernet(a.server)
+    try:
+        if a.sweep:
+            s = fn.wait_sweep(fn.submit_sweep(spec, reuse=not a.no_reuse)["id"], report=_progress)
+            if s["status"] != "succeeded":
+                print(f"sweep {s['id']} {s['status']}: {s.get('error') or ''}", file=sys.stderr)
+                return 1
+            text = fn.sweep_results(s["id"], csv=a.csv) if a.csv else fn.get_text(f"/v1/sweeps/{s['id']}/results")
+        else:
+            job = fn.wait(fn.submit(spec, reuse=not a.no_reuse)["id"], report=_progress)
+            if job["status"] != "succeeded":
+                print(f"job {job['id']} {job['status']}: {job.get('error') or ''}", file=sys.stderr)
+                return 1
+            text = fn.get_text(f"/v1/jobs/{job['id']}/result")
+    except FibernetError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2 if e.status in (400, 415, 422) else 1
+    sys.stdout.write(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
