@@ -127,6 +127,15 @@ pub fn cores() -> usize {
     *CORES.get_or_init(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
 }
 
+/// Memory the machine can give without swapping (`MemAvailable` of
+/// `/proc/meminfo`), in bytes; None where that is not known.
+pub fn available_memory() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
 fn helper() -> Option<&'static Helper> {
     static HELPER: OnceLock<Option<&'static Helper>> = OnceLock::new();
     *HELPER.get_or_init(|| {
@@ -260,6 +269,23 @@ pub fn join(a: impl FnOnce(), b: impl FnOnce() + Send) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// On Linux the memory available is read, and lies below the total.
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn available_memory_is_read_below_the_total() {
+        let total: u64 = std::fs::read_to_string("/proc/meminfo")
+            .unwrap()
+            .lines()
+            .find_map(|l| l.strip_prefix("MemTotal:"))
+            .and_then(|v| v.split_whitespace().next()?.parse().ok())
+            .unwrap();
+        let avail = available_memory().expect("MemAvailable read");
+        assert!(
+            avail > 1 << 20 && avail <= total * 1024,
+            "{avail} of {total} kB"
+        );
+    }
 
     /// Both halves run, each once, with their effects visible after; a
     /// panic in either reaches the caller, after the other half is done,

@@ -775,12 +775,49 @@ pub fn run(sweep: &Sweep, obs: &mut (dyn StudyObserver + Send)) -> SweepResult {
 /// running jobs), so a sweep fills idle workers' cores and yields them,
 /// point by point, to the jobs that come. Each solve then runs on one
 /// thread: a point more gains more than `pair`'s helper does.
+/// Points run at once only as many as the memory available holds
+/// ([`memory_threads`]).
 pub fn run_with(
     sweep: &Sweep,
     obs: &mut (dyn StudyObserver + Send),
     threads: usize,
 ) -> SweepResult {
-    run_on(sweep, obs, threads, true).0
+    let held = crate::pair::available_memory().map_or(threads, |m| memory_threads(sweep, m));
+    if held < threads {
+        tracing::info!(
+            threads,
+            held,
+            "sweep points at once capped by the memory available"
+        );
+    }
+    run_on(sweep, obs, threads.min(held), true).0
+}
+
+/// Peak memory of one point's solve, over-estimated: 16 MB and 8 KB a node
+/// (the bench's scaling runs peak at 5.2-6.7 KB a node from L = 128 up:
+/// L = 256 p = 0.8 439 MB; L = 512 p = 0.67 at kappa_tilde 1e-6, 1.37 GB),
+/// twice for an interaction point, whose lone solves run beside the pair.
+fn point_memory(spec: &SceneSpec) -> u64 {
+    let nodes = (spec.network.size * spec.network.size) as u64;
+    let one = (16 << 20) + 8192 * nodes;
+    if spec.interaction {
+        2 * one
+    } else {
+        one
+    }
+}
+
+/// How many of the sweep's largest points `available` bytes hold at once
+/// (at least one).
+fn memory_threads(sweep: &Sweep, available: u64) -> usize {
+    let most = sweep
+        .points
+        .iter()
+        .chain(&sweep.map_groups)
+        .map(|p| point_memory(&p.spec))
+        .max()
+        .unwrap_or(1);
+    ((available / most) as usize).max(1)
 }
 
 /// [`run_with`], the gate optional (`gate`); also returns the points the
@@ -1218,9 +1255,10 @@ mod tests {
             (1.0, json!({ "force": [0.2, 0.4], "d_x": [4, 5, 6] })),
         ] {
             let sweep = from_value(json!({ "base": base(p), "axes": axes })).unwrap();
-            let (one, _) = run_on(&sweep, &mut Log::default(), 1, false);
+            let mut log = Log::default();
+            let (one, _) = run_on(&sweep, &mut log, 1, false);
             assert!(one.cache.cache_hits > 0, "p = {p}: nothing shared");
-            let mut logs = vec![];
+            let mut logs = vec![(1, log)];
             for threads in [2, 4] {
                 let mut log = Log::default();
                 let (more, extra) = run_on(&sweep, &mut log, threads, false);
@@ -1239,9 +1277,36 @@ mod tests {
                 assert!(done.windows(2).all(|w| w[0] <= w[1]), "{done:?}");
                 assert_eq!(done.last(), Some(&sweep.points.len()));
                 let most = log.0.iter().map(|p| p.points_running).max().unwrap();
-                assert!((2..=*threads).contains(&most), "p = {p}: {most} running");
+                let want = if *threads == 4 {
+                    2..=4
+                } else {
+                    *threads..=*threads
+                };
+                assert!(want.contains(&most), "p = {p}: {most} running");
             }
         }
+    }
+
+    /// The largest point decides how many points the memory holds at
+    /// once: 8 KB a node and 16 MB, twice for an interaction scene.
+    #[test]
+    fn points_at_once_are_as_many_as_the_memory_holds() {
+        let scene = |l: usize| json!({ "network": { "size": l }, "dipoles": [ { "center": l * l / 2 + l / 2 } ] });
+        let mixed: Sweep = from_value(json!({ "base": scene(16), "axes": { "force": [0.2, 0.4] },
+                                              "scenes": [ scene(64), scene(32) ] }))
+        .unwrap();
+        let l64 = (16 << 20) + 8192 * 64 * 64;
+        assert_eq!(memory_threads(&mixed, 10 * l64), 10);
+        assert_eq!(memory_threads(&mixed, 10 * l64 - 1), 9);
+        assert_eq!(memory_threads(&mixed, 1), 1);
+        let pairs: Sweep = from_value(json!({ "base": {
+            "network": { "size": 16 }, "interaction": true,
+            "dipoles": [ { "center": 134 }, { "offset": { "of": 0, "d_x": 4 } } ] },
+            "axes": { "force": [0.2, 0.4] } }))
+        .unwrap();
+        let pair16 = 2 * ((16 << 20) + 8192 * 16 * 16);
+        assert_eq!(memory_threads(&pairs, 7 * pair16), 7);
+        assert_eq!(memory_threads(&pairs, 7 * pair16 - 1), 6);
     }
 
     /// While other work fills the threads a sweep may use (jobs on other
