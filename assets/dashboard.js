@@ -312,7 +312,8 @@ async function renderDetail(job) {
   if (key === detailKey) return;
   detailKey = key;
   const d = $("#detail");
-  const head = el("h2", {}, `job ${job.id} `, el("span", { class: "badge " + job.status, text: job.status }));
+  const head = el("h2", {}, `job ${job.id} `, el("span", { class: "badge " + job.status, text: job.status }),
+    job.user ? el("span", { class: "sub", id: "job-user", text: ` by ${job.user}` }) : "");
   if (job.status !== "succeeded") {
     const kids = [head];
     if (job.status === "failed") kids.push(el("p", { class: "status-line error", text: job.error || "failed" }));
@@ -428,9 +429,15 @@ async function onSubmit(ev) {
   status.className = "status-line";
   status.textContent = "submitting…";
   try {
+    // Who submits (`X-Fibernet-User`: the service shares its workers out
+    // among users), remembered for the next visit.
+    const user = String(new FormData(form).get("user") || "").trim();
+    localStorage.setItem("fibernet-user", user);
+    const headers = { "Content-Type": "application/json" };
+    if (user) headers["X-Fibernet-User"] = user;
     const r = await fetch("/v1/jobs", {
       method: "POST",
-      headers: { "Content-Type": "application/json" },
+      headers,
       body: JSON.stringify(specFromForm(form)),
     });
     const body = await r.json();
@@ -455,6 +462,7 @@ async function onSubmit(ev) {
 function init() {
   const form = $("#submit-form");
   form.addEventListener("submit", onSubmit);
+  form.elements.namedItem("user").value = localStorage.getItem("fibernet-user") || "";
   const q = new URLSearchParams(location.search);
   for (const [k, v] of q) {
     const input = form.elements.namedItem(k);

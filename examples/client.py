@@ -1,7 +1,9 @@
 #!/usr/bin/env python3
 """A fibernet client from Python's standard library alone.
 
-From the shell (the service at $FIBERNET_URL, default http://127.0.0.1:8080):
+From the shell (the service at $FIBERNET_URL, default http://127.0.0.1:8080;
+jobs are submitted as $FIBERNET_USER, default your login name, so the
+service shares its workers out fairly between you and your colleagues):
 
     python3 examples/client.py examples/single.json > result.json
     python3 examples/client.py --sweep examples/fig3_sweep.json --csv > rows.csv
@@ -23,6 +25,7 @@ From Python:
 """
 
 import argparse
+import getpass
 import json
 import os
 import sys
@@ -42,8 +45,18 @@ class FibernetError(Exception):
 
 
 class Fibernet:
-    def __init__(self, url=None, timeout=60.0):
+    def __init__(self, url=None, user=None, timeout=60.0):
+        """`user`: who submits (`X-Fibernet-User`); default $FIBERNET_USER or
+        the login name; "" submits anonymously."""
         self.url = (url or os.environ.get("FIBERNET_URL") or "http://127.0.0.1:8080").rstrip("/")
+        if user is None:
+            user = os.environ.get("FIBERNET_USER")
+        if user is None:
+            try:
+                user = getpass.getuser()
+            except Exception:
+                user = ""
+        self.user = user
         self.timeout = timeout
 
     def request(self, method, path, body=None):
@@ -52,6 +65,8 @@ class Fibernet:
         req = urllib.request.Request(self.url + path, data=data, method=method)
         if data is not None:
             req.add_header("Content-Type", "application/json")
+        if self.user and method == "POST":
+            req.add_header("X-Fibernet-User", self.user)
         try:
             with urllib.request.urlopen(req, timeout=self.timeout) as r:
                 return r.read()

@@ -911,7 +911,7 @@ async fn a_job_queued_before_a_restart_is_served_by_its_worker() {
         .unwrap();
     let spec = fibernet::spec::parse(&small_spec().to_string()).unwrap();
     let id = uuid::Uuid::now_v7().hyphenated().to_string();
-    fibernet::service::db::insert_job(&pool, &id, &spec.canonical_json(), &spec.hash(), true)
+    fibernet::service::db::insert_job(&pool, &id, &spec.canonical_json(), &spec.hash(), true, "")
         .await
         .unwrap();
     let j = wait_served(&api, &id, &first).await;
@@ -1174,6 +1174,7 @@ async fn the_python_client_prints_what_the_service_serves() {
         async move {
             tokio::task::spawn_blocking(move || {
                 std::process::Command::new(python)
+                    .env("FIBERNET_USER", "tester")
                     .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/client.py"))
                     .args(["--server", &base])
                     .args(args)
@@ -1196,6 +1197,10 @@ async fn the_python_client_prints_what_the_service_serves() {
     assert!(stderr.contains("succeeded"), "{stderr}");
     let list: Value = api.get("/v1/jobs").await.json().await.unwrap();
     let id = list["items"][0]["id"].as_str().unwrap().to_string();
+    assert_eq!(
+        list["items"][0]["user"], "tester",
+        "submitted as $FIBERNET_USER"
+    );
     let served = api
         .get(&format!("/v1/jobs/{id}/result"))
         .await
@@ -1225,4 +1230,63 @@ async fn the_python_client_prints_what_the_service_serves() {
         .await;
     assert_eq!(out.stdout, csv.unwrap().to_vec());
     assert_eq!(String::from_utf8_lossy(&out.stdout).lines().count(), 3);
+}
+
+/// `X-Fibernet-User` names who submits: it is checked (422 naming it),
+/// shown as `user`, filters the list, and shares the workers out, which
+/// `queued_ahead` foretells.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn submitters_are_named_and_share_the_queue() {
+    let app = spawn_app_with(|c| c.workers = 0).await;
+    let api = Api::from(&app);
+    let post = |user: Option<&str>, seed: u64| {
+        let mut spec = small_spec();
+        spec["network"]["seed"] = json!(seed);
+        let mut req = app
+            .client
+            .post(app.url("/v1/jobs"))
+            .header("content-type", "application/json")
+            .body(spec.to_string());
+        if let Some(u) = user {
+            // From bytes: a non-ASCII value must reach the server.
+            let v = reqwest::header::HeaderValue::from_bytes(u.as_bytes()).unwrap();
+            req = req.header("X-Fibernet-User", v);
+        }
+        async move {
+            let r = req.send().await.unwrap();
+            (r.status().as_u16(), r.json::<Value>().await.unwrap())
+        }
+    };
+    let (s, a1) = post(Some("alice"), 1).await;
+    assert_eq!(s, 202, "{a1}");
+    assert_eq!(a1["user"], "alice");
+    let (_, a2) = post(Some("alice"), 2).await;
+    let (_, b1) = post(Some("bob@lab"), 3).await;
+    let (_, anon) = post(None, 4).await;
+    assert_eq!(anon["user"], Value::Null);
+    for bad in ["", "a b", &"x".repeat(65), "é"] {
+        let (s, body) = post(Some(bad), 5).await;
+        assert_error(s, &body, 422, "validation_failed", Some("X-Fibernet-User"));
+    }
+    // Bob's and the anonymous job each go after alice's first, alice's
+    // second after both.
+    let ahead = |j: &Value| {
+        let id = j["id"].as_str().unwrap().to_string();
+        let api = api.clone();
+        async move { api.job(&id).await["queued_ahead"].as_i64().unwrap() }
+    };
+    assert_eq!(ahead(&a1).await, 0);
+    assert_eq!(ahead(&b1).await, 1);
+    assert_eq!(ahead(&anon).await, 2);
+    assert_eq!(ahead(&a2).await, 3);
+    let list: Value = api.get("/v1/jobs?user=alice").await.json().await.unwrap();
+    let ids: Vec<_> = list["items"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|j| j["id"].clone())
+        .collect();
+    assert_eq!(ids, [a2["id"].clone(), a1["id"].clone()]);
+    let list: Value = api.get("/v1/jobs?user=carol").await.json().await.unwrap();
+    assert_eq!(list["items"], json!([]));
 }

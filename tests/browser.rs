@@ -592,9 +592,10 @@ impl Driver {
         v["value"].clone()
     }
 
+    /// A command of the session; a `Null` body sends none (GETs).
     fn cmd(&self, method: &str, what: &str, body: serde_json::Value) -> serde_json::Value {
         let path = format!("/session/{}/{what}", self.session);
-        self.call(method, &path, Some(body))
+        self.call(method, &path, Some(body).filter(|b| !b.is_null()))
     }
 
     fn goto(&self, url: &str) {
@@ -746,6 +747,7 @@ fn dashboard_buttons_act_when_clicked() {
     d.type_into("input[name=size]", "16");
     d.type_into("input[name=nodes]", "134, 138");
     d.type_into("input[name=steps]", "2");
+    d.type_into("input[name=user]", "carol");
     d.click("#submit-button");
     let line = d.text("#submit-status", "submitted job ");
     let id: String = line
@@ -762,10 +764,20 @@ fn dashboard_buttons_act_when_clicked() {
         serde_json::json!([134, 138])
     );
     assert_eq!(job["spec"]["loading"]["steps"], 2);
+    assert_eq!(job["user"], "carol", "submitted as the form's user");
 
     // 2. Delete it from its page: dismissed, nothing happens; accepted, it
     //    is gone from the server and the page says so.
     d.goto(&format!("{base}/?job={id}"));
+    d.text("#job-user", "by carol");
+    // The form remembers the user for the next submission.
+    let e = d.find("input[name=user]");
+    let v = d.cmd(
+        "GET",
+        &format!("element/{e}/property/value"),
+        serde_json::Value::Null,
+    );
+    assert_eq!(v, "carol");
     d.click("#delete-job");
     let asked = d.answer(false);
     assert!(

@@ -1,6 +1,7 @@
 //! SQLite storage: connection set-up, migrations, and every query the
 //! service runs (runtime-checked `sqlx::query`, so no offline data is needed).
 
+use std::collections::HashMap;
 use std::str::FromStr;
 use std::time::Duration;
 
@@ -53,25 +54,15 @@ pub struct JobRow {
     pub code_version: String,
     /// The job whose documents this one serves (same spec, same build).
     pub reused_from: Option<String>,
-    /// While queued: the queued jobs before it in claiming order.
+    /// Who submitted it (`X-Fibernet-User`; empty when no one said).
+    pub submitter: String,
+    /// While queued: the jobs workers take before it ([`fill_queued_ahead`]).
     pub queued_ahead: Option<i64>,
 }
 
-macro_rules! job_columns {
-    () => {
-        "seq, id, spec, spec_hash, status, progress, cancel_requested, attempts, \
-         created_at, started_at, finished_at, error, code_version, reused_from"
-    };
-}
-
-/// A job's columns for statements on one row. They read `jobs` unaliased,
-/// so `queued_ahead` counts against the row at hand (after an UPDATE, its
-/// new status): a range of the `(status, seq)` index.
-const JOB_COLUMNS: &str = concat!(
-    job_columns!(),
-    ", CASE WHEN status = 'queued' THEN (SELECT COUNT(*) FROM jobs q \
-       WHERE q.status = 'queued' AND q.seq < jobs.seq) END AS queued_ahead"
-);
+const JOB_COLUMNS: &str =
+    "seq, id, spec, spec_hash, status, progress, cancel_requested, attempts, \
+     created_at, started_at, finished_at, error, code_version, reused_from, submitter";
 
 fn job_from_row(r: &sqlx::sqlite::SqliteRow) -> Result<JobRow, sqlx::Error> {
     Ok(JobRow {
@@ -89,8 +80,46 @@ fn job_from_row(r: &sqlx::sqlite::SqliteRow) -> Result<JobRow, sqlx::Error> {
         error: r.try_get("error")?,
         code_version: r.try_get("code_version")?,
         reused_from: r.try_get("reused_from")?,
-        queued_ahead: r.try_get("queued_ahead")?,
+        submitter: r.try_get("submitter")?,
+        queued_ahead: None,
     })
+}
+
+/// Sets `queued_ahead` of the queued rows: the jobs workers take before
+/// each, if every submitter's jobs are taken in turn ([`claim_next`] takes
+/// the oldest job of a submitter with the fewest jobs running). A job that
+/// is its submitter's `k`-th queued (from 0) has ahead of it those `k` and,
+/// of each other submitter's `n` queued, `min(n, k)`, or `min(n, k + 1)` if
+/// that submitter's oldest queued job is older than this one's submitter's.
+/// Exact with one submitter (first in, first out) while no twin is deferred;
+/// with several, as long as their running counts are even. One read of
+/// the queue, ordered by the `(status, seq)` index.
+pub async fn fill_queued_ahead(pool: &SqlitePool, rows: &mut [JobRow]) -> Result<(), sqlx::Error> {
+    if rows.iter().all(|r| r.status != "queued") {
+        return Ok(());
+    }
+    let queue: Vec<(i64, String)> =
+        sqlx::query_as("SELECT seq, submitter FROM jobs WHERE status = 'queued' ORDER BY seq")
+            .fetch_all(pool)
+            .await?;
+    // Each submitter's queued seqs, oldest first.
+    let mut by: HashMap<&str, Vec<i64>> = HashMap::new();
+    for (seq, who) in &queue {
+        by.entry(who.as_str()).or_default().push(*seq);
+    }
+    for r in rows.iter_mut().filter(|r| r.status == "queued") {
+        let Some(mine) = by.get(r.submitter.as_str()) else {
+            continue;
+        };
+        let k = mine.partition_point(|&s| s < r.seq);
+        let ahead: usize = by
+            .iter()
+            .filter(|(who, _)| **who != r.submitter)
+            .map(|(_, theirs)| theirs.len().min(k + usize::from(theirs[0] < mine[0])))
+            .sum();
+        r.queued_ahead = Some((k + ahead) as i64);
+    }
+    Ok(())
 }
 
 /// `reuse`: the job may be served from an earlier solve ([`reuse`]).
@@ -100,10 +129,11 @@ pub async fn insert_job(
     spec: &str,
     spec_hash: &str,
     reuse: bool,
+    submitter: &str,
 ) -> Result<JobRow, sqlx::Error> {
     let sql = format!(
-        "INSERT INTO jobs (id, spec, spec_hash, status, created_at, code_version, reuse) \
-         VALUES (?, ?, ?, 'queued', ?, ?, ?) RETURNING {JOB_COLUMNS}"
+        "INSERT INTO jobs (id, spec, spec_hash, status, created_at, code_version, reuse, submitter) \
+         VALUES (?, ?, ?, 'queued', ?, ?, ?, ?) RETURNING {JOB_COLUMNS}"
     );
     let row = sqlx::query(&sql)
         .bind(id)
@@ -112,15 +142,25 @@ pub async fn insert_job(
         .bind(now())
         .bind(crate::VERSION)
         .bind(reuse)
+        .bind(submitter)
         .fetch_one(pool)
         .await?;
-    job_from_row(&row)
+    let mut row = [job_from_row(&row)?];
+    fill_queued_ahead(pool, &mut row).await?;
+    let [row] = row;
+    Ok(row)
 }
 
 pub async fn get_job(pool: &SqlitePool, id: &str) -> Result<Option<JobRow>, sqlx::Error> {
     let sql = format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = ?");
     let row = sqlx::query(&sql).bind(id).fetch_optional(pool).await?;
-    row.as_ref().map(job_from_row).transpose()
+    let Some(row) = row.as_ref().map(job_from_row).transpose()? else {
+        return Ok(None);
+    };
+    let mut row = [row];
+    fill_queued_ahead(pool, &mut row).await?;
+    let [row] = row;
+    Ok(Some(row))
 }
 
 /// Filters of the job list.
@@ -133,25 +173,22 @@ pub struct ListFilter {
     pub before_seq: Option<i64>,
     /// Only jobs of this canonical spec.
     pub spec_hash: Option<String>,
+    /// Only jobs of this submitter.
+    pub submitter: Option<String>,
     pub limit: i64,
 }
 
 /// Newest first.
 pub async fn list_jobs(pool: &SqlitePool, f: &ListFilter) -> Result<Vec<JobRow>, sqlx::Error> {
-    // The queue is ranked once, not counted per row. With 2000 jobs queued
-    // a page of 500 took 56 ms counted per row, 14 ms ranked once, and
-    // 10 ms without `queued_ahead` (fastest of 5-7 over HTTP).
     let sql = format!(
-        "WITH ahead AS (SELECT seq AS qseq, ROW_NUMBER() OVER (ORDER BY seq) - 1 AS n \
-                        FROM jobs WHERE status = 'queued') \
-         SELECT {}, ahead.n AS queued_ahead FROM jobs LEFT JOIN ahead ON ahead.qseq = jobs.seq \
+        "SELECT {JOB_COLUMNS} FROM jobs \
          WHERE (?1 IS NULL OR status = ?1) \
            AND (?2 IS NULL OR created_at > ?2) \
            AND (?3 IS NULL OR created_at < ?3) \
            AND (?4 IS NULL OR seq < ?4) \
            AND (?6 IS NULL OR spec_hash = ?6) \
-         ORDER BY seq DESC LIMIT ?5",
-        job_columns!()
+           AND (?7 IS NULL OR submitter = ?7) \
+         ORDER BY seq DESC LIMIT ?5"
     );
     let rows = sqlx::query(&sql)
         .bind(&f.status)
@@ -160,13 +197,21 @@ pub async fn list_jobs(pool: &SqlitePool, f: &ListFilter) -> Result<Vec<JobRow>,
         .bind(f.before_seq)
         .bind(f.limit)
         .bind(&f.spec_hash)
+        .bind(&f.submitter)
         .fetch_all(pool)
         .await?;
-    rows.iter().map(job_from_row).collect()
+    let mut rows = rows
+        .iter()
+        .map(job_from_row)
+        .collect::<Result<Vec<_>, _>>()?;
+    fill_queued_ahead(pool, &mut rows).await?;
+    Ok(rows)
 }
 
-/// Atomically takes the oldest queued job (FIFO). SQLite runs one writer at
-/// a time, so the guarded UPDATE cannot hand one job to two workers.
+/// Atomically takes the oldest queued job of a submitter with the fewest
+/// jobs running (fair share; with one submitter, first in, first out).
+/// SQLite runs one writer at a time, so the guarded UPDATE cannot hand one
+/// job to two workers.
 /// `defer_twins` (reuse on): a job whose twin (same canonical spec) is
 /// running is passed over; the twin's success serves it
 /// ([`finish_succeeded`]), and its failure leaves it to be claimed.
@@ -179,7 +224,9 @@ pub async fn claim_next(
          WHERE seq = (SELECT q.seq FROM jobs q WHERE q.status = 'queued' \
                         AND NOT (?2 AND q.reuse = 1 AND EXISTS (SELECT 1 FROM jobs t \
                           WHERE t.status = 'running' AND t.spec_hash = q.spec_hash AND t.spec = q.spec)) \
-                      ORDER BY q.seq LIMIT 1) \
+                      ORDER BY (SELECT COUNT(*) FROM jobs r \
+                                WHERE r.status = 'running' AND r.submitter = q.submitter), q.seq \
+                      LIMIT 1) \
            AND status = 'queued' \
          RETURNING {JOB_COLUMNS}"
     );
@@ -679,7 +726,7 @@ mod tests {
     /// made by `made_by` when it succeeded).
     async fn job(pool: &SqlitePool, spec: &str, status: &str, made_by: Option<&str>) -> String {
         let id = uuid::Uuid::now_v7().hyphenated().to_string();
-        insert_job(pool, &id, spec, &format!("hash of {spec}"), true)
+        insert_job(pool, &id, spec, &format!("hash of {spec}"), true, "")
             .await
             .unwrap();
         // As a worker's claim would, whatever else is queued.
@@ -701,10 +748,48 @@ mod tests {
 
     async fn queued(pool: &SqlitePool, spec: &str, reuse: bool) -> String {
         let id = uuid::Uuid::now_v7().hyphenated().to_string();
-        insert_job(pool, &id, spec, &format!("hash of {spec}"), reuse)
+        insert_job(pool, &id, spec, &format!("hash of {spec}"), reuse, "")
             .await
             .unwrap();
         id
+    }
+
+    /// Workers share themselves out among submitters: the oldest job of
+    /// one with the fewest running goes first, each one's own in order; and
+    /// `queued_ahead` foretells that order while jobs are taken in turn.
+    #[tokio::test]
+    async fn workers_take_each_submitters_jobs_in_turn() {
+        let (_dir, pool) = pool().await;
+        let mut ids = vec![];
+        for (who, spec) in [
+            ("alice", "a1"),
+            ("alice", "a2"),
+            ("alice", "a3"),
+            ("bob", "b1"),
+            ("", "n1"),
+            ("bob", "b2"),
+        ] {
+            let id = uuid::Uuid::now_v7().hyphenated().to_string();
+            insert_job(&pool, &id, spec, &format!("hash of {spec}"), true, who)
+                .await
+                .unwrap();
+            ids.push(id);
+        }
+        let mut foretold = vec![];
+        for id in &ids {
+            let r = get_job(&pool, id).await.unwrap().unwrap();
+            foretold.push((r.spec, r.queued_ahead.unwrap()));
+        }
+        let mut order = vec![];
+        while let Some(r) = claim_next(&pool, false).await.unwrap() {
+            assert_eq!(r.queued_ahead, None);
+            order.push(r.spec);
+        }
+        assert_eq!(order, ["a1", "b1", "n1", "a2", "b2", "a3"]);
+        for (spec, ahead) in foretold {
+            let at = order.iter().position(|s| *s == spec).unwrap();
+            assert_eq!(ahead, at as i64, "{spec}");
+        }
     }
 
     #[tokio::test]

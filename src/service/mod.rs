@@ -96,6 +96,7 @@ pub fn serve_or_wake(
 pub type AppState = Arc<Shared>;
 
 const REQUEST_ID: HeaderName = HeaderName::from_static("x-request-id");
+const USER: HeaderName = HeaderName::from_static(routes::jobs::USER_HEADER);
 
 /// The router with every layer, for a given state.
 pub fn router(state: AppState) -> Router {
@@ -103,7 +104,7 @@ pub fn router(state: AppState) -> Router {
     let cors = CorsLayer::new()
         .allow_origin(Any)
         .allow_methods([Method::GET, Method::POST])
-        .allow_headers([header::CONTENT_TYPE, header::ACCEPT, REQUEST_ID])
+        .allow_headers([header::CONTENT_TYPE, header::ACCEPT, REQUEST_ID, USER])
         .expose_headers([header::LOCATION, REQUEST_ID]);
     let trace = TraceLayer::new_for_http().make_span_with(|req: &Request<_>| {
         let rid = req

@@ -123,11 +123,16 @@ pub struct Job {
     /// features), so the same numbers, timings included. Absent when the job
     /// was solved itself. Submit with `?reuse=false` to have it solved.
     pub reused_from: Option<String>,
-    /// While queued: how many queued jobs workers take before this one
-    /// (first in, first out), so 0 is next. A job whose twin (the same
-    /// spec) is running waits for the twin's result instead, and is passed
-    /// over meanwhile. Null once it runs.
+    /// While queued: how many queued jobs workers take before this one, so
+    /// 0 is next. Workers take the oldest job of a user with the fewest
+    /// jobs running: with one user, first in, first out, and this is exact;
+    /// with several, it assumes their jobs are taken in turn. A job whose
+    /// twin (the same spec) is running waits for the twin's result instead,
+    /// and is passed over meanwhile. Null once it runs.
     pub queued_ahead: Option<i64>,
+    /// Who submitted it: the `X-Fibernet-User` header of the submission.
+    /// Workers share themselves out among submitters (fair share).
+    pub user: Option<String>,
     /// The canonical spec, every default written out.
     #[schema(value_type = Object)]
     pub spec: Value,
@@ -162,6 +167,7 @@ impl From<JobRow> for Job {
             attempts: r.attempts,
             reused_from: r.reused_from,
             queued_ahead: r.queued_ahead,
+            user: Some(r.submitter).filter(|s| !s.is_empty()),
         }
     }
 }
@@ -276,7 +282,10 @@ pub fn reuse_param(
 /// Submit a scene. The job is stored before the answer, so a `202` is never
 /// lost. A spec this build has already solved is served from that solve
 /// right after (see `reuse`): poll as for any job.
-#[utoipa::path(post, path = "/v1/jobs", tag = "jobs", params(SubmitQuery),
+#[utoipa::path(post, path = "/v1/jobs", tag = "jobs",
+    params(SubmitQuery,
+        ("X-Fibernet-User" = Option<String>, Header,
+            description = "Who submits: 1 to 64 letters, digits or `. _ - @ +`. Workers take the oldest job of a user with the fewest jobs running (fair share).")),
     request_body(content = SceneSpecDoc, content_type = "application/json"),
     responses(
         (status = 202, description = "Accepted and queued", body = Job,
@@ -289,12 +298,22 @@ pub fn reuse_param(
 pub async fn submit(
     State(st): State<AppState>,
     q: Result<Query<SubmitQuery>, axum::extract::rejection::QueryRejection>,
+    headers: HeaderMap,
     SpecBody(spec): SpecBody,
 ) -> Result<Response, ApiError> {
     let reuse = reuse_param(q)?;
+    let user = user_header(&headers)?;
     // v7: time-ordered, so ids sort roughly like submissions.
     let id = uuid::Uuid::now_v7().hyphenated().to_string();
-    let row = db::insert_job(&st.pool, &id, &spec.canonical_json(), &spec.hash(), reuse).await?;
+    let row = db::insert_job(
+        &st.pool,
+        &id,
+        &spec.canonical_json(),
+        &spec.hash(),
+        reuse,
+        &user,
+    )
+    .await?;
     tracing::info!(job = %id, "job queued");
     match st.reuse_key().filter(|_| reuse).map(str::to_owned) {
         Some(key) => {
@@ -467,6 +486,30 @@ pub struct ListQuery {
     /// Only jobs of this canonical spec (`spec_hash` of a job or of a
     /// result's `fibernet` object: 64 hex digits).
     pub spec_hash: Option<String>,
+    /// Only jobs submitted by this user (`X-Fibernet-User`).
+    pub user: Option<String>,
+}
+
+/// Who submits (`X-Fibernet-User`, optional): up to 64 letters, digits and
+/// `. _ - @ +`; empty when absent.
+pub const USER_HEADER: &str = "x-fibernet-user";
+
+fn user_header(headers: &HeaderMap) -> Result<String, ApiError> {
+    let Some(v) = headers.get(USER_HEADER) else {
+        return Ok(String::new());
+    };
+    let ok = |s: &str| {
+        (1..=64).contains(&s.len())
+            && s.bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b".-_@+".contains(&b))
+    };
+    match v.to_str() {
+        Ok(s) if ok(s) => Ok(s.to_string()),
+        _ => Err(invalid(
+            "X-Fibernet-User",
+            "must be 1 to 64 letters, digits or . _ - @ +",
+        )),
+    }
 }
 
 fn invalid(field: &str, message: impl Into<String>) -> ApiError {
@@ -539,6 +582,7 @@ pub async fn list(
     let filter = ListFilter {
         status,
         spec_hash,
+        submitter: q.user,
         created_after: instant("created_after", &q.created_after)?,
         created_before: instant("created_before", &q.created_before)?,
         before_seq,
