@@ -1289,4 +1289,12 @@ async fn submitters_are_named_and_share_the_queue() {
     assert_eq!(ids, [a2["id"].clone(), a1["id"].clone()]);
     let list: Value = api.get("/v1/jobs?user=carol").await.json().await.unwrap();
     assert_eq!(list["items"], json!([]));
+    // The status shows each user's load (none running: no workers).
+    let s: Value = api.get("/v1/status").await.json().await.unwrap();
+    assert_eq!(
+        s["users"],
+        json!([{"user": null, "queued": 1, "running": 0},
+               {"user": "alice", "queued": 2, "running": 0},
+               {"user": "bob@lab", "queued": 1, "running": 0}])
+    );
 }

@@ -48,6 +48,15 @@ pub struct StateCounts {
     pub cancelled: i64,
 }
 
+/// One user's jobs waiting or running (`X-Fibernet-User`; null for jobs
+/// submitted without one).
+#[derive(Debug, Serialize, ToSchema)]
+pub struct UserLoad {
+    pub user: Option<String>,
+    pub queued: i64,
+    pub running: i64,
+}
+
 /// What the service is and how busy it is.
 #[derive(Debug, Serialize, ToSchema)]
 pub struct ServiceStatus {
@@ -69,6 +78,9 @@ pub struct ServiceStatus {
     pub job_time_limit_s: f64,
     pub jobs: StateCounts,
     pub sweeps: StateCounts,
+    /// The users with jobs queued or running, by name (jobs without a user
+    /// first): how the workers are shared out (fair share).
+    pub users: Vec<UserLoad>,
 }
 
 async fn counts(pool: &sqlx::SqlitePool, table: &str) -> Result<StateCounts, sqlx::Error> {
@@ -88,6 +100,24 @@ async fn counts(pool: &sqlx::SqlitePool, table: &str) -> Result<StateCounts, sql
     Ok(c)
 }
 
+async fn users(pool: &sqlx::SqlitePool) -> Result<Vec<UserLoad>, sqlx::Error> {
+    let rows: Vec<(String, i64, i64)> = sqlx::query_as(
+        "SELECT submitter, SUM(status = 'queued'), SUM(status = 'running') FROM jobs \
+         WHERE status IN ('queued', 'running') GROUP BY submitter \
+         ORDER BY submitter",
+    )
+    .fetch_all(pool)
+    .await?;
+    Ok(rows
+        .into_iter()
+        .map(|(user, queued, running)| UserLoad {
+            user: Some(user).filter(|u| !u.is_empty()),
+            queued,
+            running,
+        })
+        .collect())
+}
+
 /// The service's build, configuration and load: jobs and sweeps by state.
 #[utoipa::path(get, path = "/v1/status", tag = "meta",
     responses((status = 200, description = "The service's state", body = ServiceStatus)))]
@@ -104,6 +134,7 @@ pub async fn status(State(st): State<AppState>) -> Result<Json<ServiceStatus>, A
         job_time_limit_s: st.config.job_time_limit.as_secs_f64(),
         jobs: counts(&st.pool, "jobs").await?,
         sweeps: counts(&st.pool, "sweeps").await?,
+        users: users(&st.pool).await?,
     }))
 }
 
