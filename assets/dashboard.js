@@ -308,7 +308,8 @@ async function waitFor(id) {
 
 let detailKey = null;
 async function renderDetail(job) {
-  const key = job.id + ":" + job.status + ":" + (job.status === "running" ? JSON.stringify(job.progress) : "");
+  const key = job.id + ":" + job.status + ":" + (job.status === "running" ? JSON.stringify(job.progress) : "") +
+    ":" + job.queued_ahead;
   if (key === detailKey) return;
   detailKey = key;
   const d = $("#detail");
