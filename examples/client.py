@@ -92,16 +92,20 @@ class Fibernet:
     def job(self, job_id):
         return self.get(f"/v1/jobs/{job_id}")
 
+    @staticmethod
+    def _until_finished(fetch, poll, report):
+        while True:
+            x = fetch()
+            if report:
+                report(x)
+            if x["status"] in FINISHED:
+                return x
+            time.sleep(poll)
+
     def wait(self, job_id, poll=0.5, report=None):
         """Polls until the job has finished; returns it. `report(job)` is
         called on every poll (for progress)."""
-        while True:
-            job = self.job(job_id)
-            if report:
-                report(job)
-            if job["status"] in FINISHED:
-                return job
-            time.sleep(poll)
+        return self._until_finished(lambda: self.job(job_id), poll, report)
 
     def result(self, job_id):
         return self.get(f"/v1/jobs/{job_id}/result")
@@ -123,13 +127,7 @@ class Fibernet:
         return self.get(f"/v1/sweeps/{sweep_id}")
 
     def wait_sweep(self, sweep_id, poll=1.0, report=None):
-        while True:
-            s = self.sweep(sweep_id)
-            if report:
-                report(s)
-            if s["status"] in FINISHED:
-                return s
-            time.sleep(poll)
+        return self._until_finished(lambda: self.sweep(sweep_id), poll, report)
 
     def sweep_results(self, sweep_id, csv=False, table=None):
         """The rows as a dict, or with `csv` as CSV text (`table="ensembles"`

@@ -8,7 +8,7 @@ use super::error::{ErrorBody, ErrorDetail};
 use super::pictures::{JobPicture, PictureLink, PictureList, SweepPicture};
 use super::routes::interactions::InteractionList;
 use super::routes::jobs::{Job, JobLinks, JobList, JobProgress, JobStatus, SceneSpecDoc};
-use super::routes::meta::{Health, ServiceStatus, StateCounts, UserLoad};
+use super::routes::meta::{Health, ServiceStatus, UserLoad};
 use super::routes::sweeps::{
     PointCounts, SweepCache, SweepJob, SweepLinks, SweepList, SweepSpecDoc,
 };
@@ -51,7 +51,7 @@ use super::routes::Deletion;
         ErrorBody, ErrorDetail, Interaction, InteractionList, Health,
         SweepJob, SweepLinks, SweepCache, PointCounts, SweepSpecDoc, SweepList,
         PictureList, PictureLink, JobPicture, SweepPicture, Deletion,
-        ServiceStatus, StateCounts, UserLoad
+        ServiceStatus, UserLoad
     )),
     tags(
         (name = "jobs", description = "Scene jobs"),

@@ -10,6 +10,7 @@ use axum::{Json, Router};
 use serde::Serialize;
 use utoipa::ToSchema;
 
+use super::sweeps::PointCounts;
 use crate::service::error::ApiError;
 use crate::service::AppState;
 
@@ -36,16 +37,6 @@ pub async fn healthz(State(st): State<AppState>) -> Result<Json<Health>, ApiErro
         status: "ok".into(),
         version: crate::VERSION.into(),
     }))
-}
-
-/// How many jobs or sweeps are in each state.
-#[derive(Debug, Default, Serialize, ToSchema)]
-pub struct StateCounts {
-    pub queued: i64,
-    pub running: i64,
-    pub succeeded: i64,
-    pub failed: i64,
-    pub cancelled: i64,
 }
 
 /// One user's jobs waiting or running (`X-Fibernet-User`; null for jobs
@@ -76,17 +67,17 @@ pub struct ServiceStatus {
     pub cores: usize,
     /// Wall-time limit per job, seconds.
     pub job_time_limit_s: f64,
-    pub jobs: StateCounts,
-    pub sweeps: StateCounts,
+    pub jobs: PointCounts,
+    pub sweeps: PointCounts,
     /// The users with jobs queued or running, by name (jobs without a user
     /// first): how the workers are shared out (fair share).
     pub users: Vec<UserLoad>,
 }
 
-async fn counts(pool: &sqlx::SqlitePool, table: &str) -> Result<StateCounts, sqlx::Error> {
+async fn counts(pool: &sqlx::SqlitePool, table: &str) -> Result<PointCounts, sqlx::Error> {
     let sql = format!("SELECT status, COUNT(*) FROM {table} GROUP BY status");
     let rows: Vec<(String, i64)> = sqlx::query_as(&sql).fetch_all(pool).await?;
-    let mut c = StateCounts::default();
+    let mut c = PointCounts::default();
     for (status, n) in rows {
         match status.as_str() {
             "queued" => c.queued = n,

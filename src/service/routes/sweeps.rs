@@ -36,7 +36,8 @@ pub fn router() -> Router<AppState> {
         .route("/v1/sweeps/{id}/cancel", post(cancel))
 }
 
-/// Points per state.
+/// How many are in each state: a sweep's points, or (`/v1/status`) the
+/// jobs or sweeps of the service.
 #[derive(Debug, Clone, Default, Serialize, Deserialize, ToSchema)]
 pub struct PointCounts {
     pub queued: i64,
