@@ -130,8 +130,9 @@ pub struct Job {
     /// twin (the same spec) is running waits for the twin's result instead,
     /// and is passed over meanwhile. Null once it runs.
     pub queued_ahead: Option<i64>,
-    /// Who submitted it: the `X-Fibernet-User` header of the submission.
-    /// Workers share themselves out among submitters (fair share).
+    /// Who submitted it: the `X-Fibernet-User` header of the submission
+    /// (null without one). Workers share themselves out among users (fair
+    /// share).
     pub user: Option<String>,
     /// The canonical spec, every default written out.
     #[schema(value_type = Object)]
