@@ -219,13 +219,23 @@ pub async fn claim_next(
     pool: &SqlitePool,
     defer_twins: bool,
 ) -> Result<Option<JobRow>, sqlx::Error> {
+    // Each submitter's oldest claimable job first (an index seek: the
+    // `(status, submitter)` index holds each submitter's rows in seq
+    // order), then the one of a submitter with the fewest running. With
+    // 2000 queued of three submitters, ordering every queued job took
+    // 2.9 ms, this 0.17 ms (the SELECT alone, fastest of 7; FIFO 0.01 ms).
     let sql = format!(
         "UPDATE jobs SET status = 'running', started_at = ?1, attempts = attempts + 1, progress = NULL \
-         WHERE seq = (SELECT q.seq FROM jobs q WHERE q.status = 'queued' \
-                        AND NOT (?2 AND q.reuse = 1 AND EXISTS (SELECT 1 FROM jobs t \
-                          WHERE t.status = 'running' AND t.spec_hash = q.spec_hash AND t.spec = q.spec)) \
+         WHERE seq = (SELECT h.seq FROM \
+                        (SELECT s.submitter AS who, \
+                           (SELECT q.seq FROM jobs q WHERE q.status = 'queued' AND q.submitter = s.submitter \
+                              AND NOT (?2 AND q.reuse = 1 AND EXISTS (SELECT 1 FROM jobs t \
+                                WHERE t.status = 'running' AND t.spec_hash = q.spec_hash AND t.spec = q.spec)) \
+                            ORDER BY q.seq LIMIT 1) AS seq \
+                         FROM (SELECT DISTINCT submitter FROM jobs WHERE status = 'queued') s) h \
+                      WHERE h.seq IS NOT NULL \
                       ORDER BY (SELECT COUNT(*) FROM jobs r \
-                                WHERE r.status = 'running' AND r.submitter = q.submitter), q.seq \
+                                WHERE r.status = 'running' AND r.submitter = h.who), h.seq \
                       LIMIT 1) \
            AND status = 'queued' \
          RETURNING {JOB_COLUMNS}"
