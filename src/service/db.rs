@@ -92,32 +92,49 @@ fn job_from_row(r: &sqlx::sqlite::SqliteRow) -> Result<JobRow, sqlx::Error> {
 /// of each other submitter's `n` queued, `min(n, k)`, or `min(n, k + 1)` if
 /// that submitter's oldest queued job is older than this one's submitter's.
 /// Exact with one submitter (first in, first out) while no twin is deferred;
-/// with several, as long as their running counts are even. One read of
-/// the queue, ordered by the `(status, seq)` index.
+/// with several, as long as their running counts are even. Two reads of
+/// the `(status, submitter)` index, none of them per row: each submitter's
+/// count and oldest, and each row's rank among its submitter's. A page of
+/// 50 beside 2000 queued takes 3.5-3.8 ms over HTTP (fastest of 7, two
+/// runs), against 4.6-8.6 ms reading the whole queue into a map, and
+/// 1.0-1.3 ms without `queued_ahead`.
 pub async fn fill_queued_ahead(pool: &SqlitePool, rows: &mut [JobRow]) -> Result<(), sqlx::Error> {
-    if rows.iter().all(|r| r.status != "queued") {
+    let queued: Vec<i64> = rows
+        .iter()
+        .filter(|r| r.status == "queued")
+        .map(|r| r.seq)
+        .collect();
+    if queued.is_empty() {
         return Ok(());
     }
-    let queue: Vec<(i64, String)> =
-        sqlx::query_as("SELECT seq, submitter FROM jobs WHERE status = 'queued' ORDER BY seq")
-            .fetch_all(pool)
-            .await?;
-    // Each submitter's queued seqs, oldest first.
-    let mut by: HashMap<&str, Vec<i64>> = HashMap::new();
-    for (seq, who) in &queue {
-        by.entry(who.as_str()).or_default().push(*seq);
-    }
+    let heads: Vec<(String, i64, i64)> = sqlx::query_as(
+        "SELECT submitter, COUNT(*), MIN(seq) FROM jobs WHERE status = 'queued' GROUP BY submitter",
+    )
+    .fetch_all(pool)
+    .await?;
+    let ranks: Vec<(i64, i64)> = sqlx::query_as(
+        "WITH ranked AS (SELECT seq, ROW_NUMBER() OVER (PARTITION BY submitter ORDER BY seq) - 1 AS k \
+                         FROM jobs WHERE status = 'queued') \
+         SELECT seq, k FROM ranked WHERE seq IN (SELECT value FROM json_each(?1))",
+    )
+    .bind(serde_json::to_string(&queued).expect("integers serialise"))
+    .fetch_all(pool)
+    .await?;
+    let ranks: HashMap<i64, i64> = ranks.into_iter().collect();
     for r in rows.iter_mut().filter(|r| r.status == "queued") {
-        let Some(mine) = by.get(r.submitter.as_str()) else {
+        // Claimed (or cancelled) since it was read: no place to give.
+        let (Some(&k), Some(mine)) = (
+            ranks.get(&r.seq),
+            heads.iter().find(|(who, _, _)| *who == r.submitter),
+        ) else {
             continue;
         };
-        let k = mine.partition_point(|&s| s < r.seq);
-        let ahead: usize = by
+        let ahead: i64 = heads
             .iter()
-            .filter(|(who, _)| **who != r.submitter)
-            .map(|(_, theirs)| theirs.len().min(k + usize::from(theirs[0] < mine[0])))
+            .filter(|(who, _, _)| *who != r.submitter)
+            .map(|(_, n, first)| (*n).min(k + i64::from(*first < mine.2)))
             .sum();
-        r.queued_ahead = Some((k + ahead) as i64);
+        r.queued_ahead = Some(k + ahead);
     }
     Ok(())
 }
