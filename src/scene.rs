@@ -535,6 +535,20 @@ impl Observer for Shared<'_, '_> {
     }
 }
 
+/// Peak memory of solving `spec`, over-estimated: 16 MB and 8 KB a node
+/// (the bench's scaling runs peak at 5.2-6.7 KB a node from L = 128 up:
+/// L = 256 p = 0.8 439 MB; L = 512 p = 0.67 at kappa_tilde 1e-6, 1.37 GB),
+/// twice with `interaction`, whose lone solves may run beside the pair.
+pub fn memory_estimate(spec: &SceneSpec) -> u64 {
+    let nodes = (spec.network.size * spec.network.size) as u64;
+    let one = (16 << 20) + 8192 * nodes;
+    if spec.interaction {
+        2 * one
+    } else {
+        one
+    }
+}
+
 /// Runs a validated scene. An interaction scene's lone solves go through
 /// `LoneCache`, on a thread of their own beside the solve of both dipoles
 /// where a core is free ([`crate::pair::busy`]; each solve then on one

@@ -1298,3 +1298,51 @@ async fn submitters_are_named_and_share_the_queue() {
                {"user": "bob@lab", "queued": 1, "running": 0}])
     );
 }
+
+/// With `--memory-mb` too small even for one L = 128 job (an estimate of
+/// 16 MB and 8 KB a node: 144 MB each), two workers still run one, alone,
+/// and the second starts when the first ends; with room for both, both
+/// run at once.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn jobs_start_only_while_their_memory_fits() {
+    let one = (16u64 << 20) + 8192 * 128 * 128;
+    for (memory, together) in [(one / 2, false), (3 * one, true)] {
+        let app = spawn_app_with(|c| {
+            c.workers = 2;
+            c.memory = Some(memory);
+            c.poll_interval = Duration::from_millis(100);
+        })
+        .await;
+        let api = Api::from(&app);
+        let mut ids = vec![];
+        for seed in [1, 2] {
+            let mut spec = slow_spec();
+            spec["network"]["seed"] = json!(seed);
+            ids.push(api.submit(&spec).await);
+        }
+        api.wait_status(&ids[0], "running", SHORT).await;
+        if together {
+            api.wait_status(&ids[1], "running", SHORT).await;
+        } else {
+            // Polled for a second and more: the second stays queued.
+            for _ in 0..12 {
+                tokio::time::sleep(Duration::from_millis(100)).await;
+                let j = api.job(&ids[1]).await;
+                assert_eq!(j["status"], "queued", "{j}");
+                assert_eq!(j["queued_ahead"], 0);
+            }
+            // The first ends: the second starts.
+            assert!(api
+                .post(&format!("/v1/jobs/{}/cancel", ids[0]))
+                .await
+                .status()
+                .is_success());
+            api.wait_status(&ids[0], "cancelled", SHORT).await;
+            api.wait_status(&ids[1], "running", SHORT).await;
+        }
+        for id in &ids {
+            api.post(&format!("/v1/jobs/{id}/cancel")).await;
+            api.wait_status(id, "cancelled", SHORT).await;
+        }
+    }
+}

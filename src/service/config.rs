@@ -29,6 +29,12 @@ pub struct ServeArgs {
     /// Solver workers (jobs run at once). Default: number of CPU cores.
     #[arg(long, env = "FIBERNET_WORKERS")]
     pub workers: Option<usize>,
+    /// Memory the jobs may take together, MB. A worker starts a job only
+    /// while its estimate (16 MB and 8 KB a node, twice with `interaction`)
+    /// and those of the jobs running fit, or when none runs. Default: the
+    /// memory available (`MemAvailable`) at each start.
+    #[arg(long, env = "FIBERNET_MEMORY_MB")]
+    pub memory_mb: Option<u64>,
     /// Wall-time limit per job, seconds; a job over it fails with "time limit exceeded".
     #[arg(long, env = "FIBERNET_JOB_TIME_LIMIT", default_value_t = 3600.0)]
     pub job_time_limit: f64,
@@ -71,6 +77,9 @@ pub struct Config {
     pub build: Option<String>,
     /// Serve jobs from earlier solves of their spec by this build.
     pub reuse: bool,
+    /// Memory the jobs may take together, bytes (`--memory-mb`); None: the
+    /// memory available at each start.
+    pub memory: Option<u64>,
 }
 
 impl Config {
@@ -88,6 +97,7 @@ impl Config {
             progress_interval: Duration::from_millis(250),
             build: Some(crate::build_key()),
             reuse: true,
+            memory: None,
         }
     }
 }
@@ -116,6 +126,10 @@ impl TryFrom<&ServeArgs> for Config {
         c.request_timeout = secs(a.request_timeout, "request-timeout")?;
         c.body_limit = a.body_limit;
         c.reuse = a.reuse;
+        if let Some(mb) = a.memory_mb {
+            anyhow::ensure!(mb >= 1, "--memory-mb must be at least 1");
+            c.memory = Some(mb << 20);
+        }
         Ok(c)
     }
 }

@@ -225,6 +225,36 @@ pub async fn list_jobs(pool: &SqlitePool, f: &ListFilter) -> Result<Vec<JobRow>,
     Ok(rows)
 }
 
+/// The seq of the job [`claim_next`] takes (`?2`: `defer_twins`). Each
+/// submitter's oldest claimable job first (an index seek: the `(status,
+/// submitter)` index holds each submitter's rows in seq order), then the
+/// one of a submitter with the fewest running. With 2000 queued of three
+/// submitters, ordering every queued job took 2.9 ms, this 0.17 ms (the
+/// SELECT alone, fastest of 7; FIFO 0.01 ms).
+const NEXT_JOB: &str = "SELECT h.seq FROM \
+      (SELECT s.submitter AS who, \
+         (SELECT q.seq FROM jobs q WHERE q.status = 'queued' AND q.submitter = s.submitter \
+            AND NOT (?2 AND q.reuse = 1 AND EXISTS (SELECT 1 FROM jobs t \
+              WHERE t.status = 'running' AND t.spec_hash = q.spec_hash AND t.spec = q.spec)) \
+          ORDER BY q.seq LIMIT 1) AS seq \
+       FROM (SELECT DISTINCT submitter FROM jobs WHERE status = 'queued') s) h \
+    WHERE h.seq IS NOT NULL \
+    ORDER BY (SELECT COUNT(*) FROM jobs r WHERE r.status = 'running' AND r.submitter = h.who), h.seq \
+    LIMIT 1";
+
+/// The spec of the job [`claim_next`] would take now, without taking it.
+pub async fn next_spec(
+    pool: &SqlitePool,
+    defer_twins: bool,
+) -> Result<Option<String>, sqlx::Error> {
+    let sql = format!("SELECT spec FROM jobs WHERE seq = ({NEXT_JOB})");
+    sqlx::query_scalar(&sql)
+        .bind(0)
+        .bind(defer_twins)
+        .fetch_optional(pool)
+        .await
+}
+
 /// Atomically takes the oldest queued job of a submitter with the fewest
 /// jobs running (fair share; with one submitter, first in, first out).
 /// SQLite runs one writer at a time, so the guarded UPDATE cannot hand one
@@ -236,25 +266,9 @@ pub async fn claim_next(
     pool: &SqlitePool,
     defer_twins: bool,
 ) -> Result<Option<JobRow>, sqlx::Error> {
-    // Each submitter's oldest claimable job first (an index seek: the
-    // `(status, submitter)` index holds each submitter's rows in seq
-    // order), then the one of a submitter with the fewest running. With
-    // 2000 queued of three submitters, ordering every queued job took
-    // 2.9 ms, this 0.17 ms (the SELECT alone, fastest of 7; FIFO 0.01 ms).
     let sql = format!(
         "UPDATE jobs SET status = 'running', started_at = ?1, attempts = attempts + 1, progress = NULL \
-         WHERE seq = (SELECT h.seq FROM \
-                        (SELECT s.submitter AS who, \
-                           (SELECT q.seq FROM jobs q WHERE q.status = 'queued' AND q.submitter = s.submitter \
-                              AND NOT (?2 AND q.reuse = 1 AND EXISTS (SELECT 1 FROM jobs t \
-                                WHERE t.status = 'running' AND t.spec_hash = q.spec_hash AND t.spec = q.spec)) \
-                            ORDER BY q.seq LIMIT 1) AS seq \
-                         FROM (SELECT DISTINCT submitter FROM jobs WHERE status = 'queued') s) h \
-                      WHERE h.seq IS NOT NULL \
-                      ORDER BY (SELECT COUNT(*) FROM jobs r \
-                                WHERE r.status = 'running' AND r.submitter = h.who), h.seq \
-                      LIMIT 1) \
-           AND status = 'queued' \
+         WHERE seq = ({NEXT_JOB}) AND status = 'queued' \
          RETURNING {JOB_COLUMNS}"
     );
     let row = sqlx::query(&sql)

@@ -57,6 +57,9 @@ pub struct Shared {
     pub abort: Arc<AtomicBool>,
     /// When this process started serving (RFC 3339, UTC).
     pub started_at: String,
+    /// Memory estimates of the jobs running or about to be claimed, bytes
+    /// (`worker::reserve`).
+    pub reserved: std::sync::atomic::AtomicU64,
 }
 
 impl Shared {
@@ -198,6 +201,7 @@ impl App {
             running: Mutex::new(HashMap::new()),
             abort: Arc::new(AtomicBool::new(false)),
             started_at: db::now(),
+            reserved: std::sync::atomic::AtomicU64::new(0),
         });
         Ok(App { listener, state })
     }

@@ -1,7 +1,7 @@
 //! The worker pool: takes queued jobs FIFO, runs the core on the blocking
 //! pool, persists progress (throttled) and the outcome.
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -76,17 +76,92 @@ struct Done {
     spec: crate::spec::SceneSpec,
 }
 
+/// Bytes of [`Shared::reserved`] held for one job, given back on drop.
+struct Held<'a> {
+    reserved: &'a AtomicU64,
+    bytes: u64,
+}
+
+impl Held<'_> {
+    /// Holds `bytes` instead (the job claimed may not be the one peeked).
+    fn resize(&mut self, bytes: u64) {
+        self.reserved.fetch_add(bytes, Ordering::SeqCst);
+        self.reserved.fetch_sub(self.bytes, Ordering::SeqCst);
+        self.bytes = bytes;
+    }
+}
+
+impl Drop for Held<'_> {
+    fn drop(&mut self) {
+        self.reserved.fetch_sub(self.bytes, Ordering::SeqCst);
+    }
+}
+
+fn estimate(spec: &str) -> u64 {
+    crate::spec::parse(spec).map_or(0, |s| crate::scene::memory_estimate(&s))
+}
+
+/// Reserves the memory of the job a claim would take now, if it fits
+/// beside the jobs running: their estimates and its own within
+/// `--memory-mb`, or within the memory available (which already holds
+/// what they have allocated, so this counts them twice: big scenes run
+/// fewer at once than would fit, never more). A job always fits when
+/// nothing else is reserved, so one too big for the machine still runs,
+/// alone. None: wait for a job to end.
+async fn reserve(st: &Shared) -> Option<Held<'_>> {
+    let need = match db::next_spec(&st.pool, st.reuse_key().is_some()).await {
+        Ok(spec) => spec.as_deref().map_or(0, estimate),
+        Err(_) => 0,
+    };
+    loop {
+        let held = st.reserved.load(Ordering::SeqCst);
+        if held > 0 {
+            let budget = st.config.memory.or_else(crate::pair::available_memory);
+            if budget.is_some_and(|b| held + need > b) {
+                return None;
+            }
+        }
+        if st
+            .reserved
+            .compare_exchange(held, held + need, Ordering::SeqCst, Ordering::SeqCst)
+            .is_ok()
+        {
+            return Some(Held {
+                reserved: &st.reserved,
+                bytes: need,
+            });
+        }
+    }
+}
+
 /// One worker: claim, run, repeat; sleep on the queue's `Notify` (or the
-/// fallback poll) when there is nothing to do; leave when shutdown starts.
+/// fallback poll) when there is nothing to do or the next job does not fit
+/// in memory beside the running ones; leave when shutdown starts.
 pub async fn worker_loop(index: usize, st: Arc<Shared>, mut shutdown: watch::Receiver<bool>) {
     tracing::debug!(worker = index, "worker started");
     loop {
         if *shutdown.borrow() {
             break;
         }
+        let Some(mut held) = reserve(&st).await else {
+            tracing::debug!(worker = index, "the next job waits for memory");
+            tokio::select! {
+                _ = st.notify.notified() => {}
+                _ = tokio::time::sleep(st.config.poll_interval) => {}
+                r = shutdown.changed() => if r.is_err() { break },
+            }
+            continue;
+        };
         match db::claim_next(&st.pool, st.reuse_key().is_some()).await {
-            Ok(Some(job)) => run_job(&st, job).await,
+            Ok(Some(job)) => {
+                held.resize(estimate(&job.spec));
+                run_job(&st, job).await;
+                drop(held);
+                // A worker waiting for memory may start the next job now.
+                st.notify.notify_one();
+            }
             Ok(None) => {
+                drop(held);
                 // No job queued: run a sweep, if one is (jobs go first).
                 if super::routes::sweeps::run_next(&st).await {
                     continue;
@@ -98,6 +173,7 @@ pub async fn worker_loop(index: usize, st: Arc<Shared>, mut shutdown: watch::Rec
                 }
             }
             Err(e) => {
+                drop(held);
                 tracing::error!(worker = index, error = %e, "cannot claim a job");
                 tokio::select! {
                     _ = tokio::time::sleep(st.config.poll_interval) => {}

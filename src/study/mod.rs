@@ -793,20 +793,6 @@ pub fn run_with(
     run_on(sweep, obs, threads.min(held), true).0
 }
 
-/// Peak memory of one point's solve, over-estimated: 16 MB and 8 KB a node
-/// (the bench's scaling runs peak at 5.2-6.7 KB a node from L = 128 up:
-/// L = 256 p = 0.8 439 MB; L = 512 p = 0.67 at kappa_tilde 1e-6, 1.37 GB),
-/// twice for an interaction point, whose lone solves run beside the pair.
-fn point_memory(spec: &SceneSpec) -> u64 {
-    let nodes = (spec.network.size * spec.network.size) as u64;
-    let one = (16 << 20) + 8192 * nodes;
-    if spec.interaction {
-        2 * one
-    } else {
-        one
-    }
-}
-
 /// How many of the sweep's largest points `available` bytes hold at once
 /// (at least one).
 fn memory_threads(sweep: &Sweep, available: u64) -> usize {
@@ -814,7 +800,7 @@ fn memory_threads(sweep: &Sweep, available: u64) -> usize {
         .points
         .iter()
         .chain(&sweep.map_groups)
-        .map(|p| point_memory(&p.spec))
+        .map(|p| scene::memory_estimate(&p.spec))
         .max()
         .unwrap_or(1);
     ((available / most) as usize).max(1)
