@@ -1321,6 +1321,13 @@ async fn jobs_start_only_while_their_memory_fits() {
             ids.push(api.submit(&spec).await);
         }
         api.wait_status(&ids[0], "running", SHORT).await;
+        let s: Value = api.get("/v1/status").await.json().await.unwrap();
+        assert_eq!(s["memory_budget_mb"], memory as f64 / 1048576.0);
+        let reserved = s["memory_reserved_mb"].as_f64().unwrap() * 1048576.0;
+        assert!(
+            reserved == one as f64 || reserved == 2.0 * one as f64,
+            "{s}"
+        );
         if together {
             api.wait_status(&ids[1], "running", SHORT).await;
         } else {

@@ -67,6 +67,11 @@ pub struct ServiceStatus {
     pub cores: usize,
     /// Wall-time limit per job, seconds.
     pub job_time_limit_s: f64,
+    /// Memory the jobs may take together, MB: `--memory-mb`, or the memory
+    /// available now (null where unknown).
+    pub memory_budget_mb: Option<f64>,
+    /// The memory estimates of the jobs running, MB.
+    pub memory_reserved_mb: f64,
     pub jobs: PointCounts,
     pub sweeps: PointCounts,
     /// The users with jobs queued or running, by name (jobs without a user
@@ -123,6 +128,13 @@ pub async fn status(State(st): State<AppState>) -> Result<Json<ServiceStatus>, A
         sweep_threads: super::sweeps::sweep_threads(st.config.workers, cores),
         cores,
         job_time_limit_s: st.config.job_time_limit.as_secs_f64(),
+        memory_budget_mb: st
+            .config
+            .memory
+            .or_else(crate::pair::available_memory)
+            .map(|b| b as f64 / (1u64 << 20) as f64),
+        memory_reserved_mb: st.reserved.load(std::sync::atomic::Ordering::SeqCst) as f64
+            / (1u64 << 20) as f64,
         jobs: counts(&st.pool, "jobs").await?,
         sweeps: counts(&st.pool, "sweeps").await?,
         users: users(&st.pool).await?,
