@@ -249,6 +249,7 @@ pub async fn next_spec(
 ) -> Result<Option<String>, sqlx::Error> {
     let sql = format!("SELECT spec FROM jobs WHERE seq = ({NEXT_JOB})");
     sqlx::query_scalar(&sql)
+        // ?1 is the claim's `started_at`, unused here.
         .bind(0)
         .bind(defer_twins)
         .fetch_optional(pool)

@@ -68,6 +68,12 @@ impl Shared {
     pub fn reuse_key(&self) -> Option<&str> {
         self.config.build.as_deref().filter(|_| self.config.reuse)
     }
+
+    /// The memory the jobs may take together, bytes: `--memory-mb`, or the
+    /// memory available now; None where neither is known.
+    pub fn memory_budget(&self) -> Option<u64> {
+        self.config.memory.or_else(crate::pair::available_memory)
+    }
 }
 
 /// After a submission's row is stored: `serve` (a job's or a sweep's

@@ -1,5 +1,6 @@
-//! The worker pool: takes queued jobs FIFO, runs the core on the blocking
-//! pool, persists progress (throttled) and the outcome.
+//! The worker pool: takes queued jobs (fair share among submitters, FIFO
+//! for each; once the next one's memory fits), runs the core on the
+//! blocking pool, persists progress (throttled) and the outcome.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
@@ -115,11 +116,8 @@ async fn reserve(st: &Shared) -> Option<Held<'_>> {
     };
     loop {
         let held = st.reserved.load(Ordering::SeqCst);
-        if held > 0 {
-            let budget = st.config.memory.or_else(crate::pair::available_memory);
-            if budget.is_some_and(|b| held + need > b) {
-                return None;
-            }
+        if held > 0 && st.memory_budget().is_some_and(|b| held + need > b) {
+            return None;
         }
         if st
             .reserved

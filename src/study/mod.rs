@@ -774,9 +774,8 @@ pub fn run(sweep: &Sweep, obs: &mut (dyn StudyObserver + Send)) -> SweepResult {
 /// process ([`crate::pair::busy`]: in the service other workers may be
 /// running jobs), so a sweep fills idle workers' cores and yields them,
 /// point by point, to the jobs that come. Each solve then runs on one
-/// thread: a point more gains more than `pair`'s helper does.
-/// Points run at once only as many as the memory available holds
-/// ([`memory_threads`]).
+/// thread: a point more gains more than `pair`'s helper does. No more
+/// points run at once than the memory available holds ([`memory_threads`]).
 pub fn run_with(
     sweep: &Sweep,
     obs: &mut (dyn StudyObserver + Send),

@@ -128,11 +128,7 @@ pub async fn status(State(st): State<AppState>) -> Result<Json<ServiceStatus>, A
         sweep_threads: super::sweeps::sweep_threads(st.config.workers, cores),
         cores,
         job_time_limit_s: st.config.job_time_limit.as_secs_f64(),
-        memory_budget_mb: st
-            .config
-            .memory
-            .or_else(crate::pair::available_memory)
-            .map(|b| b as f64 / (1u64 << 20) as f64),
+        memory_budget_mb: st.memory_budget().map(|b| b as f64 / (1u64 << 20) as f64),
         memory_reserved_mb: st.reserved.load(std::sync::atomic::Ordering::SeqCst) as f64
             / (1u64 << 20) as f64,
         jobs: counts(&st.pool, "jobs").await?,
