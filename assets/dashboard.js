@@ -11,7 +11,7 @@
 "use strict";
 
 const POLL_MS = 1500;
-const state = { jobs: [], selected: null, etag: null, lastText: null, results: {}, waiting: null,
+const state = { jobs: [], selected: null, etag: null, lastText: null, results: {}, events: null,
   sweeps: [], sweep: null, sweepText: null };
 const $ = (sel) => document.querySelector(sel);
 
@@ -189,6 +189,7 @@ function renderSweeps() {
 }
 
 function selectSweep(id) {
+  unfollow();
   state.sweep = id;
   state.selected = null;
   detailKey = null;
@@ -264,6 +265,7 @@ async function cancelSweep(id) {
 
 // ---- the selected job ----
 function select(id) {
+  if (state.events && state.events.job !== id) unfollow();
   state.selected = id;
   state.sweep = null;
   sweepKey = null;
@@ -285,25 +287,34 @@ async function fetchJob(id) {
   return r.ok ? r.json() : null;
 }
 
-// Long-polls the selected job until it finishes, so the pictures appear
-// as soon as it does (between list polls).
-async function waitFor(id) {
-  if (state.waiting === id) return;
-  state.waiting = id;
-  try {
-    for (let k = 0; k < 1000 && state.selected === id; k++) {
-      const r = await fetch(`/v1/jobs/${id}/wait?timeout=20`, { cache: "no-store" });
-      if (!r.ok) break;
-      const job = await r.json();
-      const i = state.jobs.findIndex((j) => j.id === id);
-      if (i >= 0) state.jobs[i] = job; else state.jobs.unshift(job);
-      renderJobs();
-      if (state.selected === id) renderDetail(job);
-      if (!["queued", "running"].includes(job.status)) break;
-    }
-  } finally {
-    if (state.waiting === id) state.waiting = null;
-  }
+// Follows the selected job's server-sent events (`/v1/jobs/{id}/events`),
+// so its progress, its place in the queue and, once it ends, its pictures
+// appear as they happen rather than at the next list poll. One stream at
+// a time; the browser reconnects it if the service restarts.
+function follow(id) {
+  if (state.events && state.events.job === id) return;
+  unfollow();
+  const es = new EventSource(`/v1/jobs/${id}/events`);
+  state.events = { job: id, es };
+  const stop = () => {
+    es.close();
+    if (state.events && state.events.es === es) state.events = null;
+  };
+  es.addEventListener("job", (e) => {
+    if (state.selected !== id) { stop(); return; }
+    const job = JSON.parse(e.data);
+    const i = state.jobs.findIndex((j) => j.id === id);
+    if (i >= 0) state.jobs[i] = job; else state.jobs.unshift(job);
+    renderJobs();
+    renderDetail(job);
+    if (!["queued", "running"].includes(job.status)) stop();
+  });
+  es.addEventListener("deleted", stop);
+}
+
+function unfollow() {
+  if (state.events) state.events.es.close();
+  state.events = null;
 }
 
 let detailKey = null;
@@ -322,7 +333,7 @@ async function renderDetail(job) {
       kids.push(el("p", {}, el("span", { class: "bar" }, el("span", { style: `width:${(100 * fraction(job)).toFixed(1)}%` })),
         el("span", { class: "ptext", text: " " + progressText(job) })));
       kids.push(el("button", { class: "secondary", type: "button", text: "Cancel", onclick: () => cancel(job.id) }));
-      waitFor(job.id);
+      follow(job.id);
     }
     if (job.status === "failed" || job.status === "cancelled") kids.push(deleteButton("job", job.id));
     kids.push(el("pre", { text: JSON.stringify(job.spec, null, 1) }));
@@ -384,6 +395,7 @@ function deleteButton(what, id) {
       if (!confirm(`Delete ${what} ${id} and its results? This cannot be undone.`)) return;
       const r = await fetch(`/v1/${what}s/${id}`, { method: "DELETE" });
       if (!r.ok) { alert(`delete: ${r.status} ${await r.text()}`); return; }
+      unfollow();
       state.selected = null;
       state.sweep = null;
       detailKey = sweepKey = null;

@@ -67,9 +67,14 @@ class Fibernet:
             req.add_header("Content-Type", "application/json")
         if self.user and method == "POST":
             req.add_header("X-Fibernet-User", self.user)
+        with self._open(req, self.timeout) as r:
+            return r.read()
+
+    @staticmethod
+    def _open(req, timeout):
+        """The open answer; raises FibernetError on an error answer."""
         try:
-            with urllib.request.urlopen(req, timeout=self.timeout) as r:
-                return r.read()
+            return urllib.request.urlopen(req, timeout=timeout)
         except urllib.error.HTTPError as e:
             text = e.read().decode(errors="replace")
             try:
@@ -102,9 +107,42 @@ class Fibernet:
                 return x
             time.sleep(poll)
 
+    def events(self, job_id):
+        """Yields the job each time it changes (`/v1/jobs/{id}/events`,
+        server-sent events) until it has finished. A stream cut before
+        that (the service restarting) ends the iteration early."""
+        req = urllib.request.Request(f"{self.url}/v1/jobs/{job_id}/events",
+                                     headers={"Accept": "text/event-stream"})
+        # The service sends a keep-alive comment every 15 s.
+        with self._open(req, max(self.timeout, 60.0)) as r:
+            event, data = "message", []
+            for raw in r:
+                line = raw.decode().rstrip("\r\n")
+                if line.startswith(":"):
+                    continue
+                if line.startswith("event:"):
+                    event = line[6:].strip()
+                elif line.startswith("data:"):
+                    data.append(line[5:].removeprefix(" "))
+                elif not line and data:
+                    if event == "job":
+                        yield json.loads("\n".join(data))
+                    elif event == "deleted":
+                        raise FibernetError(404, "not_found", f"job {job_id} was deleted")
+                    event, data = "message", []
+
     def wait(self, job_id, poll=0.5, report=None):
-        """Polls until the job has finished; returns it. `report(job)` is
-        called on every poll (for progress)."""
+        """Follows the job's events until it has finished; returns it.
+        `report(job)` is called on each change (for progress). Where the
+        stream is cut or not served, polls every `poll` seconds instead."""
+        try:
+            for x in self.events(job_id):
+                if report:
+                    report(x)
+                if x["status"] in FINISHED:
+                    return x
+        except (OSError, ValueError):
+            pass
         return self._until_finished(lambda: self.job(job_id), poll, report)
 
     def result(self, job_id):

@@ -661,6 +661,26 @@ impl Driver {
         }
     }
 
+    /// What `js` (a function body) returns in the page, once it is `want`.
+    fn script_until(&self, js: &str, want: serde_json::Value) {
+        let t = Instant::now();
+        loop {
+            let got = self.cmd(
+                "POST",
+                "execute/sync",
+                serde_json::json!({"script": js, "args": []}),
+            );
+            if got == want {
+                return;
+            }
+            assert!(
+                t.elapsed() < Duration::from_secs(60),
+                "`{js}` gives {got}, not {want}"
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+
     /// The open `confirm()`'s message, answered yes or no.
     fn answer(&self, yes: bool) -> String {
         let t = Instant::now();
@@ -805,11 +825,18 @@ fn dashboard_buttons_act_when_clicked() {
     let (st, _, b) = http(port, "POST", "/v1/jobs", Some(slow)).unwrap();
     assert_eq!(st, 202, "{b}");
     let slow_id = json(&b)["id"].as_str().unwrap().to_string();
-    d.goto(&format!("{base}/"));
+    d.goto(&format!("{base}/?job={slow_id}"));
     // The header shows the service's load (`GET /v1/status`).
     d.text("#load", "1 running, 0 queued");
+    // The page follows the running job's event stream, with its progress.
+    d.text("#detail", "step ");
+    let following = "return state.events && state.events.job";
+    d.script_until(following, serde_json::json!(slow_id));
     d.click(&format!("button.cancel[data-job=\"{slow_id}\"]"));
     wait_for(port, &format!("/v1/jobs/{slow_id}"), "cancelled");
+    // The event of its end reaches the page, which closes the stream.
+    d.text("#detail .badge", "cancelled");
+    d.script_until(following, serde_json::Value::Null);
     d.goto(&format!("{base}/?job={slow_id}"));
     d.click("#delete-job");
     d.answer(true);

@@ -67,8 +67,8 @@ pub struct Config {
     pub shutdown_grace: Duration,
     pub request_timeout: Duration,
     pub body_limit: usize,
-    /// Fallback poll of the queue, in case a wake-up is missed (e.g. rows
-    /// inserted by another process).
+    /// Fallback poll of the queue and of the watching routes, in case a
+    /// wake-up is missed (e.g. rows written by another process).
     pub poll_interval: Duration,
     /// Least time between two progress writes of one job.
     pub progress_interval: Duration,

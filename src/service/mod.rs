@@ -60,6 +60,15 @@ pub struct Shared {
     /// Memory estimates of the jobs running or about to be claimed, bytes
     /// (`worker::reserve`).
     pub reserved: std::sync::atomic::AtomicU64,
+    /// Bumped after each write that changes a job other than its progress
+    /// (claimed, ended, cancelled, served, submitted, deleted): the
+    /// watching routes (`routes::watch`) wake on it instead of polling.
+    pub job_changes: watch::Sender<u64>,
+    /// Bumped after each progress write of a running job.
+    pub job_progress: watch::Sender<u64>,
+    /// True once shutdown has begun: workers stop claiming and event
+    /// streams end (the server's graceful stop waits for open streams).
+    pub stopping: watch::Sender<bool>,
 }
 
 impl Shared {
@@ -73,6 +82,16 @@ impl Shared {
     /// memory available now; None where neither is known.
     pub fn memory_budget(&self) -> Option<u64> {
         self.config.memory.or_else(crate::pair::available_memory)
+    }
+
+    /// Wakes the routes watching jobs: call after a job's row changed.
+    pub fn job_changed(&self) {
+        self.job_changes.send_modify(|n| *n = n.wrapping_add(1));
+    }
+
+    /// Wakes the routes watching running jobs' progress.
+    pub fn job_progressed(&self) {
+        self.job_progress.send_modify(|n| *n = n.wrapping_add(1));
     }
 }
 
@@ -90,7 +109,8 @@ pub fn serve_or_wake(
     tokio::spawn(async move {
         match serve.await {
             Ok(Some(from)) => {
-                tracing::info!(what, id = %id, from = %from, "served from an earlier solve")
+                tracing::info!(what, id = %id, from = %from, "served from an earlier solve");
+                st.job_changed();
             }
             Ok(None) => st.notify.notify_one(),
             Err(e) => {
@@ -208,6 +228,9 @@ impl App {
             abort: Arc::new(AtomicBool::new(false)),
             started_at: db::now(),
             reserved: std::sync::atomic::AtomicU64::new(0),
+            job_changes: watch::channel(0).0,
+            job_progress: watch::channel(0).0,
+            stopping: watch::channel(false).0,
         });
         Ok(App { listener, state })
     }
@@ -228,7 +251,7 @@ impl App {
         shutdown: impl Future<Output = ()> + Send + 'static,
     ) -> anyhow::Result<()> {
         let App { listener, state } = self;
-        let (stop_tx, stop_rx) = watch::channel(false);
+        let stop_rx = state.stopping.subscribe();
         let mut workers = tokio::task::JoinSet::new();
         for i in 0..state.config.workers {
             workers.spawn(worker::worker_loop(i, state.clone(), stop_rx.clone()));
@@ -243,7 +266,7 @@ impl App {
 
         shutdown.await;
         tracing::info!("shutting down: no new jobs are taken");
-        let _ = stop_tx.send(true);
+        state.stopping.send_replace(true);
         let drained = tokio::time::timeout(state.config.shutdown_grace, async {
             while workers.join_next().await.is_some() {}
         })

@@ -29,6 +29,8 @@ use super::routes::Deletion;
         super::routes::jobs::clusters,
         super::routes::jobs::cancel,
         super::routes::jobs::delete,
+        super::routes::watch::wait,
+        super::routes::watch::events,
         super::routes::interactions::list,
         super::routes::sweeps::submit,
         super::routes::sweeps::list,

@@ -1,8 +1,8 @@
 //! Pictures and the dashboard (issue 7): `GET /` serves the dashboard
 //! embedded in the binary; `GET /v1/jobs/{id}/NAME.svg` draws a finished
 //! job's pictures from its stored documents (`render::job`); `GET
-//! /v1/jobs/{id}/pictures` lists them; `GET /v1/jobs/{id}/wait` long-polls a
-//! job until it leaves its current state. `GET /v1/sweeps/{id}/NAME.svg`
+//! /v1/jobs/{id}/pictures` lists them (the dashboard follows a job with
+//! `routes::watch`). `GET /v1/sweeps/{id}/NAME.svg`
 //! draws a sweep's plots from its stored result (`render::sweep`) and `GET
 //! /v1/sweeps/{id}/pictures` lists them. Every `NAME.svg` is also served as
 //! `NAME.png` (same query, plus `scale`), rasterised by `render::png`.
@@ -15,9 +15,7 @@
 //! `kind` (cluster plot), `map` (which interaction map). PNG: `scale`
 //! (pixels per SVG unit, 0.25 to 4, default 1).
 
-use std::time::{Duration, Instant};
-
-use axum::extract::{Path, Query, RawQuery, State};
+use axum::extract::{Path, RawQuery, State};
 use axum::http::{header, HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
@@ -29,7 +27,6 @@ use crate::render::job::{JobDocs, PictureQuery, PICTURES};
 use crate::render::sweep::{SweepDocs, SweepQuery, PICTURES as SWEEP_PICTURES};
 use crate::service::db::{self, Document};
 use crate::service::error::{ApiError, ErrorBody};
-use crate::service::routes::jobs::Job;
 use crate::service::routes::sweeps;
 use crate::service::AppState;
 
@@ -52,7 +49,6 @@ pub fn router() -> Router<AppState> {
             get(|| async { asset("text/css; charset=utf-8", CSS) }),
         )
         .route("/v1/jobs/{id}/pictures", get(list))
-        .route("/v1/jobs/{id}/wait", get(wait))
         .route("/v1/sweeps/{id}/pictures", get(sweep_list));
     for name in PICTURES {
         for format in [Format::Svg, Format::Png] {
@@ -500,43 +496,6 @@ fn fnv(s: &str) -> u64 {
     s.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| {
         (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
     })
-}
-
-#[derive(Debug, Deserialize)]
-struct WaitQuery {
-    /// Seconds to wait at most (capped below the request timeout).
-    timeout: Option<f64>,
-}
-
-/// Long-poll: answers with the job as soon as its status differs from the
-/// one it had when the request arrived, or it finishes, or `timeout`
-/// seconds (default 20) pass.
-async fn wait(
-    State(st): State<AppState>,
-    Path(raw): Path<String>,
-    Query(q): Query<WaitQuery>,
-) -> Result<Json<Job>, ApiError> {
-    let id = job_id(&raw)?;
-    let cap = st
-        .config
-        .request_timeout
-        .saturating_sub(Duration::from_secs(2))
-        .max(Duration::from_millis(100));
-    let limit = Duration::from_secs_f64(q.timeout.unwrap_or(20.0).clamp(0.0, 600.0)).min(cap);
-    let start = Instant::now();
-    let mut first: Option<String> = None;
-    loop {
-        let job = db::get_job(&st.pool, &id)
-            .await?
-            .ok_or_else(|| ApiError::job_not_found(&raw))?;
-        let done = !matches!(job.status.as_str(), "queued" | "running");
-        let changed = first.as_deref().is_some_and(|s| s != job.status);
-        if done || changed || start.elapsed() >= limit {
-            return Ok(Json(job.into()));
-        }
-        first.get_or_insert_with(|| job.status.clone());
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
 }
 
 #[cfg(test)]

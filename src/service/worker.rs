@@ -152,8 +152,10 @@ pub async fn worker_loop(index: usize, st: Arc<Shared>, mut shutdown: watch::Rec
         };
         match db::claim_next(&st.pool, st.reuse_key().is_some()).await {
             Ok(Some(job)) => {
+                st.job_changed();
                 held.resize(estimate(&job.spec));
                 run_job(&st, job).await;
+                st.job_changed();
                 drop(held);
                 // A worker waiting for memory may start the next job now.
                 st.notify.notify_one();
@@ -232,7 +234,7 @@ async fn execute(st: &Arc<Shared>, job: &JobRow, cancel: Arc<AtomicBool>) -> Out
         Err(e) => return Outcome::Failed(format!("stored spec no longer valid: {e}")),
     };
     let (tx, rx) = watch::channel(None);
-    let writer = tokio::spawn(progress_writer(st.pool.clone(), job.id.clone(), rx));
+    let writer = tokio::spawn(progress_writer(st.clone(), job.id.clone(), rx));
     let obs = JobObserver {
         cancel,
         abort: st.abort.clone(),
@@ -266,17 +268,14 @@ async fn execute(st: &Arc<Shared>, job: &JobRow, cancel: Arc<AtomicBool>) -> Out
     }
 }
 
-async fn progress_writer(
-    pool: sqlx::SqlitePool,
-    id: String,
-    mut rx: watch::Receiver<Option<Progress>>,
-) {
+async fn progress_writer(st: Arc<Shared>, id: String, mut rx: watch::Receiver<Option<Progress>>) {
     while rx.changed().await.is_ok() {
         let p = *rx.borrow_and_update();
         if let Some(p) = p {
             let text = serde_json::to_string(&p).expect("progress serialises");
-            if let Err(e) = db::set_progress(&pool, &id, &text).await {
-                tracing::warn!(job = %id, error = %e, "cannot persist progress");
+            match db::set_progress(&st.pool, &id, &text).await {
+                Ok(()) => st.job_progressed(),
+                Err(e) => tracing::warn!(job = %id, error = %e, "cannot persist progress"),
             }
         }
     }

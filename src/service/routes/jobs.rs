@@ -92,6 +92,8 @@ pub struct JobLinks {
     pub strains: String,
     pub clusters: String,
     pub cancel: String,
+    /// Server-sent events of the job's changes until it ends.
+    pub events: String,
 }
 
 /// A job as clients see it.
@@ -149,6 +151,7 @@ impl From<JobRow> for Job {
                 strains: format!("{base}/strains"),
                 clusters: format!("{base}/clusters"),
                 cancel: format!("{base}/cancel"),
+                events: format!("{base}/events"),
                 self_: base,
             },
             status: JobStatus::parse(&r.status).unwrap_or(JobStatus::Failed),
@@ -245,7 +248,7 @@ impl<S: Send + Sync> FromRequest<S> for SpecBody {
     }
 }
 
-fn job_id(raw: &str) -> Result<String, ApiError> {
+pub(crate) fn job_id(raw: &str) -> Result<String, ApiError> {
     // Only ids we issued exist; anything that is not a uuid is simply unknown.
     uuid::Uuid::parse_str(raw)
         .map(|u| u.hyphenated().to_string())
@@ -316,6 +319,7 @@ pub async fn submit(
     )
     .await?;
     tracing::info!(job = %id, "job queued");
+    st.job_changed();
     match st.reuse_key().filter(|_| reuse).map(str::to_owned) {
         Some(key) => {
             let (pool, job) = (st.pool.clone(), id.clone());
@@ -432,6 +436,7 @@ pub async fn delete(
 ) -> Result<Json<super::Deletion>, ApiError> {
     let id = job_id(&raw)?;
     let d = db::delete_job(&st.pool, &id).await?;
+    st.job_changed();
     super::deletion("job", id, d).map(Json)
 }
 
@@ -453,6 +458,7 @@ pub async fn cancel(
     let id = job_id(&raw)?;
     if let Some(row) = db::cancel_queued(&st.pool, &id).await? {
         tracing::info!(job = %id, "queued job cancelled");
+        st.job_changed();
         return Ok((StatusCode::OK, Json(Job::from(row))).into_response());
     }
     // Database first, then the flag: a worker that claimed the job but has
@@ -462,6 +468,7 @@ pub async fn cancel(
             flag.store(true, std::sync::atomic::Ordering::Relaxed);
         }
         tracing::info!(job = %id, "cancel requested for a running job");
+        st.job_changed();
         return Ok((StatusCode::ACCEPTED, Json(Job::from(row))).into_response());
     }
     let job = load(&st, &raw).await?;
@@ -513,7 +520,7 @@ fn user_header(headers: &HeaderMap) -> Result<String, ApiError> {
     }
 }
 
-fn invalid(field: &str, message: impl Into<String>) -> ApiError {
+pub(crate) fn invalid(field: &str, message: impl Into<String>) -> ApiError {
     ApiError::Invalid {
         field: Some(field.into()),
         message: message.into(),

@@ -4,6 +4,7 @@ pub mod interactions;
 pub mod jobs;
 pub mod meta;
 pub mod sweeps;
+pub mod watch;
 
 use axum::Router;
 use serde::{Deserialize, Serialize};
@@ -49,6 +50,7 @@ pub fn router() -> Router<AppState> {
         .merge(interactions::router())
         .merge(sweeps::router())
         .merge(meta::router())
+        .merge(watch::router())
         .merge(super::pictures::router())
         .fallback(|| async { ApiError::NotFound("no such route".into()) })
 }
