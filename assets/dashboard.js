@@ -189,7 +189,7 @@ function renderSweeps() {
 }
 
 function selectSweep(id) {
-  unfollow();
+  if (state.events && state.events.id !== id) unfollow();
   state.sweep = id;
   state.selected = null;
   detailKey = null;
@@ -229,6 +229,7 @@ async function renderSweep(s) {
       el("span", { class: "ptext", text: " " + sweepText(s) })));
     kids.push(el("button", { class: "secondary", type: "button", text: "Cancel", onclick: () => cancelSweep(s.id) }));
     d.replaceChildren(...kids);
+    follow("sweep", s.id);
     return;
   }
   if (s.status === "failed") { d.replaceChildren(...kids, deleteButton("sweep", s.id)); return; }
@@ -265,7 +266,7 @@ async function cancelSweep(id) {
 
 // ---- the selected job ----
 function select(id) {
-  if (state.events && state.events.job !== id) unfollow();
+  if (state.events && state.events.id !== id) unfollow();
   state.selected = id;
   state.sweep = null;
   sweepKey = null;
@@ -287,27 +288,28 @@ async function fetchJob(id) {
   return r.ok ? r.json() : null;
 }
 
-// Follows the selected job's server-sent events (`/v1/jobs/{id}/events`),
-// so its progress, its place in the queue and, once it ends, its pictures
-// appear as they happen rather than at the next list poll. One stream at
-// a time; the browser reconnects it if the service restarts.
-function follow(id) {
-  if (state.events && state.events.job === id) return;
+// Follows the selected job's or sweep's server-sent events
+// (`/v1/jobs/{id}/events`, `/v1/sweeps/{id}/events`), so its progress,
+// its place in the queue and, once it ends, its results appear as they
+// happen rather than at the next list poll. One stream at a time; the
+// browser reconnects it if the service restarts.
+function follow(kind, id) {
+  if (state.events && state.events.kind === kind && state.events.id === id) return;
   unfollow();
-  const es = new EventSource(`/v1/jobs/${id}/events`);
-  state.events = { job: id, es };
+  const es = new EventSource(`/v1/${kind}s/${id}/events`);
+  state.events = { kind, id, es };
   const stop = () => {
     es.close();
     if (state.events && state.events.es === es) state.events = null;
   };
-  es.addEventListener("job", (e) => {
-    if (state.selected !== id) { stop(); return; }
-    const job = JSON.parse(e.data);
-    const i = state.jobs.findIndex((j) => j.id === id);
-    if (i >= 0) state.jobs[i] = job; else state.jobs.unshift(job);
-    renderJobs();
-    renderDetail(job);
-    if (!["queued", "running"].includes(job.status)) stop();
+  es.addEventListener(kind, (e) => {
+    if ((kind === "job" ? state.selected : state.sweep) !== id) { stop(); return; }
+    const x = JSON.parse(e.data);
+    const list = kind === "job" ? state.jobs : state.sweeps;
+    const i = list.findIndex((j) => j.id === id);
+    if (i >= 0) list[i] = x; else list.unshift(x);
+    if (kind === "job") { renderJobs(); renderDetail(x); } else { renderSweeps(); renderSweep(x); }
+    if (!["queued", "running"].includes(x.status)) stop();
   });
   es.addEventListener("deleted", stop);
 }
@@ -333,7 +335,7 @@ async function renderDetail(job) {
       kids.push(el("p", {}, el("span", { class: "bar" }, el("span", { style: `width:${(100 * fraction(job)).toFixed(1)}%` })),
         el("span", { class: "ptext", text: " " + progressText(job) })));
       kids.push(el("button", { class: "secondary", type: "button", text: "Cancel", onclick: () => cancel(job.id) }));
-      follow(job.id);
+      follow("job", job.id);
     }
     if (job.status === "failed" || job.status === "cancelled") kids.push(deleteButton("job", job.id));
     kids.push(el("pre", { text: JSON.stringify(job.spec, null, 1) }));

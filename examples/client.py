@@ -107,12 +107,11 @@ class Fibernet:
                 return x
             time.sleep(poll)
 
-    def events(self, job_id):
-        """Yields the job each time it changes (`/v1/jobs/{id}/events`,
-        server-sent events) until it has finished. A stream cut before
+    def _events(self, path, kind):
+        """Yields the job or sweep at `path` each time it changes
+        (server-sent events) until it has finished. A stream cut before
         that (the service restarting) ends the iteration early."""
-        req = urllib.request.Request(f"{self.url}/v1/jobs/{job_id}/events",
-                                     headers={"Accept": "text/event-stream"})
+        req = urllib.request.Request(self.url + path, headers={"Accept": "text/event-stream"})
         # The service sends a keep-alive comment every 15 s.
         with self._open(req, max(self.timeout, 60.0)) as r:
             event, data = "message", []
@@ -125,25 +124,35 @@ class Fibernet:
                 elif line.startswith("data:"):
                     data.append(line[5:].removeprefix(" "))
                 elif not line and data:
-                    if event == "job":
+                    if event == kind:
                         yield json.loads("\n".join(data))
                     elif event == "deleted":
-                        raise FibernetError(404, "not_found", f"job {job_id} was deleted")
+                        raise FibernetError(404, "not_found", f"{kind} {path.split('/')[3]} was deleted")
                     event, data = "message", []
 
-    def wait(self, job_id, poll=0.5, report=None):
-        """Follows the job's events until it has finished; returns it.
-        `report(job)` is called on each change (for progress). Where the
-        stream is cut or not served, polls every `poll` seconds instead."""
+    def _follow(self, path, kind, fetch, poll, report):
+        """Follows the events until finished; where the stream is cut or
+        not served, polls every `poll` seconds instead."""
         try:
-            for x in self.events(job_id):
+            for x in self._events(path, kind):
                 if report:
                     report(x)
                 if x["status"] in FINISHED:
                     return x
         except (OSError, ValueError):
             pass
-        return self._until_finished(lambda: self.job(job_id), poll, report)
+        return self._until_finished(fetch, poll, report)
+
+    def events(self, job_id):
+        """Yields the job each time it changes (`/v1/jobs/{id}/events`)
+        until it has finished, or until the stream is cut."""
+        return self._events(f"/v1/jobs/{job_id}/events", "job")
+
+    def wait(self, job_id, poll=0.5, report=None):
+        """Follows the job's events until it has finished; returns it.
+        `report(job)` is called on each change (for progress). Where the
+        stream is cut or not served, polls every `poll` seconds instead."""
+        return self._follow(f"/v1/jobs/{job_id}/events", "job", lambda: self.job(job_id), poll, report)
 
     def result(self, job_id):
         return self.get(f"/v1/jobs/{job_id}/result")
@@ -165,7 +174,8 @@ class Fibernet:
         return self.get(f"/v1/sweeps/{sweep_id}")
 
     def wait_sweep(self, sweep_id, poll=1.0, report=None):
-        return self._until_finished(lambda: self.sweep(sweep_id), poll, report)
+        """As `wait`, for a sweep (`/v1/sweeps/{id}/events`)."""
+        return self._follow(f"/v1/sweeps/{sweep_id}/events", "sweep", lambda: self.sweep(sweep_id), poll, report)
 
     def sweep_results(self, sweep_id, csv=False, table=None):
         """The rows as a dict, or with `csv` as CSV text (`table="ensembles"`

@@ -830,7 +830,7 @@ fn dashboard_buttons_act_when_clicked() {
     d.text("#load", "1 running, 0 queued");
     // The page follows the running job's event stream, with its progress.
     d.text("#detail", "step ");
-    let following = "return state.events && state.events.job";
+    let following = "return state.events && state.events.id";
     d.script_until(following, serde_json::json!(slow_id));
     d.click(&format!("button.cancel[data-job=\"{slow_id}\"]"));
     wait_for(port, &format!("/v1/jobs/{slow_id}"), "cancelled");
@@ -843,7 +843,23 @@ fn dashboard_buttons_act_when_clicked() {
     d.text("#deleted", &slow_id);
     assert_eq!(status_of(port, &format!("/v1/jobs/{slow_id}")), 404);
 
-    // 4. Delete a finished sweep from its page.
+    // 4. A running sweep's page follows its events too; its Cancel button
+    //    stops it, and the page closes the stream at the end.
+    let spec = r#"{"base": {"network": {"size": 256, "p": 0.67}, "dipoles": [{"nodes": [32896, 32900]}]},
+                   "axes": {"force": [0.2, 0.4]}}"#;
+    let (st, _, b) = http(port, "POST", "/v1/sweeps", Some(spec)).unwrap();
+    assert_eq!(st, 202, "{b}");
+    let slow_sweep = json(&b)["id"].as_str().unwrap().to_string();
+    wait_for(port, &format!("/v1/sweeps/{slow_sweep}"), "running");
+    d.goto(&format!("{base}/?sweep={slow_sweep}"));
+    d.text("#detail .badge", "running");
+    d.script_until(following, serde_json::json!(slow_sweep));
+    d.click("#detail button.secondary");
+    wait_for(port, &format!("/v1/sweeps/{slow_sweep}"), "cancelled");
+    d.text("#detail .badge", "cancelled");
+    d.script_until(following, serde_json::Value::Null);
+
+    // 5. Delete a finished sweep from its page.
     let spec = r#"{"base": {"network": {"size": 16}, "dipoles": [{"center": 134}]},
                    "axes": {"force": [0.2, 0.4]}}"#;
     let (st, _, b) = http(port, "POST", "/v1/sweeps", Some(spec)).unwrap();

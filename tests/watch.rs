@@ -1,4 +1,5 @@
-//! Watching jobs: `GET /v1/jobs/{id}/events` (server-sent events) and
+//! Watching jobs and sweeps: `GET /v1/jobs/{id}/events`,
+//! `GET /v1/sweeps/{id}/events` (server-sent events) and
 //! `GET /v1/jobs/{id}/wait` (long-poll). Every app here has a one-hour
 //! fallback poll, so what the watchers see came from the service's
 //! wake-ups, not from re-reading the database on a timer.
@@ -30,7 +31,11 @@ struct Stream {
 
 impl Stream {
     async fn open(api: &Api, id: &str) -> Stream {
-        let resp = api.get(&format!("/v1/jobs/{id}/events")).await;
+        Stream::open_at(api, &format!("/v1/jobs/{id}/events")).await
+    }
+
+    async fn open_at(api: &Api, path: &str) -> Stream {
+        let resp = api.get(path).await;
         assert_eq!(resp.status(), 200);
         let ct = resp.headers()["content-type"].to_str().unwrap().to_string();
         assert!(ct.starts_with("text/event-stream"), "{ct}");
@@ -163,6 +168,69 @@ async fn a_job_streams_its_changes_until_it_ends() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_sweep_streams_its_points_until_it_ends() {
+    let app = spawn_app_with(|c| {
+        c.workers = 1;
+        c.poll_interval = HOUR;
+    })
+    .await;
+    let api = Api::from(&app);
+    let spec = json!({"base": {"network": {"size": 32}, "dipoles": [{"center": 528}]},
+                      "axes": {"force": [0.1, 0.2, 0.3, 0.4]}});
+    let r = api
+        .client
+        .post(format!("{}/v1/sweeps", api.base))
+        .json(&spec)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 202);
+    let id = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let mut s = Stream::open_at(&api, &format!("/v1/sweeps/{id}/events")).await;
+    let mut sweeps = Vec::new();
+    while let Some(e) = s.next().await {
+        assert_eq!(e.event, "sweep", "{e:?}");
+        sweeps.push(serde_json::from_str::<Value>(&e.data).unwrap());
+    }
+    let done = |v: &Value| v["points_done"].as_i64().unwrap();
+    for w in sweeps.windows(2) {
+        assert!(done(&w[0]) <= done(&w[1]), "{} then {}", w[0], w[1]);
+        assert_ne!(w[0], w[1], "an event that changed nothing");
+    }
+    assert!(
+        sweeps
+            .iter()
+            .any(|v| v["status"] == "running" && (1..4).contains(&done(v))),
+        "no point's end was streamed: {} events",
+        sweeps.len()
+    );
+    let last = sweeps.last().unwrap();
+    assert_eq!(
+        (last["status"].as_str(), done(last)),
+        (Some("succeeded"), 4)
+    );
+    let served: Value = api
+        .get(&format!("/v1/sweeps/{id}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(*last, served);
+    assert!(last["links"]["events"]
+        .as_str()
+        .unwrap()
+        .ends_with(&format!("/v1/sweeps/{id}/events")));
+    let r = api
+        .get("/v1/sweeps/00000000-0000-0000-0000-000000000000/events")
+        .await;
+    let st = r.status().as_u16();
+    assert_error(st, &r.json().await.unwrap(), 404, "not_found", None);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn watchers_wake_on_changes_to_the_queue() {
     let app = spawn_app_with(|c| {
         c.workers = 0;
@@ -259,5 +327,6 @@ async fn an_open_event_stream_ends_when_the_service_stops() {
     // Shutdown: the stream must end (the graceful stop waits for open
     // connections, so a stream that went on would hold the server up).
     drop(app);
-    assert!(s.next().await.is_none());
+    let e = s.next().await;
+    assert!(e.is_none(), "{e:?}");
 }

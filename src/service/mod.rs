@@ -60,12 +60,13 @@ pub struct Shared {
     /// Memory estimates of the jobs running or about to be claimed, bytes
     /// (`worker::reserve`).
     pub reserved: std::sync::atomic::AtomicU64,
-    /// Bumped after each write that changes a job other than its progress
-    /// (claimed, ended, cancelled, served, submitted, deleted): the
-    /// watching routes (`routes::watch`) wake on it instead of polling.
-    pub job_changes: watch::Sender<u64>,
-    /// Bumped after each progress write of a running job.
-    pub job_progress: watch::Sender<u64>,
+    /// Bumped after each write that changes a job or a sweep other than
+    /// its progress (claimed, ended, cancelled, served, submitted,
+    /// deleted): the watching routes (`routes::watch`) wake on it instead
+    /// of polling.
+    pub changes: watch::Sender<u64>,
+    /// Bumped after each progress write of a running job or sweep.
+    pub progress: watch::Sender<u64>,
     /// True once shutdown has begun: workers stop claiming and event
     /// streams end (the server's graceful stop waits for open streams).
     pub stopping: watch::Sender<bool>,
@@ -84,14 +85,14 @@ impl Shared {
         self.config.memory.or_else(crate::pair::available_memory)
     }
 
-    /// Wakes the routes watching jobs: call after a job's row changed.
-    pub fn job_changed(&self) {
-        self.job_changes.send_modify(|n| *n = n.wrapping_add(1));
+    /// Wakes the routes watching jobs and sweeps: call after a row changed.
+    pub fn changed(&self) {
+        self.changes.send_modify(|n| *n = n.wrapping_add(1));
     }
 
-    /// Wakes the routes watching running jobs' progress.
-    pub fn job_progressed(&self) {
-        self.job_progress.send_modify(|n| *n = n.wrapping_add(1));
+    /// Wakes the routes watching running jobs' and sweeps' progress.
+    pub fn progressed(&self) {
+        self.progress.send_modify(|n| *n = n.wrapping_add(1));
     }
 }
 
@@ -110,7 +111,7 @@ pub fn serve_or_wake(
         match serve.await {
             Ok(Some(from)) => {
                 tracing::info!(what, id = %id, from = %from, "served from an earlier solve");
-                st.job_changed();
+                st.changed();
             }
             Ok(None) => st.notify.notify_one(),
             Err(e) => {
@@ -228,8 +229,8 @@ impl App {
             abort: Arc::new(AtomicBool::new(false)),
             started_at: db::now(),
             reserved: std::sync::atomic::AtomicU64::new(0),
-            job_changes: watch::channel(0).0,
-            job_progress: watch::channel(0).0,
+            changes: watch::channel(0).0,
+            progress: watch::channel(0).0,
             stopping: watch::channel(false).0,
         });
         Ok(App { listener, state })

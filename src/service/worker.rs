@@ -152,10 +152,10 @@ pub async fn worker_loop(index: usize, st: Arc<Shared>, mut shutdown: watch::Rec
         };
         match db::claim_next(&st.pool, st.reuse_key().is_some()).await {
             Ok(Some(job)) => {
-                st.job_changed();
+                st.changed();
                 held.resize(estimate(&job.spec));
                 run_job(&st, job).await;
-                st.job_changed();
+                st.changed();
                 drop(held);
                 // A worker waiting for memory may start the next job now.
                 st.notify.notify_one();
@@ -274,7 +274,7 @@ async fn progress_writer(st: Arc<Shared>, id: String, mut rx: watch::Receiver<Op
         if let Some(p) = p {
             let text = serde_json::to_string(&p).expect("progress serialises");
             match db::set_progress(&st.pool, &id, &text).await {
-                Ok(()) => st.job_progressed(),
+                Ok(()) => st.progressed(),
                 Err(e) => tracing::warn!(job = %id, error = %e, "cannot persist progress"),
             }
         }

@@ -319,7 +319,7 @@ pub async fn submit(
     )
     .await?;
     tracing::info!(job = %id, "job queued");
-    st.job_changed();
+    st.changed();
     match st.reuse_key().filter(|_| reuse).map(str::to_owned) {
         Some(key) => {
             let (pool, job) = (st.pool.clone(), id.clone());
@@ -436,7 +436,7 @@ pub async fn delete(
 ) -> Result<Json<super::Deletion>, ApiError> {
     let id = job_id(&raw)?;
     let d = db::delete_job(&st.pool, &id).await?;
-    st.job_changed();
+    st.changed();
     super::deletion("job", id, d).map(Json)
 }
 
@@ -458,7 +458,7 @@ pub async fn cancel(
     let id = job_id(&raw)?;
     if let Some(row) = db::cancel_queued(&st.pool, &id).await? {
         tracing::info!(job = %id, "queued job cancelled");
-        st.job_changed();
+        st.changed();
         return Ok((StatusCode::OK, Json(Job::from(row))).into_response());
     }
     // Database first, then the flag: a worker that claimed the job but has
@@ -468,7 +468,7 @@ pub async fn cancel(
             flag.store(true, std::sync::atomic::Ordering::Relaxed);
         }
         tracing::info!(job = %id, "cancel requested for a running job");
-        st.job_changed();
+        st.changed();
         return Ok((StatusCode::ACCEPTED, Json(Job::from(row))).into_response());
     }
     let job = load(&st, &raw).await?;

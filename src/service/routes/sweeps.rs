@@ -56,6 +56,8 @@ pub struct SweepLinks {
     pub cancel: String,
     /// The plots (`/v1/sweeps/{id}/pictures`).
     pub pictures: String,
+    /// Server-sent events of the sweep's changes until it ends.
+    pub events: String,
 }
 
 /// Sub-solve counts so far.
@@ -183,6 +185,7 @@ impl From<SweepRow> for SweepJob {
                 results_csv: format!("{base}/results?format=csv"),
                 cancel: format!("{base}/cancel"),
                 pictures: format!("{base}/pictures"),
+                events: format!("{base}/events"),
                 self_: base,
             },
             progress: if r.points > 0 {
@@ -210,11 +213,11 @@ impl From<SweepRow> for SweepJob {
     }
 }
 
-fn not_found(id: &str) -> ApiError {
+pub(crate) fn not_found(id: &str) -> ApiError {
     ApiError::NotFound(format!("no sweep with id {id}"))
 }
 
-fn sweep_id(raw: &str) -> Result<String, ApiError> {
+pub(crate) fn sweep_id(raw: &str) -> Result<String, ApiError> {
     uuid::Uuid::parse_str(raw)
         .map(|u| u.hyphenated().to_string())
         .map_err(|_| not_found(raw))
@@ -224,6 +227,11 @@ async fn get_row(pool: &SqlitePool, id: &str) -> Result<Option<SweepRow>, sqlx::
     let sql = format!("SELECT {COLUMNS} FROM sweeps WHERE id = ?");
     let row = sqlx::query(&sql).bind(id).fetch_optional(pool).await?;
     row.as_ref().map(from_row).transpose()
+}
+
+/// A sweep as clients see it, if it exists (`id` checked).
+pub(crate) async fn current(pool: &SqlitePool, id: &str) -> Result<Option<SweepJob>, sqlx::Error> {
+    Ok(get_row(pool, id).await?.map(SweepJob::from))
 }
 
 async fn load(st: &AppState, raw: &str) -> Result<SweepRow, ApiError> {
@@ -408,6 +416,7 @@ pub async fn submit(
         .await?;
     let row = from_row(&row)?;
     tracing::info!(sweep = %id, points, "sweep queued");
+    st.changed();
     match st.reuse_key().filter(|_| reuse_asked).map(str::to_owned) {
         Some(key) => {
             let (pool, sweep) = (st.pool.clone(), id.clone());
@@ -517,6 +526,7 @@ pub async fn delete(
 ) -> Result<Json<super::Deletion>, ApiError> {
     let id = sweep_id(&raw)?;
     let d = crate::service::db::delete_sweep(&st.pool, &id).await?;
+    st.changed();
     super::deletion("sweep", id, d).map(Json)
 }
 
@@ -543,6 +553,7 @@ pub async fn cancel(
         .fetch_optional(&st.pool)
         .await?
     {
+        st.changed();
         return Ok((StatusCode::OK, Json(SweepJob::from(from_row(&r)?))).into_response());
     }
     let sql = format!(
@@ -552,6 +563,7 @@ pub async fn cancel(
         if let Some(flag) = st.running.lock().expect("running map").get(&id) {
             flag.store(true, Ordering::Relaxed);
         }
+        st.changed();
         return Ok((StatusCode::ACCEPTED, Json(SweepJob::from(from_row(&r)?))).into_response());
     }
     let row = load(&st, &raw).await?;
@@ -641,10 +653,12 @@ pub async fn run_next(st: &Arc<Shared>) -> bool {
         }
     };
     let id = row.id.clone();
+    st.changed();
     if let Some(key) = st.reuse_key() {
         match reuse(&st.pool, &id, key, "running").await {
             Ok(Some(from)) => {
                 tracing::info!(sweep = %id, from = %from, "sweep served from an earlier run");
+                st.changed();
                 return true;
             }
             Ok(None) => {}
@@ -669,6 +683,7 @@ pub async fn run_next(st: &Arc<Shared>) -> bool {
     tracing::info!(sweep = %id, "sweep started");
     let end = execute(st, row, cancel).await;
     st.running.lock().expect("running map").remove(&id);
+    st.changed();
     match end {
         Ok(status) => tracing::info!(sweep = %id, status, "sweep ended"),
         Err(e) => tracing::error!(sweep = %id, error = %e, "cannot record the end of a sweep"),
@@ -699,7 +714,7 @@ async fn execute(
         }
     };
     let (tx, mut rx) = watch::channel::<Option<StudyProgress>>(None);
-    let wpool = pool.clone();
+    let wst = st.clone();
     let wid = id.clone();
     let writer = tokio::spawn(async move {
         while rx.changed().await.is_ok() {
@@ -712,10 +727,13 @@ async fn execute(
                 .bind(p.points_done as i64)
                 .bind(text)
                 .bind(&wid)
-                .execute(&wpool)
+                .execute(&wst.pool)
                 .await;
-                if let Err(e) = r {
-                    tracing::warn!(sweep = %wid, error = %e, "cannot persist sweep progress");
+                match r {
+                    Ok(_) => wst.progressed(),
+                    Err(e) => {
+                        tracing::warn!(sweep = %wid, error = %e, "cannot persist sweep progress")
+                    }
                 }
             }
         }
