@@ -210,15 +210,23 @@ let sweepKey = null;
 async function renderSweep(s) {
   const key = s.id + ":" + s.status + ":" + s.points_done;
   if (key === sweepKey && state.sweep === s.id) return;
-  sweepKey = key;
   const d = $("#detail");
-  const head = el("h2", {}, `sweep ${s.id} `, el("span", { class: "badge " + s.status, text: s.status }));
   const c = s.counts || {}, k = s.cache || {};
   const info = el("table", { id: "sweep-info" }, el("caption", { text: "sweep" }), el("tbody", {},
     ...[["points", `${s.points_done}/${s.points}`],
       ["points by state", ["queued", "running", "succeeded", "failed", "cancelled"].filter((x) => c[x]).map((x) => `${x} ${c[x]}`).join(", ")],
       ["sub-solves", `${k.solves_done || 0} solved, ${k.cache_hits || 0} reused`],
       ["error", s.error]].filter((r) => r[1]).map(([a, b]) => el("tr", {}, el("th", { text: a }), el("td", { text: b })))));
+  // A running sweep's next point: its table and bar only (see setProgress).
+  const old = $("#sweep-info");
+  if ((s.status === "queued" || s.status === "running") && old && sweepKey &&
+      sweepKey.startsWith(s.id + ":" + s.status + ":") && setProgress(d, s.progress || 0, " " + sweepText(s))) {
+    old.replaceWith(info);
+    sweepKey = key;
+    return;
+  }
+  sweepKey = key;
+  const head = el("h2", {}, `sweep ${s.id} `, el("span", { class: "badge " + s.status, text: s.status }));
   const links = el("p", {},
     el("a", { href: s.links.results, target: "_blank", text: "results (JSON)" }), " · ",
     el("a", { href: s.links.results_csv, target: "_blank", text: "rows (CSV)" }), " · ",
@@ -308,7 +316,8 @@ function follow(kind, id) {
     const list = kind === "job" ? state.jobs : state.sweeps;
     const i = list.findIndex((j) => j.id === id);
     if (i >= 0) list[i] = x; else list.unshift(x);
-    if (kind === "job") { renderJobs(); renderDetail(x); } else { renderSweeps(); renderSweep(x); }
+    if (!updateRow(kind, x)) (kind === "job" ? renderJobs : renderSweeps)();
+    (kind === "job" ? renderDetail : renderSweep)(x);
     if (!["queued", "running"].includes(x.status)) stop();
   });
   es.addEventListener("deleted", stop);
@@ -319,13 +328,39 @@ function unfollow() {
   state.events = null;
 }
 
+// Sets a progress bar and its text (a row's or the detail's) in place, so
+// that the buttons beside them are not replaced while a click lands.
+function setProgress(parent, f, text) {
+  const bar = parent.querySelector(".bar > span");
+  const t = parent.querySelector(".ptext");
+  if (!bar || !t) return false;
+  bar.style.width = `${(100 * f).toFixed(1)}%`;
+  t.textContent = text;
+  return true;
+}
+
+// A job's or sweep's row of its list, its progress updated in place while
+// its state is the one drawn; false if the list must be drawn again.
+function updateRow(kind, x) {
+  const tr = document.getElementById(`${kind}-${x.id}`);
+  if (!tr || tr.dataset.status !== x.status) return false;
+  return kind === "job" ? setProgress(tr, fraction(x), progressText(x)) : setProgress(tr, x.progress || 0, sweepText(x));
+}
+
 let detailKey = null;
 async function renderDetail(job) {
   const key = job.id + ":" + job.status + ":" + (job.status === "running" ? JSON.stringify(job.progress) : "") +
     ":" + job.queued_ahead;
   if (key === detailKey) return;
-  detailKey = key;
   const d = $("#detail");
+  // Progress of the job drawn: the bar and its text only.
+  const live = job.status === "queued" || job.status === "running";
+  if (live && detailKey && detailKey.startsWith(job.id + ":" + job.status + ":") &&
+      setProgress(d, fraction(job), " " + progressText(job))) {
+    detailKey = key;
+    return;
+  }
+  detailKey = key;
   const head = el("h2", {}, `job ${job.id} `, el("span", { class: "badge " + job.status, text: job.status }),
     job.user ? el("span", { class: "sub", id: "job-user", text: ` by ${job.user}` }) : "");
   if (job.status !== "succeeded") {

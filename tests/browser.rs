@@ -626,9 +626,24 @@ impl Driver {
         }
     }
 
+    /// Clicks the element matching `css`; found again if the page drew it
+    /// anew between the find and the click (its polls redraw the lists).
     fn click(&self, css: &str) {
-        let e = self.find(css);
-        self.cmd("POST", &format!("element/{e}/click"), serde_json::json!({}));
+        for _ in 0..50 {
+            let e = self.find(css);
+            let path = format!("/session/{}/element/{e}/click", self.session);
+            let (st, _, b) = http(self.port, "POST", &path, Some("{}")).unwrap();
+            if st == 200 {
+                return;
+            }
+            let v = json(&b);
+            assert_eq!(
+                v["value"]["error"], "stale element reference",
+                "WebDriver click {css}: {v}"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        panic!("{css} was drawn anew at every click");
     }
 
     fn type_into(&self, css: &str, text: &str) {
@@ -832,6 +847,24 @@ fn dashboard_buttons_act_when_clicked() {
     d.text("#detail", "step ");
     let following = "return state.events && state.events.id";
     d.script_until(following, serde_json::json!(slow_id));
+    // Progress moves the bar and its text in place: the detail's Cancel
+    // button stays the element it was, so a click is never lost to a redraw.
+    let button = d.find("#detail button.secondary");
+    let before = d.text("#detail .ptext", "step ");
+    let t = Instant::now();
+    while d.text("#detail .ptext", "step ") == before {
+        assert!(
+            t.elapsed() < Duration::from_secs(60),
+            "progress stuck at {before:?}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let label = d.cmd(
+        "GET",
+        &format!("element/{button}/text"),
+        serde_json::Value::Null,
+    );
+    assert_eq!(label, "Cancel");
     d.click(&format!("button.cancel[data-job=\"{slow_id}\"]"));
     wait_for(port, &format!("/v1/jobs/{slow_id}"), "cancelled");
     // The event of its end reaches the page, which closes the stream.
