@@ -740,6 +740,13 @@ fn status_of(port: u16, path: &str) -> u16 {
 }
 
 /// Waits until `what` of `path`'s JSON holds (a job's or sweep's status).
+/// POSTs a job's or sweep's spec to `path`; its id (`202`, else a panic).
+fn submit(port: u16, path: &str, spec: &str) -> String {
+    let (st, _, b) = http(port, "POST", path, Some(spec)).unwrap();
+    assert_eq!(st, 202, "{b}");
+    json(&b)["id"].as_str().unwrap().to_string()
+}
+
 fn wait_for(port: u16, path: &str, want: &str) -> serde_json::Value {
     let t = Instant::now();
     loop {
@@ -837,9 +844,7 @@ fn dashboard_buttons_act_when_clicked() {
 
     // 3. Cancel a running job from the list; its page then offers Delete.
     let slow = r#"{"network": {"size": 256, "p": 0.67}, "dipoles": [{"nodes": [32896, 32900]}]}"#;
-    let (st, _, b) = http(port, "POST", "/v1/jobs", Some(slow)).unwrap();
-    assert_eq!(st, 202, "{b}");
-    let slow_id = json(&b)["id"].as_str().unwrap().to_string();
+    let slow_id = submit(port, "/v1/jobs", slow);
     d.goto(&format!("{base}/?job={slow_id}"));
     // The header shows the service's load (`GET /v1/status`).
     d.text("#load", "1 running, 0 queued");
@@ -880,9 +885,7 @@ fn dashboard_buttons_act_when_clicked() {
     //    stops it, and the page closes the stream at the end.
     let spec = r#"{"base": {"network": {"size": 256, "p": 0.67}, "dipoles": [{"nodes": [32896, 32900]}]},
                    "axes": {"force": [0.2, 0.4]}}"#;
-    let (st, _, b) = http(port, "POST", "/v1/sweeps", Some(spec)).unwrap();
-    assert_eq!(st, 202, "{b}");
-    let slow_sweep = json(&b)["id"].as_str().unwrap().to_string();
+    let slow_sweep = submit(port, "/v1/sweeps", spec);
     wait_for(port, &format!("/v1/sweeps/{slow_sweep}"), "running");
     d.goto(&format!("{base}/?sweep={slow_sweep}"));
     d.text("#detail .badge", "running");
@@ -895,9 +898,7 @@ fn dashboard_buttons_act_when_clicked() {
     // 5. Delete a finished sweep from its page.
     let spec = r#"{"base": {"network": {"size": 16}, "dipoles": [{"center": 134}]},
                    "axes": {"force": [0.2, 0.4]}}"#;
-    let (st, _, b) = http(port, "POST", "/v1/sweeps", Some(spec)).unwrap();
-    assert_eq!(st, 202, "{b}");
-    let sweep = json(&b)["id"].as_str().unwrap().to_string();
+    let sweep = submit(port, "/v1/sweeps", spec);
     wait_for(port, &format!("/v1/sweeps/{sweep}"), "succeeded");
     d.goto(&format!("{base}/?sweep={sweep}"));
     d.click("#delete-sweep");
