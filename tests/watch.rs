@@ -314,7 +314,7 @@ async fn watchers_wake_on_changes_to_the_queue() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn an_open_event_stream_ends_when_the_service_stops() {
+async fn open_watchers_end_when_the_service_stops() {
     let app = spawn_app_with(|c| {
         c.workers = 0;
         c.poll_interval = HOUR;
@@ -324,9 +324,23 @@ async fn an_open_event_stream_ends_when_the_service_stops() {
     let id = api.submit(&small_spec()).await;
     let mut s = Stream::open(&api, &id).await;
     assert_eq!(s.job().await["status"], "queued");
-    // Shutdown: the stream must end (the graceful stop waits for open
-    // connections, so a stream that went on would hold the server up).
+    let waiting = {
+        let api = api.clone();
+        let id = id.clone();
+        tokio::spawn(async move { api.get(&format!("/v1/jobs/{id}/wait?timeout=600")).await })
+    };
+    // Let the long-poll reach its wait before the stop.
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    // Shutdown: the stream must end and the long-poll answer (the graceful
+    // stop waits for open connections, so either would hold the server up:
+    // the long-poll until its timeout, capped at 28 s here).
     drop(app);
     let e = s.next().await;
     assert!(e.is_none(), "{e:?}");
+    let r = tokio::time::timeout(Duration::from_secs(20), waiting)
+        .await
+        .expect("the long-poll held the stop")
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    assert_eq!(r.json::<Value>().await.unwrap()["status"], "queued");
 }

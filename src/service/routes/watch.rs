@@ -57,9 +57,15 @@ fn wait_limit(q: Result<Query<WaitQuery>, QueryRejection>) -> Result<Duration, A
     Ok(Duration::from_secs_f64(t))
 }
 
+/// A job or sweep in this state will not change again.
+fn ended(status: &str) -> bool {
+    !matches!(status, "queued" | "running")
+}
+
 /// Long-poll a job: the answer comes as soon as its status differs from
 /// the one it had when the request arrived, or it has ended, or `timeout`
-/// seconds pass (then it is the job as it is).
+/// seconds pass or the service begins to stop (then it is the job as it
+/// is: the graceful stop waits for open requests).
 #[utoipa::path(get, path = "/v1/jobs/{id}/wait", tag = "jobs",
     params(("id" = String, Path, description = "Job id (uuid)"), WaitQuery),
     responses(
@@ -82,6 +88,7 @@ pub async fn wait(
     let deadline = tokio::time::Instant::now() + limit.min(cap);
     // Subscribed before the first read: a change after it wakes the loop.
     let mut changes = st.changes.subscribe();
+    let mut stopping = st.stopping.subscribe();
     let mut first: Option<String> = None;
     loop {
         changes.borrow_and_update();
@@ -89,13 +96,14 @@ pub async fn wait(
             .await?
             .ok_or_else(|| ApiError::job_not_found(&raw))?;
         let changed = first.as_deref().is_some_and(|s| s != job.status);
-        let done = !matches!(job.status.as_str(), "queued" | "running");
-        if done || changed || tokio::time::Instant::now() >= deadline {
+        let over = tokio::time::Instant::now() >= deadline || *stopping.borrow();
+        if ended(&job.status) || changed || over {
             return Ok(Json(job.into()));
         }
         first.get_or_insert_with(|| job.status.clone());
         tokio::select! {
             _ = changes.changed() => {}
+            _ = stopping.changed() => {}
             _ = tokio::time::sleep(st.config.poll_interval) => {}
             _ = tokio::time::sleep_until(deadline) => {}
         }
@@ -171,7 +179,7 @@ impl Kind {
         let seen = |json: String, status: &str| Seen {
             json,
             running: status == "running",
-            ended: !matches!(status, "queued" | "running"),
+            ended: ended(status),
         };
         Ok(match self {
             Kind::Job => db::get_job(&st.pool, id).await?.map(|r| {
