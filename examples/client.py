@@ -107,11 +107,13 @@ class Fibernet:
                 return x
             time.sleep(poll)
 
-    def _events(self, path, kind):
-        """Yields the job or sweep at `path` each time it changes
-        (server-sent events) until it has finished. A stream cut before
-        that (the service restarting) ends the iteration early."""
-        req = urllib.request.Request(self.url + path, headers={"Accept": "text/event-stream"})
+    def _events(self, kind, id):
+        """Yields the job or sweep (`kind`) each time it changes
+        (`/v1/{kind}s/{id}/events`, server-sent events) until it has
+        finished. A stream cut before that (the service restarting) ends
+        the iteration early."""
+        req = urllib.request.Request(f"{self.url}/v1/{kind}s/{id}/events",
+                                     headers={"Accept": "text/event-stream"})
         # The service sends a keep-alive comment every 15 s.
         with self._open(req, max(self.timeout, 60.0)) as r:
             event, data = "message", []
@@ -127,14 +129,14 @@ class Fibernet:
                     if event == kind:
                         yield json.loads("\n".join(data))
                     elif event == "deleted":
-                        raise FibernetError(404, "not_found", f"{kind} {path.split('/')[3]} was deleted")
+                        raise FibernetError(404, "not_found", f"{kind} {id} was deleted")
                     event, data = "message", []
 
-    def _follow(self, path, kind, fetch, poll, report):
-        """Follows the events until finished; where the stream is cut or
-        not served, polls every `poll` seconds instead."""
+    def _follow(self, kind, id, fetch, poll, report):
+        """Follows the events until finished; where the stream is cut (a
+        restart), polls every `poll` seconds instead."""
         try:
-            for x in self._events(path, kind):
+            for x in self._events(kind, id):
                 if report:
                     report(x)
                 if x["status"] in FINISHED:
@@ -144,15 +146,15 @@ class Fibernet:
         return self._until_finished(fetch, poll, report)
 
     def events(self, job_id):
-        """Yields the job each time it changes (`/v1/jobs/{id}/events`)
-        until it has finished, or until the stream is cut."""
-        return self._events(f"/v1/jobs/{job_id}/events", "job")
+        """Yields the job each time it changes until it has finished, or
+        until the stream is cut."""
+        return self._events("job", job_id)
 
     def wait(self, job_id, poll=0.5, report=None):
         """Follows the job's events until it has finished; returns it.
         `report(job)` is called on each change (for progress). Where the
-        stream is cut or not served, polls every `poll` seconds instead."""
-        return self._follow(f"/v1/jobs/{job_id}/events", "job", lambda: self.job(job_id), poll, report)
+        stream is cut (a restart), polls every `poll` seconds instead."""
+        return self._follow("job", job_id, lambda: self.job(job_id), poll, report)
 
     def result(self, job_id):
         return self.get(f"/v1/jobs/{job_id}/result")
@@ -175,7 +177,7 @@ class Fibernet:
 
     def wait_sweep(self, sweep_id, poll=1.0, report=None):
         """As `wait`, for a sweep (`/v1/sweeps/{id}/events`)."""
-        return self._follow(f"/v1/sweeps/{sweep_id}/events", "sweep", lambda: self.sweep(sweep_id), poll, report)
+        return self._follow("sweep", sweep_id, lambda: self.sweep(sweep_id), poll, report)
 
     def sweep_results(self, sweep_id, csv=False, table=None):
         """The rows as a dict, or with `csv` as CSV text (`table="ensembles"`
